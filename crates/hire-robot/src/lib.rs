@@ -1,0 +1,1 @@
+//! hire-robot — under construction; see the crate description.

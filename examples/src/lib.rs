@@ -1,0 +1,1 @@
+//! Shared helpers for the examples live in the example files themselves.
