@@ -225,12 +225,18 @@ impl Limits {
 
     /// The linear speed cap (m/s): the smallest per-axis linear twist bound.
     pub fn linear_speed_cap(&self) -> f64 {
-        self.max_twist[..3].iter().cloned().fold(f64::INFINITY, f64::min)
+        self.max_twist[..3]
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// The angular speed cap (rad/s): the smallest per-axis angular twist bound.
     pub fn angular_speed_cap(&self) -> f64 {
-        self.max_twist[3..].iter().cloned().fold(f64::INFINITY, f64::min)
+        self.max_twist[3..]
+            .iter()
+            .cloned()
+            .fold(f64::INFINITY, f64::min)
     }
 
     /// Clamp a command into the limits.

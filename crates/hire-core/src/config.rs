@@ -93,10 +93,12 @@ fn merge(into: &mut toml::Table, from: &toml::Table) {
 impl ConfigDoc {
     /// Parse TOML text; `name` is used in error messages.
     pub fn from_str(text: &str, name: &str) -> Result<Self> {
-        let table: toml::Table = text.parse().map_err(|e: toml::de::Error| Error::ConfigSyntax {
-            file: name.to_string(),
-            message: e.to_string(),
-        })?;
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| Error::ConfigSyntax {
+                    file: name.to_string(),
+                    message: e.to_string(),
+                })?;
         let mut sources = BTreeMap::new();
         record_sources("", &table, name, &mut sources);
         Ok(ConfigDoc {
@@ -225,7 +227,9 @@ impl ConfigDoc {
         let v = self
             .get_value(key)
             .ok_or_else(|| self.site(key).error("missing: this key is required"))?;
-        deserialize_at(v.clone(), &self.site(key), |sub| self.source_of(sub).to_string())
+        deserialize_at(v.clone(), &self.site(key), |sub| {
+            self.source_of(sub).to_string()
+        })
     }
 
     /// Like [`ConfigDoc::get`], but `T::default()` when the key is absent.
@@ -299,11 +303,14 @@ impl PartConfig {
         let type_name = match t.get("type") {
             Some(toml::Value::String(s)) => s.clone(),
             Some(other) => {
-                return Err(ConfigSite::new(site.file.clone(), format!("{}.type", site.key))
-                    .error(format!(
-                        "expected a string (a registered plugin name), found {}",
-                        other.type_str()
-                    )))
+                return Err(
+                    ConfigSite::new(site.file.clone(), format!("{}.type", site.key)).error(
+                        format!(
+                            "expected a string (a registered plugin name), found {}",
+                            other.type_str()
+                        ),
+                    ),
+                )
             }
             None => {
                 return Err(site.error("missing `type = \"...\"`: which plugin to build"));

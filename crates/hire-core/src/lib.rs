@@ -19,6 +19,7 @@
 pub mod authority;
 pub mod command;
 pub mod config;
+pub mod dataset;
 pub mod error;
 pub mod frames;
 pub mod history;
@@ -39,9 +40,9 @@ pub use frames::{Frame, Pose, Selection, Twist, Wrench};
 pub use history::PooledHistory;
 pub use observation::{Image, Observation, RobotState};
 pub use policy::{
-    chart_command, hold_command, ime_to_hybrid, Activation, ContextMode, Executor,
-    ExecutorCommand, ExecutorInput, ExecutorOutput, ExecutorParts, ManifoldFactory, Policy,
-    Projection, Projector, Reasoner, ReasonerOutput,
+    chart_command, hold_command, ime_to_hybrid, Activation, ContextMode, Executor, ExecutorCommand,
+    ExecutorInput, ExecutorOutput, ExecutorParts, ManifoldFactory, Policy, Projection, Projector,
+    Reasoner, ReasonerOutput,
 };
 pub use time::{Instant, Rate};
 pub use traits::{

@@ -54,7 +54,9 @@ inventory::collect!(RegistryInfo);
 pub fn all_registries() -> Vec<(&'static str, Result<Vec<PluginInfo>>)> {
     let mut regs: Vec<&RegistryInfo> = inventory::iter::<RegistryInfo>.into_iter().collect();
     regs.sort_by_key(|r| (r.order, r.trait_name));
-    regs.into_iter().map(|r| (r.trait_name, (r.list)())).collect()
+    regs.into_iter()
+        .map(|r| (r.trait_name, (r.list)()))
+        .collect()
 }
 
 /// The registry listing as text, grouped by trait.
