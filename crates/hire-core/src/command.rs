@@ -41,7 +41,7 @@ impl ActionChunk {
     /// rotations by slerp), held at the ends. `None` for an empty chunk.
     pub fn sample(&self, t: Instant) -> Option<Action> {
         let first = self.actions.first()?;
-        if self.actions.len() == 1 || !(self.dt > 0.0) {
+        if self.actions.len() == 1 || self.dt.is_nan() || self.dt <= 0.0 {
             return Some(first.clone());
         }
         let u = (self.t0.secs_until(t) / self.dt).max(0.0);

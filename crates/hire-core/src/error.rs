@@ -26,18 +26,8 @@ pub enum Error {
         message: String,
     },
     /// A config names a plugin that is not registered.
-    #[error(
-        "{file}: key `{key}`: unknown {kind} type `{name}`; registered {kind} types: {known}. \
-         Fix the name, or register the plugin with `hire_core::register_{macro_kind}!` in a crate that is linked in."
-    )]
-    UnknownPlugin {
-        file: String,
-        key: String,
-        kind: &'static str,
-        macro_kind: &'static str,
-        name: String,
-        known: String,
-    },
+    #[error("{0}")]
+    UnknownPlugin(Box<UnknownPlugin>),
     /// Two plugins were registered under one name for the same trait.
     #[error("two {kind} plugins are registered as `{name}`: rename one of them")]
     DuplicatePlugin { kind: &'static str, name: String },
@@ -69,6 +59,27 @@ impl Error {
             source,
         }
     }
+}
+
+/// Details of [`Error::UnknownPlugin`]: where the name was found and what would be accepted.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error(
+    "{file}: key `{key}`: unknown {kind} type `{name}`; registered {kind} types: {known}. \
+     Fix the name, or register the plugin with `hire_core::register_{macro_kind}!` in a crate that is linked in."
+)]
+pub struct UnknownPlugin {
+    /// The config file.
+    pub file: String,
+    /// The key path of the `type` value.
+    pub key: String,
+    /// The trait, e.g. `HybridController`.
+    pub kind: &'static str,
+    /// The registration macro suffix, e.g. `controller`.
+    pub macro_kind: &'static str,
+    /// The unknown name.
+    pub name: String,
+    /// The registered names, formatted.
+    pub known: String,
 }
 
 /// `Result` with [`Error`].

@@ -156,7 +156,7 @@ macro_rules! declare_registry {
             pub fn find(part: &$crate::config::PartConfig) -> $crate::Result<&'static $entry> {
                 let m = Self::checked_map()?;
                 m.get(part.type_name.as_str()).copied().ok_or_else(|| {
-                    $crate::Error::UnknownPlugin {
+                    $crate::Error::UnknownPlugin(::std::boxed::Box::new($crate::error::UnknownPlugin {
                         file: part.site.file.clone(),
                         key: if part.site.key.is_empty() {
                             "type".to_string()
@@ -167,7 +167,7 @@ macro_rules! declare_registry {
                         macro_kind: $macro_kind,
                         name: part.type_name.clone(),
                         known: m.keys().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", "),
-                    }
+                    }))
                 })
             }
 

@@ -119,6 +119,6 @@ impl Rate {
 
     /// Whether a tick of this rate falls at `t` (periods counted from the episode start).
     pub fn ticks_at(self, t: Instant) -> bool {
-        t.0 % self.period_us == 0
+        t.0.is_multiple_of(self.period_us)
     }
 }
