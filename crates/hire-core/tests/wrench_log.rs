@@ -72,6 +72,6 @@ proptest! {
             .filter(|t| *t <= now && (now < win || *t > now - win)).collect();
         prop_assert_eq!(got, want);
         let latest = log.latest_at(Instant::from_micros(now)).map(|s| s.t.as_micros());
-        prop_assert_eq!(latest, log.iter().map(|s| s.t.as_micros()).filter(|t| *t <= now).next_back());
+        prop_assert_eq!(latest, log.iter().map(|s| s.t.as_micros()).rfind(|t| *t <= now));
     }
 }
