@@ -1,4 +1,59 @@
-//! hire-sim — under construction; see the crate description.
+//! `hire-sim`: rapier3d scenes of the three visually aliased contact tasks (DESIGN.md §6), with
+//! an emulated Flexiv motion–force controller, a 6-axis F/T sensor, ray-cast cameras, scripted
+//! experts, datasets and metrics.
+//!
+//! # The stepping API (what `hire-robot`'s `sim` backend drives)
+//!
+//! ```no_run
+//! use hire_sim::{Sim, SimConfig, TaskKind, View};
+//! use hire_core::Limits;
+//! let mut sim = Sim::new(TaskKind::Latch, 7, SimConfig::default()).unwrap();
+//! let limits = Limits::default();
+//! while !sim.done() {
+//!     let state = sim.robot_state();                 // TCP pose/twist (world), wrench (TCP)
+//!     let cmd = limits.hold(&state.tcp_pose, 0.0);   // any hire_core::BackendCommand
+//!     sim.step(&cmd);                                // one 1 ms physics step
+//!     if let Some(sample) = sim.poll_wrench() {      // a new 100 Hz F/T sample (TCP frame)
+//!         let _ = sample;
+//!     }
+//!     # break;
+//! }
+//! let img = sim.render(View::Wrist);                 // 48×48×2: depth (m), intensity
+//! let obs = sim.observation();                       // the task's views + state + wrench
+//! let stages = sim.stage_outcomes();                 // Vec<StageOutcome>
+//! let metrics = sim.metrics();                       // e.g. latch precision metrics
+//! # let _ = (img, obs, stages, metrics);
+//! ```
+//!
+//! - [`Sim::new`]`(task, seed, config)`, [`Sim::reset`]`(seed)`: deterministic by seed.
+//! - [`Sim::step`]`(&BackendCommand)`: one physics step of `config.physics.dt` (1 ms). The
+//!   emulated arm executes the command as the Flexiv NRT_CARTESIAN_MOTION_FORCE mode does
+//!   ([`controller`]); a non-finite command becomes a hold.
+//! - [`Sim::robot_state`], [`Sim::poll_wrench`], [`Sim::render`], [`Sim::observation`],
+//!   [`Sim::stage_outcomes`], [`Sim::current_stage`], [`Sim::metrics`], [`Sim::done`],
+//!   [`Sim::failure`], [`Sim::decision_point`] (ground truth of aliased states),
+//!   [`Sim::truth`] (privileged state, experts and tests only).
+//!
+//! Units SI; world frame z up with the work surface at z = 0; poses world ← tcp with the tool
+//! z axis pointing at the work; wrenches from the sensor are what the environment exerts on
+//! the tool, in the TCP frame, about the TCP (see [`sensor`]).
+
+pub mod camera;
+pub mod config;
+pub mod controller;
+pub mod convert;
+pub mod error;
+pub mod sensor;
+pub mod sim;
+pub mod tasks;
+pub mod testing;
+
+pub use config::{
+    CameraConfig, ControllerConfig, PhysicsConfig, SensorConfig, SensorFaults, SimConfig, Variation,
+};
+pub use error::{Result, SimError};
+pub use sim::{Sim, View};
+pub use tasks::{TaskKind, Truth};
 
 /// Referenced by `hire_bench::link_plugins` so this crate's plugin registrations are linked in.
 pub fn link() {}
