@@ -1,0 +1,149 @@
+//! [`RobotBackend`]: the one boundary to a robot, simulated or real.
+//!
+//! The runtime calls, per 1 kHz control tick: [`RobotBackend::state`], every 10 ms
+//! [`RobotBackend::poll_wrench`], then [`RobotBackend::send`] with a command already clamped to
+//! `Limits`, then [`RobotBackend::advance`] (one control period: a simulator steps its physics,
+//! hardware does nothing because time passes by itself).
+//!
+//! Conventions: poses are `world ← tcp` (m); twists in [`hire_core::Frame::World`]; the sensed
+//! external wrench in [`hire_core::Frame::Tcp`] (N, N·m), *as sensed* (the reaction the
+//! environment applies to the tool); `BackendCommand::wrench_target` is the wrench *exerted on the
+//! environment* in the force-control frame, so a backend whose hardware wants the sensed
+//! convention (Flexiv) negates it. Times are episode time ([`Instant`], µs since `reset`).
+
+use crate::Result;
+use hire_core::{BackendCommand, Image, Instant, RobotState, WrenchSample};
+use serde::{Deserialize, Serialize};
+
+/// Which clock a backend runs on by nature.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ClockKind {
+    /// Time advances only in [`RobotBackend::advance`] (simulators, test doubles).
+    Simulated,
+    /// Time advances by itself (hardware).
+    Wall,
+}
+
+/// The robot's control mode.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ControlMode {
+    /// Hold position, accept no motion commands.
+    Idle,
+    /// Cartesian motion–force control (Flexiv `NRT_CARTESIAN_MOTION_FORCE`, or
+    /// `RT_CARTESIAN_MOTION_FORCE` when `realtime`).
+    MotionForce {
+        /// 1 kHz streaming (RT) instead of discrete NRT commands.
+        realtime: bool,
+    },
+}
+
+/// The outcome of one task stage (e.g. `pick`, `insertion`, `end-stop`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct StageOutcome {
+    /// Stage name, as the task defines it.
+    pub name: String,
+    /// Whether the stage was completed.
+    pub completed: bool,
+    /// When it was completed.
+    pub t: Option<Instant>,
+    /// Free-form detail (failure reason, measured value).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub detail: String,
+}
+
+/// What the task knows at a tick: stage outcomes so far and whether the episode is over.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+pub struct TaskStatus {
+    /// Stage outcomes in task order.
+    pub stages: Vec<StageOutcome>,
+    /// The episode is over (success or unrecoverable failure).
+    pub done: bool,
+    /// Overall success, if the task has decided.
+    pub success: Option<bool>,
+}
+
+/// The hook through which stage outcomes reach the episode record: a simulated task implements
+/// it inside its world; on hardware a user supplies one (a vision check, an operator's input).
+pub trait TaskMonitor: Send {
+    /// Observe one control tick; return the status so far.
+    fn update(&mut self, t: Instant, state: &RobotState, cmd: &BackendCommand) -> TaskStatus;
+}
+
+/// A robot the runtime can drive.
+pub trait RobotBackend: Send {
+    /// Name for reports (`sim:<task>`, `flexiv:<serial>`).
+    fn name(&self) -> &str;
+    /// The backend's natural clock.
+    fn clock(&self) -> ClockKind;
+    /// Start an episode (a simulator re-seeds and rebuilds its scene); returns the initial state
+    /// at `t = 0`.
+    fn reset(&mut self, seed: u64) -> Result<RobotState>;
+    /// The latest measured state.
+    fn state(&mut self) -> Result<RobotState>;
+    /// The newest F/T sample, if one arrived since the last poll (`None` otherwise). A sample is
+    /// in [`hire_core::Frame::Tcp`], as sensed.
+    fn poll_wrench(&mut self) -> Result<Option<WrenchSample>>;
+    /// Send one command (already clamped to `Limits` by the runtime).
+    fn send(&mut self, cmd: &BackendCommand) -> Result<()>;
+    /// Switch the control mode.
+    fn set_mode(&mut self, mode: ControlMode) -> Result<()>;
+    /// Stop motion now (end of episode or after a safe hold).
+    fn stop(&mut self) -> Result<()>;
+    /// Render a camera view by name; `None` if the backend has no such view.
+    fn render(&mut self, view: &str) -> Result<Option<Image>>;
+    /// Let `dt` seconds pass: a simulator steps its physics with the last command; hardware
+    /// does nothing (the default).
+    fn advance(&mut self, dt: f64) -> Result<()> {
+        let _ = dt;
+        Ok(())
+    }
+    /// The task's instruction (empty if none).
+    fn instruction(&self) -> String {
+        String::new()
+    }
+    /// Stage outcomes so far (see [`TaskMonitor`]); the default knows no task.
+    fn task_status(&mut self) -> TaskStatus {
+        TaskStatus::default()
+    }
+}
+
+impl<B: RobotBackend + ?Sized> RobotBackend for Box<B> {
+    fn name(&self) -> &str {
+        (**self).name()
+    }
+    fn clock(&self) -> ClockKind {
+        (**self).clock()
+    }
+    fn reset(&mut self, seed: u64) -> Result<RobotState> {
+        (**self).reset(seed)
+    }
+    fn state(&mut self) -> Result<RobotState> {
+        (**self).state()
+    }
+    fn poll_wrench(&mut self) -> Result<Option<WrenchSample>> {
+        (**self).poll_wrench()
+    }
+    fn send(&mut self, cmd: &BackendCommand) -> Result<()> {
+        (**self).send(cmd)
+    }
+    fn set_mode(&mut self, mode: ControlMode) -> Result<()> {
+        (**self).set_mode(mode)
+    }
+    fn stop(&mut self) -> Result<()> {
+        (**self).stop()
+    }
+    fn render(&mut self, view: &str) -> Result<Option<Image>> {
+        (**self).render(view)
+    }
+    fn advance(&mut self, dt: f64) -> Result<()> {
+        (**self).advance(dt)
+    }
+    fn instruction(&self) -> String {
+        (**self).instruction()
+    }
+    fn task_status(&mut self) -> TaskStatus {
+        (**self).task_status()
+    }
+}

@@ -1,0 +1,955 @@
+//! The cross-rate runtime: one [`Policy`] on one [`RobotBackend`].
+//!
+//! # How it works
+//! Every control tick `k` (1 kHz, `t = k · 1 ms`):
+//! 1. read the robot state (non-finite → safe hold);
+//! 2. every 10 ms poll the F/T sensor: a fresh sample goes into the episode's [`WrenchLog`]
+//!    and to the [`AuthorityArbiter`]; NaN, a wrench over the limit, or no fresh sample for
+//!    `stale_wrench_s` → safe hold;
+//! 3. on the arbiter's ISR → IME transition: build the [`ContactEntry`] (pose + onset trace),
+//!    **latch the last CCE** (once; it is held for the whole interval), instantiate the
+//!    manifold, `begin` the executor and projector; the executor's first tick is the onset tick;
+//! 4. on IME → ISR: close the interval and re-plan at once; the reasoner reads the *whole* log,
+//!    contact trace included, and its new chunk is blended in from the last commanded pose;
+//! 5. the executor ticks every 20 ms while it has authority (projected and embedded through the
+//!    manifold); the reasoner decides every 200 ms while it has authority, its chunk merged into
+//!    the running one by the [`ChunkBlender`];
+//! 6. the [`HybridController`] turns the current hybrid command into a [`BackendCommand`]; the
+//!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; [`Limits::clamp`] bounds the
+//!    rest (non-finite → safe hold); the backend gets it and advances one period.
+//!
+//! A safe hold sends [`Limits::hold`] at the measured pose (zero twist, zero wrench, no force
+//! axes) for `hold_s`, then stops the robot (or resumes, by config). Every hold is recorded with
+//! its cause.
+//!
+//! In simulated time the reasoner runs inline (deterministic). On the wall clock the control
+//! loop runs at a fixed period on the calling thread and the reasoner on its own thread: wrench
+//! samples and decision requests go to it, and chunks come back, through bounded crossbeam
+//! channels touched only with `try_send`/`try_recv` on the control path (no locks, no blocking).
+
+use crate::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
+use crate::blend::{ChunkBlender, StepLimiter};
+use crate::config::{ClockMode, Periods};
+use crate::telemetry::{
+    AuthorityInterval, EndReason, EpisodeRecord, HoldRecord, LatencyRecorder, Telemetry,
+};
+use crate::{Error, Result, RuntimeConfig};
+use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
+use hire_core::{
+    chart_command, hold_command, ime_to_hybrid, Action, Activation, Authority, AuthorityArbiter,
+    BackendCommand, Cce, ContactEntry, ContextMode, ExecutorCommand, ExecutorInput, ExecutorParts,
+    HoldCause, HybridCommand, HybridController, Image, Instant, InteractionManifold, Observation,
+    Policy, Pose, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
+};
+use std::time::Duration;
+
+/// Loops whose latency is recorded.
+#[derive(Debug, Clone, Copy)]
+enum Loop {
+    Control = 0,
+    Wrench = 1,
+    Executor = 2,
+    Reasoner = 3,
+    Wakeup = 4,
+}
+const LOOP_NAMES: [&str; 5] = ["control", "wrench", "executor", "reasoner", "wakeup"];
+
+/// A message to the reasoner thread.
+enum ToReasoner {
+    Sample(WrenchSample),
+    Decide(Box<Observation>),
+}
+
+/// A decision back from the reasoner thread.
+struct FromReasoner {
+    result: std::result::Result<ReasonerOutput, String>,
+    latency_us: f64,
+}
+
+/// How the runtime reaches the reasoner.
+enum ReasonerLink<'r> {
+    Inline(&'r mut dyn Reasoner),
+    Thread {
+        tx: Sender<ToReasoner>,
+        rx: Receiver<FromReasoner>,
+    },
+}
+
+struct ExecCtx {
+    entry: ContactEntry,
+    cce: Cce,
+    manifold: Box<dyn InteractionManifold>,
+    next_tick: u64,
+}
+
+struct ActiveHold {
+    since: Instant,
+    pose: Pose,
+    record: usize,
+}
+
+/// The per-episode state of the cross-rate loop (see the module docs).
+struct Runtime<'a> {
+    cfg: &'a RuntimeConfig,
+    periods: Periods,
+    dt: f64,
+    controller: &'a mut dyn HybridController,
+    arbiter: &'a mut dyn AuthorityArbiter,
+    executor: Option<&'a mut ExecutorParts>,
+    activation: Option<Activation>,
+    log: WrenchLog,
+    state: RobotState,
+    last_fresh: Instant,
+    last_sample_t: Option<Instant>,
+    authority: Authority,
+    open_interval: Option<usize>,
+    ctx: Option<ExecCtx>,
+    latest: Option<ReasonerOutput>,
+    blender: ChunkBlender,
+    limiter: StepLimiter,
+    exec_cmd: Option<HybridCommand>,
+    gripper: f64,
+    hold: Option<ActiveHold>,
+    next_reason_tick: u64,
+    in_flight: bool,
+    consecutive_misses: u32,
+    end: Option<EndReason>,
+    lat: [LatencyRecorder; 5],
+    tel: Telemetry,
+    holds: Vec<HoldRecord>,
+    last_sent: Option<Pose>,
+    task: TaskStatus,
+    t: Instant,
+}
+
+fn finite_pose(p: &Pose) -> bool {
+    p.translation.vector.iter().all(|x| x.is_finite())
+        && p.rotation.coords.iter().all(|x| x.is_finite())
+}
+
+impl<'a> Runtime<'a> {
+    fn new(
+        cfg: &'a RuntimeConfig,
+        controller: &'a mut dyn HybridController,
+        arbiter: &'a mut dyn AuthorityArbiter,
+        executor: Option<&'a mut ExecutorParts>,
+        init: RobotState,
+    ) -> Result<Self> {
+        let exec_hz = executor.as_ref().map(|e| e.executor.rate_hz());
+        let periods = cfg.periods(exec_hz)?;
+        let activation = executor.as_ref().map(|e| e.executor.activation());
+        let ticks = (cfg.episode.max_duration_s * cfg.rates.control_hz).ceil() as usize + 1;
+        let lat = [
+            LatencyRecorder::with_capacity(ticks),
+            LatencyRecorder::with_capacity(ticks / periods.wrench as usize + 1),
+            LatencyRecorder::with_capacity(ticks / periods.executor as usize + 1),
+            LatencyRecorder::with_capacity(ticks / periods.reasoner as usize + 1),
+            LatencyRecorder::with_capacity(ticks),
+        ];
+        let mut blender = ChunkBlender::new(cfg.blending.clone());
+        blender.reset(
+            Action {
+                tcp_target: init.tcp_pose,
+                gripper: init.gripper,
+            },
+            Instant::ZERO,
+        );
+        let mut limiter = StepLimiter::default();
+        limiter.reset(Some(init.tcp_pose));
+        Ok(Runtime {
+            cfg,
+            periods,
+            dt: periods.control_us as f64 * 1e-6,
+            controller,
+            arbiter,
+            executor,
+            activation,
+            log: WrenchLog::default(),
+            gripper: init.gripper,
+            state: init,
+            last_fresh: Instant::ZERO,
+            last_sample_t: None,
+            authority: Authority::Reasoner,
+            open_interval: None,
+            ctx: None,
+            latest: None,
+            blender,
+            limiter,
+            exec_cmd: None,
+            hold: None,
+            next_reason_tick: 0,
+            in_flight: false,
+            consecutive_misses: 0,
+            end: None,
+            lat,
+            tel: Telemetry::default(),
+            holds: Vec::new(),
+            last_sent: None,
+            task: TaskStatus::default(),
+            t: Instant::ZERO,
+        })
+    }
+
+    /// Whether the executor currently drives the robot.
+    fn executor_drives(&self) -> bool {
+        match self.activation {
+            None => false,
+            Some(Activation::Always) => true,
+            Some(Activation::InContact) => self.authority == Authority::Executor,
+        }
+    }
+
+    /// Whether the reasoner is due to plan (it has authority, or the executor is `Always`).
+    fn reasoner_plans(&self) -> bool {
+        self.authority == Authority::Reasoner || self.activation.is_none()
+    }
+
+    fn begin_hold(&mut self, t: Instant, cause: HoldCause, detail: impl Into<String>) {
+        if self.hold.is_some() {
+            return;
+        }
+        let pose = if finite_pose(&self.state.tcp_pose) {
+            self.state.tcp_pose
+        } else {
+            self.limiter.last().copied().unwrap_or_else(Pose::identity)
+        };
+        self.holds.push(HoldRecord {
+            t,
+            cause,
+            detail: detail.into(),
+            pose,
+            end: None,
+            resumed: false,
+        });
+        self.hold = Some(ActiveHold {
+            since: t,
+            pose,
+            record: self.holds.len() - 1,
+        });
+    }
+
+    fn sensors_ok(&self, t: Instant) -> bool {
+        let limit_ok = self.log.latest().is_some_and(|s| self.wrench_in_limit(s));
+        self.state.is_finite()
+            && t.since(self.last_fresh).as_secs_f64() <= self.cfg.safety.stale_wrench_s
+            && limit_ok
+    }
+
+    fn wrench_in_limit(&self, s: &WrenchSample) -> bool {
+        let f = self.cfg.safety.wrench_limit_factor;
+        (0..6).all(|i| s.wrench.v[i].abs() <= self.cfg.limits.max_wrench[i] * f)
+    }
+
+    fn latency(&mut self, l: Loop, since: std::time::Instant) {
+        self.lat[l as usize].record(since.elapsed().as_secs_f64() * 1e6);
+    }
+
+    /// One control tick `k`.
+    fn tick(
+        &mut self,
+        k: u64,
+        backend: &mut dyn RobotBackend,
+        link: &mut ReasonerLink<'_>,
+    ) -> Result<()> {
+        let start = std::time::Instant::now();
+        let t = Instant::from_micros(k * self.periods.control_us);
+        self.t = t;
+        let st = backend.state()?;
+        if st.is_finite() {
+            self.state = st;
+        } else {
+            self.begin_hold(t, HoldCause::NonFiniteSensor, "robot state is not finite");
+        }
+        if k.is_multiple_of(self.periods.wrench) {
+            self.wrench_tick(t, backend, link)?;
+        }
+        self.collect_reasoner(t, link)?;
+        if let Some(h) = &self.hold {
+            if t.since(h.since).as_secs_f64() >= self.cfg.safety.hold_s {
+                let rec = h.record;
+                if self.cfg.safety.resume_after_hold && self.sensors_ok(t) {
+                    self.resume(t, rec);
+                } else {
+                    self.holds[rec].end = Some(t);
+                    backend.stop()?;
+                    self.end = Some(EndReason::SafeStop {
+                        cause: self.holds[rec].cause,
+                    });
+                    self.latency(Loop::Control, start);
+                    return Ok(());
+                }
+            }
+        }
+        if self.hold.is_none() && self.executor_drives() {
+            if let Some(next) = self.ctx.as_ref().map(|c| c.next_tick) {
+                if k >= next {
+                    self.executor_tick(t, k, backend)?;
+                }
+            }
+        }
+        if self.hold.is_none()
+            && self.reasoner_plans()
+            && !self.in_flight
+            && k >= self.next_reason_tick
+        {
+            self.decide(t, k, backend, link)?;
+        }
+        let cmd = self.command(t);
+        backend.send(&cmd)?;
+        self.tel.commands_sent += 1;
+        if cmd.hold {
+            self.tel.hold_commands += 1;
+        } else if let Some(prev) = self.last_sent {
+            let step = (cmd.pose_target.translation.vector - prev.translation.vector).norm();
+            self.tel.max_pose_step_m = self.tel.max_pose_step_m.max(step);
+        }
+        self.last_sent = Some(cmd.pose_target);
+        self.task = backend.task_status();
+        if self.task.done && self.end.is_none() {
+            self.end = Some(EndReason::TaskDone);
+        }
+        self.latency(Loop::Control, start);
+        Ok(())
+    }
+
+    /// Let time pass on the backend: `ticks` control periods.
+    fn advance(&mut self, backend: &mut dyn RobotBackend, ticks: u64) -> Result<()> {
+        backend.advance(ticks as f64 * self.dt)
+    }
+
+    fn command(&mut self, t: Instant) -> BackendCommand {
+        let limits = &self.cfg.limits;
+        if let Some(h) = &self.hold {
+            return limits.hold(&h.pose, self.gripper);
+        }
+        let hybrid = if self.executor_drives() {
+            self.exec_cmd.clone().unwrap_or_else(|| self.hold_here())
+        } else {
+            match self.blender.sample(t) {
+                Some(a) => HybridCommand::motion(a.tcp_target, a.gripper),
+                None => hold_command(&self.state),
+            }
+        };
+        if hybrid.gripper.is_finite() {
+            self.gripper = hybrid.gripper.clamp(0.0, 1.0);
+        }
+        let mut raw = self.controller.step(&hybrid, &self.state, self.dt);
+        raw.pose_target = self.limiter.limit(&raw.pose_target, limits, self.dt);
+        match limits.clamp(&raw) {
+            Ok(c) => c,
+            Err(cause) => {
+                self.begin_hold(t, cause, "controller produced a non-finite command");
+                let pose = self
+                    .hold
+                    .as_ref()
+                    .map(|h| h.pose)
+                    .unwrap_or(self.state.tcp_pose);
+                self.cfg.limits.hold(&pose, self.gripper)
+            }
+        }
+    }
+
+    /// A motion command to the last commanded pose.
+    fn hold_here(&self) -> HybridCommand {
+        let pose = self.limiter.last().copied().unwrap_or(self.state.tcp_pose);
+        HybridCommand::motion(pose, self.gripper)
+    }
+
+    fn resume(&mut self, t: Instant, rec: usize) {
+        let pose = self
+            .hold
+            .take()
+            .map(|h| h.pose)
+            .unwrap_or(self.state.tcp_pose);
+        self.holds[rec].end = Some(t);
+        self.holds[rec].resumed = true;
+        self.limiter.reset(Some(pose));
+        self.blender.reset(
+            Action {
+                tcp_target: pose,
+                gripper: self.gripper,
+            },
+            t,
+        );
+        self.arbiter.reset();
+        self.controller.reset();
+        self.close_interval(t);
+        self.authority = Authority::Reasoner;
+        if self.activation != Some(Activation::Always) {
+            self.ctx = None;
+        }
+        self.exec_cmd = None;
+        self.next_reason_tick = 0;
+    }
+
+    fn wrench_tick(
+        &mut self,
+        t: Instant,
+        backend: &mut dyn RobotBackend,
+        link: &mut ReasonerLink<'_>,
+    ) -> Result<()> {
+        let start = std::time::Instant::now();
+        match backend.poll_wrench()? {
+            Some(s) if !s.wrench.is_finite() => {
+                self.tel.wrench_misses += 1;
+                self.begin_hold(
+                    t,
+                    HoldCause::NonFiniteSensor,
+                    format!("wrench sample at {} is not finite", s.t),
+                );
+            }
+            Some(s) if self.last_sample_t.is_some_and(|lt| s.t <= lt) => {
+                // A frozen stream repeats its last timestamp: not fresh.
+                self.tel.wrench_misses += 1;
+            }
+            Some(s) => {
+                self.log.push(s);
+                self.last_sample_t = Some(s.t);
+                self.last_fresh = t;
+                self.tel.wrench_samples += 1;
+                if let ReasonerLink::Thread { tx, .. } = link {
+                    match tx.try_send(ToReasoner::Sample(s)) {
+                        Ok(()) | Err(TrySendError::Full(_)) => {}
+                        Err(TrySendError::Disconnected(_)) => {
+                            return Err(Error::Thread("reasoner thread hung up".into()))
+                        }
+                    }
+                }
+                if !self.wrench_in_limit(&s) {
+                    self.begin_hold(
+                        t,
+                        HoldCause::WrenchOverLimit,
+                        format!(
+                            "sensed wrench {:?} exceeds the limit",
+                            s.wrench.v.as_slice()
+                        ),
+                    );
+                }
+                if self.hold.is_none() {
+                    let a = self.arbiter.update(&s);
+                    self.on_authority(t, a);
+                }
+            }
+            None => self.tel.wrench_misses += 1,
+        }
+        let age = t.since(self.last_fresh).as_secs_f64();
+        if age > self.cfg.safety.stale_wrench_s {
+            self.begin_hold(
+                t,
+                HoldCause::StaleSensor,
+                format!("no fresh wrench sample for {age:.3} s"),
+            );
+        }
+        self.latency(Loop::Wrench, start);
+        Ok(())
+    }
+
+    fn close_interval(&mut self, t: Instant) {
+        if let Some(i) = self.open_interval.take() {
+            self.tel.intervals[i].end = Some(t);
+        }
+    }
+
+    fn on_authority(&mut self, t: Instant, new: Authority) {
+        if new == self.authority {
+            return;
+        }
+        let k = t.as_micros() / self.periods.control_us;
+        self.authority = new;
+        match new {
+            Authority::Executor => {
+                let window = Duration::from_secs_f64(self.cfg.episode.onset_trace_s);
+                let entry = ContactEntry {
+                    t,
+                    tcp_pose: self.state.tcp_pose,
+                    trace: self.log.window(t, window).copied().collect(),
+                };
+                // The one latch of this interval.
+                let cce = self
+                    .latest
+                    .as_ref()
+                    .map(|o| o.cce.clone())
+                    .unwrap_or_default();
+                self.tel.intervals.push(AuthorityInterval {
+                    authority: Authority::Executor,
+                    start: t,
+                    end: None,
+                    entry_pose: entry.tcp_pose,
+                    cce_t: self.latest.as_ref().map(|o| o.cce.t),
+                    cce_latches: 1,
+                    executor_steps: 0,
+                    release_requested: false,
+                });
+                self.open_interval = Some(self.tel.intervals.len() - 1);
+                if self.executor.is_some() {
+                    self.begin_executor(t, k, entry, cce);
+                }
+            }
+            Authority::Reasoner => {
+                self.close_interval(t);
+                if self.activation == Some(Activation::InContact) {
+                    self.ctx = None;
+                    self.exec_cmd = None;
+                    self.controller.reset();
+                    let pose = self.limiter.last().copied().unwrap_or(self.state.tcp_pose);
+                    self.blender.reset(
+                        Action {
+                            tcp_target: pose,
+                            gripper: self.gripper,
+                        },
+                        t,
+                    );
+                    // Re-plan now, from the full log (contact trace included).
+                    self.next_reason_tick = k;
+                }
+            }
+        }
+    }
+
+    fn begin_executor(&mut self, t: Instant, k: u64, entry: ContactEntry, cce: Cce) {
+        let Some(parts) = self.executor.as_deref_mut() else {
+            return;
+        };
+        let manifold = match (parts.manifold)(&entry) {
+            Ok(m) => m,
+            Err(e) => {
+                self.begin_hold(t, HoldCause::PolicyError, format!("manifold: {e}"));
+                return;
+            }
+        };
+        if let Err(e) = parts.executor.begin(&entry, &cce) {
+            self.begin_hold(t, HoldCause::PolicyError, format!("executor begin: {e}"));
+            return;
+        }
+        parts
+            .projector
+            .begin(&chart_command(manifold.as_ref(), &entry.tcp_pose));
+        self.controller.reset();
+        self.exec_cmd = Some(self.hold_here());
+        self.ctx = Some(ExecCtx {
+            entry,
+            cce,
+            manifold,
+            next_tick: k,
+        });
+    }
+
+    fn executor_tick(&mut self, t: Instant, k: u64, backend: &mut dyn RobotBackend) -> Result<()> {
+        let start = std::time::Instant::now();
+        let wrist: Option<Image> = match &self.cfg.episode.wrist_view {
+            Some(v) => backend.render(v)?,
+            None => None,
+        };
+        let exec_dt = self.periods.executor as f64 * self.dt;
+        let (Some(parts), Some(ctx)) = (self.executor.as_deref_mut(), self.ctx.as_mut()) else {
+            return Ok(());
+        };
+        ctx.next_tick = k + self.periods.executor;
+        let cce = match parts.executor.context_mode() {
+            ContextMode::LatchedAtOnset => &ctx.cce,
+            ContextMode::Latest => self.latest.as_ref().map(|o| &o.cce).unwrap_or(&ctx.cce),
+        };
+        let input = ExecutorInput {
+            t,
+            wrist: wrist.as_ref(),
+            state: &self.state,
+            log: &self.log,
+            entry: &ctx.entry,
+            cce,
+            chunk: self.blender.newest_chunk(),
+        };
+        let out = parts.executor.step(&input);
+        match out {
+            Ok(out) => {
+                let cmd = match out.command {
+                    ExecutorCommand::Manifold(raw) => {
+                        let p = parts.projector.project(
+                            &raw,
+                            ctx.manifold.as_ref(),
+                            &self.cfg.limits,
+                            exec_dt,
+                        );
+                        if p.fell_back {
+                            self.tel.projection_failures += 1;
+                        }
+                        ime_to_hybrid(&p.command, ctx.manifold.as_ref(), self.gripper)
+                    }
+                    ExecutorCommand::Hybrid(h) => h,
+                };
+                self.exec_cmd = Some(cmd);
+                if let Some(i) = self.open_interval {
+                    self.tel.intervals[i].executor_steps += 1;
+                    if out.request_release {
+                        self.tel.intervals[i].release_requested = true;
+                    }
+                }
+                if out.request_release {
+                    self.arbiter.request_release();
+                }
+            }
+            Err(e) => self.begin_hold(t, HoldCause::PolicyError, format!("executor: {e}")),
+        }
+        self.latency(Loop::Executor, start);
+        Ok(())
+    }
+
+    fn observation(&self, t: Instant, backend: &mut dyn RobotBackend) -> Result<Observation> {
+        let mut views = Vec::with_capacity(self.cfg.episode.views.len());
+        for v in &self.cfg.episode.views {
+            if let Some(img) = backend.render(v)? {
+                views.push(img);
+            }
+        }
+        let instruction = if self.cfg.episode.instruction.is_empty() {
+            backend.instruction()
+        } else {
+            self.cfg.episode.instruction.clone()
+        };
+        Ok(Observation {
+            t,
+            views,
+            instruction,
+            tcp_pose: self.state.tcp_pose,
+            tcp_twist: self.state.tcp_twist,
+            gripper: self.state.gripper,
+            wrench: self
+                .log
+                .latest()
+                .map(|s| s.wrench)
+                .unwrap_or(self.state.wrench_tcp),
+        })
+    }
+
+    fn decide(
+        &mut self,
+        t: Instant,
+        k: u64,
+        backend: &mut dyn RobotBackend,
+        link: &mut ReasonerLink<'_>,
+    ) -> Result<()> {
+        let obs = self.observation(t, backend)?;
+        self.next_reason_tick = k + self.periods.reasoner;
+        match link {
+            ReasonerLink::Inline(r) => {
+                let start = std::time::Instant::now();
+                let res = r.reason(&obs, &self.log).map_err(|e| e.to_string());
+                self.latency(Loop::Reasoner, start);
+                self.accept(t, res);
+            }
+            ReasonerLink::Thread { tx, .. } => match tx.try_send(ToReasoner::Decide(Box::new(obs)))
+            {
+                Ok(()) => self.in_flight = true,
+                Err(TrySendError::Full(_)) => {}
+                Err(TrySendError::Disconnected(_)) => {
+                    return Err(Error::Thread("reasoner thread hung up".into()))
+                }
+            },
+        }
+        Ok(())
+    }
+
+    fn collect_reasoner(&mut self, t: Instant, link: &mut ReasonerLink<'_>) -> Result<()> {
+        if let ReasonerLink::Thread { rx, .. } = link {
+            match rx.try_recv() {
+                Ok(r) => {
+                    self.in_flight = false;
+                    self.lat[Loop::Reasoner as usize].record(r.latency_us);
+                    self.accept(t, r.result);
+                }
+                Err(TryRecvError::Empty) => {}
+                Err(TryRecvError::Disconnected) => {
+                    return Err(Error::Thread("reasoner thread stopped".into()))
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn accept(&mut self, t: Instant, res: std::result::Result<ReasonerOutput, String>) {
+        let out = match res {
+            Ok(o) => o,
+            Err(e) => {
+                self.begin_hold(t, HoldCause::PolicyError, format!("reasoner: {e}"));
+                return;
+            }
+        };
+        let c = &out.chunk;
+        let valid = !c.actions.is_empty()
+            && c.dt.is_finite()
+            && c.dt > 0.0
+            && c.actions
+                .iter()
+                .all(|a| finite_pose(&a.tcp_target) && a.gripper.is_finite());
+        if !valid {
+            self.begin_hold(
+                t,
+                HoldCause::PolicyError,
+                "reasoner returned an empty or non-finite action chunk",
+            );
+            return;
+        }
+        if self.reasoner_plans() && self.hold.is_none() {
+            self.blender.push(out.chunk.clone(), t);
+            self.tel.reasoner_decisions += 1;
+        } else {
+            self.tel.reasoner_results_discarded += 1;
+        }
+        self.latest = Some(out);
+    }
+
+    fn note_deadline(&mut self, t: Instant, missed: bool) {
+        if missed {
+            self.consecutive_misses += 1;
+            self.tel.deadline_misses += 1;
+            self.lat[Loop::Control as usize].miss();
+            if self.consecutive_misses >= self.cfg.safety.deadline_misses_to_hold.max(1) {
+                let n = self.consecutive_misses;
+                self.begin_hold(
+                    t,
+                    HoldCause::DeadlineMiss,
+                    format!("{n} consecutive control deadlines missed"),
+                );
+            }
+        } else {
+            self.consecutive_misses = 0;
+        }
+    }
+
+    fn finish(
+        mut self,
+        policy: &str,
+        backend: &mut dyn RobotBackend,
+        seed: u64,
+        clock: ClockKind,
+        ticks: u64,
+    ) -> EpisodeRecord {
+        let t = self.t;
+        if let Some(i) = self.open_interval.take() {
+            self.tel.intervals[i].end = None;
+        }
+        if let Some(h) = self.hold.take() {
+            if self.holds[h.record].end.is_none() {
+                self.holds[h.record].end = Some(t);
+            }
+        }
+        let end = self.end.take().unwrap_or(EndReason::Timeout);
+        if let Err(e) = backend.stop() {
+            // The episode is over either way; the record says why the stop failed.
+            if !matches!(end, EndReason::BackendError { .. }) {
+                self.holds.push(HoldRecord {
+                    t,
+                    cause: HoldCause::PolicyError,
+                    detail: format!("stop failed: {e}"),
+                    pose: self.state.tcp_pose,
+                    end: Some(t),
+                    resumed: false,
+                });
+            }
+        }
+        for (i, name) in LOOP_NAMES.iter().enumerate() {
+            let s = self.lat[i].stats();
+            if s.count > 0 || i == Loop::Control as usize {
+                self.tel.loops.insert(name.to_string(), s);
+            }
+        }
+        EpisodeRecord {
+            policy: policy.to_string(),
+            backend: backend.name().to_string(),
+            seed,
+            clock,
+            duration_s: t.as_secs_f64(),
+            ticks,
+            end,
+            stages: self.task.stages.clone(),
+            success: self.task.success,
+            holds: self.holds,
+            telemetry: self.tel,
+            config: self.cfg.clone(),
+        }
+    }
+}
+
+/// Run one episode of `policy` on `backend` and return its record.
+///
+/// The clock is `cfg.episode.clock` (`auto` = the backend's own): simulated time runs the
+/// reasoner inline and is deterministic for a deterministic backend and policy; wall time runs
+/// the control loop at a fixed period on this thread and the reasoner on its own thread.
+///
+/// Errors: an invalid config or a backend that fails to reset or enter its mode. A backend
+/// failure during the episode ends it with [`EndReason::BackendError`] in the record.
+pub fn run_episode(
+    policy: &mut Policy,
+    backend: &mut dyn RobotBackend,
+    cfg: &RuntimeConfig,
+    seed: u64,
+) -> Result<EpisodeRecord> {
+    cfg.validate()?;
+    let clock = match cfg.episode.clock {
+        ClockMode::Auto => backend.clock(),
+        ClockMode::Simulated => ClockKind::Simulated,
+        ClockMode::Wall => ClockKind::Wall,
+    };
+    let init = backend.reset(seed)?;
+    if !init.is_finite() {
+        return Err(Error::backend(
+            backend.name(),
+            "initial robot state is not finite",
+        ));
+    }
+    backend.set_mode(ControlMode::MotionForce { realtime: false })?;
+    let Policy {
+        name,
+        reasoner,
+        executor,
+        controller,
+        arbiter,
+    } = policy;
+    reasoner.reset();
+    controller.reset();
+    arbiter.reset();
+    let mut rt = Runtime::new(
+        cfg,
+        controller.as_mut(),
+        arbiter.as_mut(),
+        executor.as_mut(),
+        init.clone(),
+    )?;
+    if rt.activation == Some(Activation::Always) {
+        let entry = ContactEntry {
+            t: Instant::ZERO,
+            tcp_pose: init.tcp_pose,
+            trace: Vec::new(),
+        };
+        rt.begin_executor(Instant::ZERO, 0, entry, Cce::default());
+    }
+    let max_ticks = (cfg.episode.max_duration_s * cfg.rates.control_hz).round() as u64;
+    match clock {
+        ClockKind::Simulated => {
+            let mut link = ReasonerLink::Inline(reasoner.as_mut());
+            let mut k = 0;
+            while k < max_ticks {
+                let r = rt
+                    .tick(k, backend, &mut link)
+                    .and_then(|_| rt.advance(backend, 1));
+                if let Err(e) = r {
+                    rt.end = Some(EndReason::BackendError {
+                        message: e.to_string(),
+                    });
+                }
+                k += 1;
+                if rt.end.is_some() {
+                    break;
+                }
+            }
+            Ok(rt.finish(name, backend, seed, clock, k))
+        }
+        ClockKind::Wall => {
+            let (tx, wrx) = bounded::<ToReasoner>(cfg.realtime.reasoner_queue);
+            let (wtx, rx) = bounded::<FromReasoner>(2);
+            let reasoner: &mut dyn Reasoner = reasoner.as_mut();
+            let ticks = std::thread::scope(|s| {
+                let worker = s.spawn(move || reasoner_worker(reasoner, wrx, wtx));
+                let mut link = ReasonerLink::Thread { tx, rx };
+                let ticks = drive_wall(&mut rt, backend, &mut link, cfg, max_ticks);
+                drop(link);
+                if worker.join().is_err() && rt.end.is_none() {
+                    rt.end = Some(EndReason::BackendError {
+                        message: "reasoner thread panicked".into(),
+                    });
+                }
+                ticks
+            });
+            Ok(rt.finish(name, backend, seed, clock, ticks))
+        }
+    }
+}
+
+fn reasoner_worker(
+    reasoner: &mut dyn Reasoner,
+    rx: Receiver<ToReasoner>,
+    tx: Sender<FromReasoner>,
+) {
+    let mut log = WrenchLog::default();
+    while let Ok(msg) = rx.recv() {
+        match msg {
+            ToReasoner::Sample(s) => {
+                log.push(s);
+            }
+            ToReasoner::Decide(obs) => {
+                let start = std::time::Instant::now();
+                let result = reasoner.reason(&obs, &log).map_err(|e| e.to_string());
+                let latency_us = start.elapsed().as_secs_f64() * 1e6;
+                if tx.send(FromReasoner { result, latency_us }).is_err() {
+                    break;
+                }
+            }
+        }
+    }
+}
+
+/// Sleep until `deadline`, busy-waiting its last `spin` for precision.
+fn wait_until(deadline: std::time::Instant, spin: Duration) {
+    loop {
+        let now = std::time::Instant::now();
+        if now >= deadline {
+            return;
+        }
+        let left = deadline - now;
+        if left > spin {
+            std::thread::sleep(left - spin);
+        } else {
+            std::hint::spin_loop();
+        }
+    }
+}
+
+/// The fixed-period wall-clock loop; returns the number of ticks run.
+fn drive_wall(
+    rt: &mut Runtime<'_>,
+    backend: &mut dyn RobotBackend,
+    link: &mut ReasonerLink<'_>,
+    cfg: &RuntimeConfig,
+    max_ticks: u64,
+) -> u64 {
+    let period_us = rt.periods.control_us;
+    let period = Duration::from_micros(period_us);
+    let spin = Duration::from_micros(cfg.realtime.spin_us);
+    let slack = period.mul_f64(cfg.safety.deadline_slack);
+    let start = std::time::Instant::now();
+    let mut k = 0u64;
+    let mut ran = 0u64;
+    while k < max_ticks {
+        let deadline = start + Duration::from_micros(period_us * k);
+        wait_until(deadline, spin);
+        let woke = std::time::Instant::now();
+        let late = woke - deadline;
+        rt.lat[Loop::Wakeup as usize].record(late.as_secs_f64() * 1e6);
+        let r = rt.tick(k, backend, link);
+        let compute = woke.elapsed();
+        ran += 1;
+        if let Err(e) = r {
+            rt.end = Some(EndReason::BackendError {
+                message: e.to_string(),
+            });
+        }
+        let t = Instant::from_micros(k * period_us);
+        rt.note_deadline(t, late > slack || compute > period);
+        if rt.end.is_some() {
+            break;
+        }
+        // Catch up after an overrun: skip the ticks whose time has passed, counting each.
+        let now_k = (start.elapsed().as_micros() as u64) / period_us;
+        let next = (k + 1).max(now_k);
+        for _ in k + 1..next {
+            rt.note_deadline(t, true);
+        }
+        if let Err(e) = rt.advance(backend, next - k) {
+            rt.end = Some(EndReason::BackendError {
+                message: e.to_string(),
+            });
+            break;
+        }
+        k = next;
+    }
+    ran
+}

@@ -1,0 +1,322 @@
+//! Cross-rate coupling: authority timing, CCE latching, the reverse path, chunk seams,
+//! determinism, the episode record.
+
+mod common;
+
+use common::*;
+use hire_core::{Authority, Limits};
+use hire_robot::sim::double::{SpringWall, SpringWallConfig};
+use hire_robot::sim::SimBackend;
+use hire_robot::{run_episode, Blending, ClockMode, EndReason, EpisodeRecord, RuntimeConfig};
+use nalgebra::Isometry3;
+
+fn cfg(duration: f64) -> RuntimeConfig {
+    let mut c = RuntimeConfig::default();
+    c.episode.max_duration_s = duration;
+    c
+}
+
+/// 5 N between 1.0 s and 2.0 s.
+fn one_pulse(t: f64) -> f64 {
+    if (1.0..2.0).contains(&t) {
+        5.0
+    } else {
+        0.0
+    }
+}
+
+#[test]
+fn authority_transitions_at_the_right_times() {
+    let limits = Limits::default();
+    let reasoner = ScriptReasoner::new(hover);
+    let calls = reasoner.calls.clone();
+    let exec = RecExecutor::new();
+    let elog = exec.log.clone();
+    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let mut b = scripted_backend(one_pulse);
+    let rec = run_episode(&mut p, &mut b, &cfg(3.0), 1).unwrap();
+    assert_eq!(rec.end, EndReason::Timeout);
+    let iv = &rec.telemetry.intervals;
+    assert_eq!(iv.len(), 1, "{iv:?}");
+    // Onset: first sample > 2 N at 1.00 s, held 20 ms → 1.02 s. Release: < 0.8 N from 2.00 s,
+    // held 150 ms → 2.15 s.
+    assert_eq!(iv[0].authority, Authority::Executor);
+    assert!(
+        (iv[0].start.as_secs_f64() - 1.02).abs() < 1e-6,
+        "{:?}",
+        iv[0].start
+    );
+    let end = iv[0].end.unwrap().as_secs_f64();
+    assert!((end - 2.15).abs() < 1e-6, "{end}");
+    // The executor ran at 50 Hz inside the interval only, starting at the onset tick.
+    let steps = elog.lock().unwrap().steps.clone();
+    assert!(steps
+        .iter()
+        .all(|(t, _)| in_window(t.as_secs_f64(), 1.02, 2.15)));
+    assert!((steps[0].0.as_secs_f64() - 1.02).abs() < 1e-9);
+    assert_eq!(steps.len() as u64, iv[0].executor_steps);
+    assert!(
+        (steps.len() as i64 - 57).abs() <= 1,
+        "{} steps",
+        steps.len()
+    );
+    // The reasoner never decided inside the interval, decided at 5 Hz outside, and re-planned
+    // at the release tick.
+    let calls = calls.lock().unwrap();
+    let ts: Vec<f64> = calls.iter().map(|c| c.t.as_secs_f64()).collect();
+    assert!(
+        ts.iter().all(|&t| !(t > 1.02 + 1e-9 && t < 2.15 - 1e-9)),
+        "{ts:?}"
+    );
+    assert!(ts.iter().any(|&t| (t - 2.15).abs() < 1e-9), "{ts:?}");
+    assert!((ts[1] - ts[0] - 0.2).abs() < 1e-9);
+}
+
+#[test]
+fn cce_is_latched_exactly_once_per_interval() {
+    let limits = Limits::default();
+    let reasoner = ScriptReasoner::new(hover);
+    let calls = reasoner.calls.clone();
+    let exec = RecExecutor::new();
+    let elog = exec.log.clone();
+    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let mut b = scripted_backend(|t| {
+        if (0.5..1.0).contains(&t) || (1.7..2.2).contains(&t) {
+            4.0
+        } else {
+            0.0
+        }
+    });
+    let rec = run_episode(&mut p, &mut b, &cfg(3.0), 2).unwrap();
+    let iv = &rec.telemetry.intervals;
+    assert_eq!(iv.len(), 2);
+    let elog = elog.lock().unwrap();
+    assert_eq!(elog.begins.len(), 2, "one begin (one latch) per interval");
+    let calls = calls.lock().unwrap();
+    for (i, interval) in iv.iter().enumerate() {
+        assert_eq!(interval.cce_latches, 1);
+        // The latched CCE is the reasoner's last output before onset ...
+        let last = calls.iter().rfind(|c| c.t <= interval.start).unwrap();
+        assert_eq!(elog.begins[i].1, last.cce);
+        assert_eq!(interval.cce_t, Some(last.t));
+        // ... and every executor step of the interval saw exactly it.
+        let end = interval.end.unwrap();
+        let in_iv: Vec<_> = elog
+            .steps
+            .iter()
+            .filter(|(t, _)| *t >= interval.start && *t < end)
+            .collect();
+        assert!(!in_iv.is_empty());
+        assert!(in_iv.iter().all(|(_, c)| *c == last.cce));
+    }
+    assert_ne!(
+        elog.begins[0].1, elog.begins[1].1,
+        "a new interval latches anew"
+    );
+}
+
+#[test]
+fn reasoner_sees_the_contact_trace_after_release() {
+    for clock in [ClockMode::Simulated, ClockMode::Wall] {
+        let limits = Limits::default();
+        let reasoner = ScriptReasoner::new(hover);
+        let calls = reasoner.calls.clone();
+        let mut p = policy(reasoner, Some(executor_parts(RecExecutor::new())), &limits);
+        let (on, off) = (0.3, 0.6);
+        let mut b = scripted_backend(move |t| if (on..off).contains(&t) { 6.0 } else { 0.0 });
+        let mut c = cfg(1.2);
+        c.episode.clock = clock;
+        let rec = run_episode(&mut p, &mut b, &c, 3).unwrap();
+        let iv = &rec.telemetry.intervals;
+        assert_eq!(iv.len(), 1, "{clock:?}: {iv:?}");
+        let release = iv[0].end.unwrap();
+        let calls = calls.lock().unwrap();
+        let after = calls
+            .iter()
+            .find(|c| c.t >= release)
+            .unwrap_or_else(|| panic!("{clock:?}: no decision after release"));
+        // The whole contact trace is in the history the reasoner reads.
+        let contact: Vec<_> = after
+            .log
+            .iter()
+            .filter(|s| in_window(s.t.as_secs_f64(), on, off - 0.01))
+            .collect();
+        assert_eq!(
+            contact.len(),
+            30,
+            "{clock:?}: 30 samples at 100 Hz in 0.3 s"
+        );
+        assert!(contact.iter().all(|s| (s.wrench.v[2] - 6.0).abs() < 1e-12));
+        // Causal and complete: every sample up to the decision, none after.
+        assert!(after.log.iter().all(|s| s.t <= after.t));
+        let expect = (after.t.as_micros() / 10_000) as usize;
+        assert!(
+            after.log.len() + 2 >= expect,
+            "{clock:?}: {} of {expect}",
+            after.log.len()
+        );
+    }
+}
+
+/// Chunks that alternate between two goals 4 cm apart: hard seams without blending.
+fn zigzag(k: usize, _obs: &hire_core::Observation) -> hire_core::Pose {
+    let x = if k.is_multiple_of(2) { 0.02 } else { -0.02 };
+    Isometry3::translation(x, 0.0, 0.05)
+}
+
+#[test]
+fn chunk_seams_never_step_more_than_max_twist_dt() {
+    let limits = Limits::default();
+    let dt = 1e-3;
+    let mut max_steps = Vec::new();
+    for blending in [
+        Blending::None,
+        Blending::TemporalEnsemble {
+            decay: 0.5,
+            ramp_s: 0.1,
+        },
+        Blending::Rtc {
+            freeze_s: 0.0,
+            blend_s: 0.2,
+        },
+    ] {
+        let mut p = policy(ScriptReasoner::new(zigzag), None, &limits);
+        let world = SpringWall::new(SpringWallConfig::default());
+        let mut b = hire_robot::FaultyBackend::new(SimBackend::new(world, limits.clone()), vec![]);
+        let mut c = cfg(2.0);
+        c.blending = blending.clone();
+        let rec = run_episode(&mut p, &mut b, &c, 4).unwrap();
+        assert!(rec.holds.is_empty(), "{:?}", rec.holds);
+        let sent = b.sent();
+        assert_eq!(sent.len(), 2000);
+        let mut max = 0.0f64;
+        for w in sent.windows(2) {
+            let d = w[1].pose_target.translation.vector - w[0].pose_target.translation.vector;
+            for i in 0..3 {
+                assert!(
+                    d[i].abs() <= limits.max_twist[i] * dt + 1e-12,
+                    "{blending:?}: step {} > {}",
+                    d[i],
+                    limits.max_twist[i] * dt
+                );
+            }
+            let r = (w[1].pose_target.rotation * w[0].pose_target.rotation.inverse()).angle();
+            assert!(r <= limits.max_twist[3] * dt + 1e-12);
+            assert!(limits.admits(&w[1]));
+            max = max.max(d.norm());
+        }
+        assert!((rec.telemetry.max_pose_step_m - max).abs() < 1e-12);
+        max_steps.push(max);
+    }
+    // Blending makes the seams smoother than a hard switch (which saturates the limiter).
+    assert!(max_steps[2] < max_steps[0], "{max_steps:?}");
+}
+
+#[test]
+fn simulated_runs_are_deterministic() {
+    let run = || {
+        let limits = Limits::default();
+        let mut p = policy(
+            ScriptReasoner::new(zigzag),
+            Some(executor_parts(RecExecutor::new())),
+            &limits,
+        );
+        let cfgw = SpringWallConfig {
+            wall_jitter: 0.005,
+            noise_n: 0.05,
+            ..Default::default()
+        };
+        let mut b =
+            hire_robot::FaultyBackend::new(SimBackend::new(SpringWall::new(cfgw), limits), vec![]);
+        run_episode(&mut p, &mut b, &cfg(1.0), 11).unwrap();
+        b.sent().to_vec()
+    };
+    assert_eq!(run(), run());
+}
+
+/// Move down into the wall, and after the contact interval back up.
+fn touch_and_retreat(k: usize, obs: &hire_core::Observation) -> hire_core::Pose {
+    let _ = k;
+    let touched = obs.t.as_secs_f64() > 0.5 && obs.tcp_pose.translation.z < 0.01;
+    let _ = touched;
+    Isometry3::translation(0.0, 0.0, -0.01)
+}
+
+#[test]
+fn run_episode_reports_stages_and_writes_an_atomic_record() {
+    let limits = Limits::default();
+    // Reasoner: go down until the first contact interval has happened, then go up.
+    let up = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let up2 = up.clone();
+    let reasoner = ScriptReasoner::new(move |_k, obs| {
+        if obs.wrench.force_norm() > 1.0 {
+            up2.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+        if up2.load(std::sync::atomic::Ordering::SeqCst) || obs.t.as_secs_f64() > 1.5 {
+            Isometry3::translation(0.0, 0.0, 0.05)
+        } else {
+            touch_and_retreat(_k, obs)
+        }
+    });
+    let mut exec = RecExecutor::new();
+    exec.release_after = Some(10);
+    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let mut b = SimBackend::new(SpringWall::new(SpringWallConfig::default()), limits);
+    let rec = run_episode(&mut p, &mut b, &cfg(5.0), 5).unwrap();
+    assert_eq!(rec.end, EndReason::TaskDone, "{rec:#?}");
+    assert_eq!(rec.success, Some(true));
+    assert_eq!(rec.stages.len(), 2);
+    assert!(
+        rec.stages.iter().all(|s| s.completed),
+        "{}",
+        rec.stage_summary()
+    );
+    assert!(!rec.telemetry.intervals.is_empty());
+    assert!(rec.telemetry.intervals[0].release_requested);
+    assert!(up.load(std::sync::atomic::Ordering::SeqCst));
+    let stats = rec.telemetry.loops["control"];
+    assert_eq!(stats.count, rec.ticks);
+    assert!(
+        stats.median_us > 0.0 && stats.p99_us >= stats.median_us && stats.max_us >= stats.p99_us
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("episode.json");
+    rec.write_json(&path).unwrap();
+    let back: EpisodeRecord = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(back.stages, rec.stages);
+    let spans = |r: &EpisodeRecord| {
+        r.telemetry
+            .intervals
+            .iter()
+            .map(|i| (i.start, i.end, i.cce_t))
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(spans(&back), spans(&rec));
+    assert_eq!(back.ticks, rec.ticks);
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(leftovers.len(), 1, "no temp file left behind");
+}
+
+#[test]
+fn invalid_rates_are_rejected_before_anything_starts() {
+    let mut c = RuntimeConfig::default();
+    c.rates.wrench_hz = 300.0; // 3333 µs: not a multiple of 1 ms
+    let err = c.validate().unwrap_err().to_string();
+    assert!(err.contains("rates.wrench_hz"), "{err}");
+    let mut c = RuntimeConfig::default();
+    c.safety.stale_wrench_s = 0.001;
+    assert!(c
+        .validate()
+        .unwrap_err()
+        .to_string()
+        .contains("stale_wrench_s"));
+    let doc = hire_core::config::ConfigDoc::from_str(
+        "[runtime.rates]\ncontrol_hz = 1000.0\nbogus = 1\n",
+        "x.toml",
+    )
+    .unwrap();
+    let err = RuntimeConfig::from_doc(&doc, "runtime")
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("bogus"), "{err}");
+}
