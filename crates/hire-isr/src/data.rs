@@ -1,0 +1,237 @@
+//! Training data: [`Episode`]s → ISR samples → [`Batch`]es.
+//!
+//! Per reasoner sample at decision time `t = obs.t`:
+//! - history: the configured resampler over the episode's 100 Hz stream at `t` (causal);
+//! - target: the expert chunk as actions relative to `obs.tcp_pose` (Δposition m and
+//!   Δrotation axis-angle rad in the world frame, gripper 0..1), padded with its last action
+//!   or cut to `H`;
+//! - forecast target: the same resampler over `(t, t + H_F / rate]` (mask = bins with data).
+
+use crate::backbone::{ObsEncoding, PrefixInputs};
+use crate::expert::ACTION_DIM;
+use crate::model::{Batch, IsrConfig, NormStats};
+use crate::{Error, Result};
+use candle_core::{Device, Tensor};
+use hire_core::dataset::{Episode, ReasonerSample};
+use hire_core::{Action, ActionChunk, HistoryTensors, Instant, Pose, Resampler, WrenchLog};
+use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use std::time::Duration;
+
+/// A chunk as `H` relative actions `[dx, dy, dz, rx, ry, rz, g]` from pose `from`.
+/// `None` if the chunk is empty.
+pub fn chunk_to_actions(
+    from: &Pose,
+    chunk: &ActionChunk,
+    h: usize,
+) -> Option<Vec<[f64; ACTION_DIM]>> {
+    let n = chunk.actions.len();
+    if n == 0 {
+        return None;
+    }
+    let inv = from.rotation.inverse();
+    Some(
+        (0..h)
+            .map(|i| {
+                let a = &chunk.actions[i.min(n - 1)];
+                let dp = a.tcp_target.translation.vector - from.translation.vector;
+                let dr = (a.tcp_target.rotation * inv).scaled_axis();
+                [dp.x, dp.y, dp.z, dr.x, dr.y, dr.z, a.gripper]
+            })
+            .collect(),
+    )
+}
+
+/// Relative actions → an absolute chunk from pose `from` starting at `t0`, `dt` s apart.
+/// Non-finite actions hold the current pose; the gripper is clamped to [0, 1].
+pub fn actions_to_chunk(
+    from: &Pose,
+    t0: Instant,
+    dt: f64,
+    acts: &[[f64; ACTION_DIM]],
+    gripper_now: f64,
+) -> ActionChunk {
+    let actions = acts
+        .iter()
+        .map(|a| {
+            if a.iter().all(|x| x.is_finite()) {
+                let p = from.translation.vector + Vector3::new(a[0], a[1], a[2]);
+                let r = UnitQuaternion::from_scaled_axis(Vector3::new(a[3], a[4], a[5]))
+                    * from.rotation;
+                Action {
+                    tcp_target: Isometry3::from_parts(Translation3::from(p), r),
+                    gripper: a[6].clamp(0.0, 1.0),
+                }
+            } else {
+                Action {
+                    tcp_target: *from,
+                    gripper: gripper_now.clamp(0.0, 1.0),
+                }
+            }
+        })
+        .collect();
+    ActionChunk { t0, dt, actions }
+}
+
+/// Reasoner samples of a set of episodes, with their wrench logs.
+#[derive(Debug, Clone)]
+pub struct IsrDataset {
+    episodes: Vec<Episode>,
+    logs: Vec<WrenchLog>,
+    items: Vec<(usize, usize)>,
+}
+
+impl IsrDataset {
+    /// Index every reasoner sample with a non-empty target chunk.
+    pub fn new(episodes: Vec<Episode>) -> Self {
+        let logs = episodes.iter().map(|e| e.wrench_log()).collect();
+        let items = episodes
+            .iter()
+            .enumerate()
+            .flat_map(|(ei, e)| {
+                e.reasoner
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, s)| !s.target.actions.is_empty())
+                    .map(move |(si, _)| (ei, si))
+            })
+            .collect();
+        IsrDataset {
+            episodes,
+            logs,
+            items,
+        }
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.items.len()
+    }
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+    /// The episodes.
+    pub fn episodes(&self) -> &[Episode] {
+        &self.episodes
+    }
+    /// Sample `i` with its episode's wrench log.
+    pub fn sample(&self, i: usize) -> Option<(&ReasonerSample, &WrenchLog)> {
+        let (e, s) = *self.items.get(i)?;
+        Some((&self.episodes[e].reasoner[s], &self.logs[e]))
+    }
+
+    /// Normalization statistics: force/moment scale = 99th percentile of |component| over all
+    /// wrench samples (floors 0.5 N, 0.05 N·m); action mean/std over all target actions.
+    pub fn stats(&self, cfg: &IsrConfig) -> NormStats {
+        let mut f = Vec::new();
+        let mut m = Vec::new();
+        for e in &self.episodes {
+            for s in &e.wrench {
+                let v = s.wrench.as_vector();
+                for i in 0..3 {
+                    if v[i].is_finite() {
+                        f.push(v[i].abs());
+                    }
+                    if v[i + 3].is_finite() {
+                        m.push(v[i + 3].abs());
+                    }
+                }
+            }
+        }
+        let p99 = |v: &mut Vec<f64>| {
+            if v.is_empty() {
+                return 0.0;
+            }
+            v.sort_by(|a, b| a.total_cmp(b));
+            v[((v.len() - 1) as f64 * 0.99) as usize]
+        };
+        let mut sum = [0.0; ACTION_DIM];
+        let mut sq = [0.0; ACTION_DIM];
+        let mut n = 0.0;
+        for i in 0..self.len() {
+            let Some((s, _)) = self.sample(i) else {
+                continue;
+            };
+            if let Some(acts) = chunk_to_actions(&s.obs.tcp_pose, &s.target, cfg.expert.horizon) {
+                for a in acts {
+                    if a.iter().all(|x| x.is_finite()) {
+                        for k in 0..ACTION_DIM {
+                            sum[k] += a[k];
+                            sq[k] += a[k] * a[k];
+                        }
+                        n += 1.0;
+                    }
+                }
+            }
+        }
+        let n = f64::max(n, 1.0);
+        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+        let std: Vec<f64> = (0..ACTION_DIM)
+            .map(|k| (sq[k] / n - mean[k] * mean[k]).max(0.0).sqrt().max(1e-3))
+            .collect();
+        NormStats {
+            force_scale: p99(&mut f).max(0.5),
+            moment_scale: p99(&mut m).max(0.05),
+            action_mean: mean,
+            action_std: std,
+        }
+    }
+
+    /// Build the batch of samples `idx`.
+    pub fn batch(
+        &self,
+        idx: &[usize],
+        cfg: &IsrConfig,
+        resampler: &dyn Resampler,
+        norm: &NormStats,
+        device: &Device,
+    ) -> Result<Batch> {
+        let h = cfg.expert.horizon;
+        let hf = cfg.forecast.horizon.max(1);
+        let rate = resampler.rate_hz();
+        let fut_window = Duration::from_secs_f64(hf as f64 / rate);
+        let mut hists = Vec::with_capacity(idx.len());
+        let mut encs = Vec::with_capacity(idx.len());
+        let mut acts = Vec::with_capacity(idx.len() * h * ACTION_DIM);
+        let mut fut = Vec::with_capacity(idx.len() * hf * 6);
+        let mut fmask = Vec::with_capacity(idx.len() * hf);
+        let fs = 1.0 / norm.force_scale;
+        let ms = 1.0 / norm.moment_scale;
+        for &i in idx {
+            let (s, log) = self.sample(i).ok_or_else(|| {
+                Error::invalid("batch", format!("sample {i} out of range ({})", self.len()))
+            })?;
+            hists.push(resampler.resample(log, s.obs.t, cfg.window()));
+            encs.push(ObsEncoding::from_observation(&s.obs, &cfg.obs)?);
+            let a = chunk_to_actions(&s.obs.tcp_pose, &s.target, h)
+                .ok_or_else(|| Error::invalid("batch", "empty target chunk"))?;
+            for row in a {
+                for (k, x) in row.iter().enumerate() {
+                    let v = (x - norm.action_mean[k]) / norm.action_std[k];
+                    acts.push(if v.is_finite() { v as f32 } else { 0.0 });
+                }
+            }
+            let f = resampler.resample(log, s.obs.t + fut_window, fut_window);
+            for j in 0..hf {
+                let (w, ok) = match (f.wrench.get(j), f.valid.get(j)) {
+                    (Some(w), Some(true)) => (*w, true),
+                    _ => ([0.0; 6], false),
+                };
+                for (k, x) in w.iter().enumerate() {
+                    fut.push((x * if k < 3 { fs } else { ms }) as f32);
+                }
+                fmask.push(if ok { 1.0f32 } else { 0.0 });
+            }
+        }
+        let b = idx.len();
+        let href: Vec<_> = hists.iter().collect();
+        let eref: Vec<_> = encs.iter().collect();
+        Ok(Batch {
+            history: HistoryTensors::from_histories(&href, device)?,
+            inputs: PrefixInputs::from_encodings(&eref, device)?,
+            actions: Tensor::from_vec(acts, (b, h, ACTION_DIM), device)?,
+            future: Tensor::from_vec(fut, (b, hf, 6), device)?,
+            future_mask: Tensor::from_vec(fmask, (b, hf), device)?,
+        })
+    }
+}

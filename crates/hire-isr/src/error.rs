@@ -1,0 +1,99 @@
+//! The one error type of `hire-isr`.
+
+use std::path::PathBuf;
+
+/// Errors raised while building, training, saving, loading or running the ISR.
+#[derive(Debug, thiserror::Error)]
+pub enum Error {
+    /// An error from `hire-core` (config, registry, invalid value).
+    #[error(transparent)]
+    Core(#[from] hire_core::Error),
+    /// A tensor operation failed.
+    #[error("tensor error in {context}: {source}")]
+    Tensor {
+        /// What was being computed.
+        context: String,
+        /// The candle error.
+        #[source]
+        source: candle_core::Error,
+    },
+    /// A file could not be read or written.
+    #[error("cannot access {path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The I/O error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A checkpoint is missing a part, is malformed, or does not match the expected config.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The checkpoint file or directory.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+    /// A config value or an input is invalid.
+    #[error("invalid {what}: {message}")]
+    Invalid {
+        /// What is invalid.
+        what: String,
+        /// Why, and how to fix it.
+        message: String,
+    },
+}
+
+impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            what: what.into(),
+            message: message.into(),
+        }
+    }
+
+    /// Shorthand for [`Error::Checkpoint`].
+    pub fn checkpoint(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
+        Error::Checkpoint {
+            path: path.into(),
+            message: message.into(),
+        }
+    }
+}
+
+impl From<candle_core::Error> for Error {
+    fn from(source: candle_core::Error) -> Self {
+        Error::Tensor {
+            context: "isr".into(),
+            source,
+        }
+    }
+}
+
+/// `Result` with [`Error`].
+pub type Result<T, E = Error> = std::result::Result<T, E>;
+
+/// Attach a context string to a candle result.
+pub(crate) trait TensorContext<T> {
+    fn ctx(self, context: &str) -> Result<T>;
+}
+
+impl<T> TensorContext<T> for candle_core::Result<T> {
+    fn ctx(self, context: &str) -> Result<T> {
+        self.map_err(|source| Error::Tensor {
+            context: context.into(),
+            source,
+        })
+    }
+}
+
+impl From<Error> for hire_core::Error {
+    fn from(e: Error) -> Self {
+        match e {
+            Error::Core(c) => c,
+            Error::Tensor { context, source } => hire_core::Error::Tensor { context, source },
+            other => hire_core::Error::invalid("isr", other.to_string()),
+        }
+    }
+}

@@ -1,0 +1,184 @@
+//! The flow-matching action expert (π0-style).
+//!
+//! Convention (as openpi): `x_τ = τ ε + (1 − τ) A`, target velocity `u = ε − A`, flow time
+//! `τ ~ Beta(α, β)` mapped to `[0.001, 1]` (α = 1.5, β = 1: more weight on noisy times);
+//! inference integrates from `τ = 1` (noise) to `τ = 0` with `flow_steps` Euler steps
+//! `x ← x − v/flow_steps`. Actions are normalized per dimension by dataset statistics.
+//!
+//! Each expert layer: `x + SelfAttn(LN x)`, `x + CrossAttn(LN x → prefix)`, `x + FFN(LN x)`.
+//! The prefix keys/values of every layer are computed once per decision
+//! ([`ActionExpert::prefix_kv`]) and reused by all Euler steps; only the expert runs per step.
+
+use crate::backbone::Prefix;
+use crate::nn::{linear, sinusoidal, LayerNorm, Mlp, MultiHeadAttention};
+use candle_core::{Module, Result, Tensor};
+use candle_nn::{Linear, VarBuilder};
+use serde::{Deserialize, Serialize};
+
+/// Action-expert and chunk parameters (defaults = DESIGN.md §1).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Expert layers.
+    pub layers: usize,
+    /// Heads (width = backbone width).
+    pub heads: usize,
+    /// FFN multiplier.
+    pub ffn_mult: usize,
+    /// Chunk length `H` (actions).
+    pub horizon: usize,
+    /// Spacing of chunk actions (s).
+    pub chunk_dt_s: f64,
+    /// Euler steps at inference.
+    pub flow_steps: usize,
+    /// Beta(α, β) of the training flow time.
+    pub beta_alpha: f64,
+    /// Beta(α, β) of the training flow time.
+    pub beta_beta: f64,
+    /// Sinusoidal frequencies of the flow-time embedding.
+    pub time_freqs: usize,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig {
+            layers: 2,
+            heads: 4,
+            ffn_mult: 4,
+            horizon: 10,
+            chunk_dt_s: 0.1,
+            flow_steps: 10,
+            beta_alpha: 1.5,
+            beta_beta: 1.0,
+            time_freqs: 16,
+        }
+    }
+}
+
+/// Values per action: Δposition (3, m, world), Δrotation (3, axis-angle rad, world), gripper (1).
+pub const ACTION_DIM: usize = 7;
+
+#[derive(Debug, Clone)]
+struct ExpertLayer {
+    ln1: LayerNorm,
+    self_attn: MultiHeadAttention,
+    ln2: LayerNorm,
+    cross: MultiHeadAttention,
+    ln3: LayerNorm,
+    ffn: Mlp,
+}
+
+/// Per-layer prefix keys/values `[B, H, P, Dh]` and the prefix mask, computed once per decision.
+#[derive(Debug, Clone)]
+pub struct PrefixKv {
+    kv: Vec<(Tensor, Tensor)>,
+    mask: Tensor,
+}
+
+/// The action expert.
+#[derive(Debug, Clone)]
+pub struct ActionExpert {
+    cfg: ExpertConfig,
+    in_proj: Linear,
+    time_mlp: Mlp,
+    pos: Tensor,
+    layers: Vec<ExpertLayer>,
+    ln_out: LayerNorm,
+    out: Linear,
+}
+
+impl ActionExpert {
+    /// Width `width` (= backbone width), weights under `vb`.
+    pub fn new(cfg: &ExpertConfig, width: usize, vb: VarBuilder) -> Result<Self> {
+        if cfg.heads == 0
+            || !width.is_multiple_of(cfg.heads)
+            || cfg.horizon == 0
+            || cfg.flow_steps == 0
+        {
+            candle_core::bail!(
+                "expert: heads = {} must divide width = {width}; horizon and flow_steps ≥ 1",
+                cfg.heads
+            );
+        }
+        let layers = (0..cfg.layers)
+            .map(|i| {
+                let v = vb.pp(format!("layer{i}"));
+                Ok(ExpertLayer {
+                    ln1: LayerNorm::new(width, v.pp("ln1"))?,
+                    self_attn: MultiHeadAttention::new(width, cfg.heads, v.pp("self_attn"))?,
+                    ln2: LayerNorm::new(width, v.pp("ln2"))?,
+                    cross: MultiHeadAttention::new(width, cfg.heads, v.pp("cross"))?,
+                    ln3: LayerNorm::new(width, v.pp("ln3"))?,
+                    ffn: Mlp::new(width, width * cfg.ffn_mult, width, v.pp("ffn"))?,
+                })
+            })
+            .collect::<Result<_>>()?;
+        Ok(ActionExpert {
+            in_proj: linear(ACTION_DIM, width, vb.pp("in_proj"))?,
+            time_mlp: Mlp::new(2 * cfg.time_freqs, width, width, vb.pp("time_mlp"))?,
+            pos: vb.get_with_hints(
+                (cfg.horizon, width),
+                "pos",
+                candle_nn::Init::Randn {
+                    mean: 0.0,
+                    stdev: 0.02,
+                },
+            )?,
+            layers,
+            ln_out: LayerNorm::new(width, vb.pp("ln_out"))?,
+            out: linear(width, ACTION_DIM, vb.pp("out"))?,
+            cfg: cfg.clone(),
+        })
+    }
+
+    /// The config.
+    pub fn config(&self) -> &ExpertConfig {
+        &self.cfg
+    }
+
+    /// Project the prefix into every layer's keys/values (once per decision).
+    pub fn prefix_kv(&self, prefix: &Prefix) -> Result<PrefixKv> {
+        Ok(PrefixKv {
+            kv: self
+                .layers
+                .iter()
+                .map(|l| l.cross.kv(&prefix.features))
+                .collect::<Result<_>>()?,
+            mask: prefix.mask.clone(),
+        })
+    }
+
+    /// Velocity `v [B, H, 7]` at noisy actions `x [B, H, 7]` and flow times `tau [B]`.
+    pub fn velocity(&self, x: &Tensor, tau: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
+        let te = sinusoidal(&(tau * 100.0)?, self.cfg.time_freqs, 1.0, 1000.0)?; // [B, 2F]
+        let te = self.time_mlp.forward(&te)?.unsqueeze(1)?; // [B, 1, D]
+        let mut h = self
+            .in_proj
+            .forward(x)?
+            .broadcast_add(&self.pos)?
+            .broadcast_add(&te)?;
+        for (l, kvl) in self.layers.iter().zip(&kv.kv) {
+            let a = l.ln1.forward(&h)?;
+            h = (&h + l.self_attn.forward(&a, &a, None)?)?;
+            h = (&h
+                + l.cross
+                    .forward_kv(&l.ln2.forward(&h)?, kvl, Some(&kv.mask))?)?;
+            h = (&h + l.ffn.forward(&l.ln3.forward(&h)?)?)?;
+        }
+        self.out.forward(&self.ln_out.forward(&h)?)
+    }
+
+    /// Integrate from noise `eps [B, H, 7]` at τ = 1 to τ = 0 in `flow_steps` Euler steps.
+    pub fn sample(&self, eps: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
+        let b = eps.dim(0)?;
+        let n = self.cfg.flow_steps;
+        let dt = 1.0 / n as f64;
+        let mut x = eps.clone();
+        for s in 0..n {
+            let tau = Tensor::full((1.0 - s as f64 * dt) as f32, b, eps.device())?;
+            let v = self.velocity(&x, &tau, kv)?;
+            x = (x - (v * dt)?)?;
+        }
+        Ok(x)
+    }
+}

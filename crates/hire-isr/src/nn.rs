@@ -1,0 +1,286 @@
+//! Layers built from primitive candle ops, so that every one has a backward pass
+//! (DESIGN.md §11: candle's fused `LayerNorm` and `softmax_last_dim` have none).
+//!
+//! Shapes: `B` batch, `N`/`M` tokens, `D` width. Weight names mirror the struct nesting
+//! (`vb.pp(..)`), so checkpoint keys are stable.
+
+use candle_core::{DType, Module, Result, Tensor, D};
+use candle_nn::{Linear, VarBuilder, VarMap};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal, Uniform};
+
+/// A linear layer `y = x Wᵀ + b` (`W: [out, in]`), any leading dims.
+pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
+    candle_nn::linear(in_dim, out_dim, vb)
+}
+
+/// Layer normalization over the last dim, from primitive ops (has a backward pass).
+#[derive(Debug, Clone)]
+pub struct LayerNorm {
+    gamma: Tensor,
+    beta: Tensor,
+    eps: f64,
+}
+
+impl LayerNorm {
+    /// `dim` features; parameters `gamma` (ones) and `beta` (zeros).
+    pub fn new(dim: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(LayerNorm {
+            gamma: vb.get_with_hints(dim, "gamma", candle_nn::Init::Const(1.0))?,
+            beta: vb.get_with_hints(dim, "beta", candle_nn::Init::Const(0.0))?,
+            eps: 1e-5,
+        })
+    }
+}
+
+impl Module for LayerNorm {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let mean = x.mean_keepdim(D::Minus1)?;
+        let xc = x.broadcast_sub(&mean)?;
+        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
+        let xn = xc.broadcast_div(&(var + self.eps)?.sqrt()?)?;
+        xn.broadcast_mul(&self.gamma)?.broadcast_add(&self.beta)
+    }
+}
+
+/// Two-layer MLP `Linear → GELU → Linear`.
+#[derive(Debug, Clone)]
+pub struct Mlp {
+    fc1: Linear,
+    fc2: Linear,
+}
+
+impl Mlp {
+    /// `in → hidden → out`.
+    pub fn new(in_dim: usize, hidden: usize, out_dim: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Mlp {
+            fc1: linear(in_dim, hidden, vb.pp("fc1"))?,
+            fc2: linear(hidden, out_dim, vb.pp("fc2"))?,
+        })
+    }
+}
+
+impl Module for Mlp {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.fc2.forward(&self.fc1.forward(x)?.gelu()?)
+    }
+}
+
+/// Split `[B, N, D]` into heads `[B, H, N, D/H]` (contiguous).
+pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
+    let (b, n, d) = x.dims3()?;
+    x.reshape((b, n, heads, d / heads))?
+        .transpose(1, 2)?
+        .contiguous()
+}
+
+/// Merge heads `[B, H, N, Dh]` back into `[B, N, H·Dh]`.
+pub fn merge_heads(x: &Tensor) -> Result<Tensor> {
+    let (b, h, n, dh) = x.dims4()?;
+    x.transpose(1, 2)?.contiguous()?.reshape((b, n, h * dh))
+}
+
+/// Scaled dot-product attention over heads: `q [B,H,N,Dh]`, `k, v [B,H,M,Dh]`, optional key
+/// validity `mask [B, M]` (1 valid, 0 padding). Returns `(out [B,H,N,Dh], weights [B,H,N,M])`.
+///
+/// Masked keys get exactly zero weight: the softmax is taken with a −1e9 bias on them and the
+/// weights are multiplied by the mask afterwards, so a query with no valid key attends to
+/// nothing (zero output) instead of spreading uniformly over padding.
+pub fn attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    mask: Option<&Tensor>,
+) -> Result<(Tensor, Tensor)> {
+    let dh = q.dim(D::Minus1)?;
+    let scores = (q.matmul(&k.transpose(2, 3)?)? * (1.0 / (dh as f64).sqrt()))?;
+    let w = match mask {
+        Some(m) => {
+            let (b, mk) = m.dims2()?;
+            let m4 = m.reshape((b, 1, 1, mk))?;
+            let bias = ((&m4 - 1.0)? * 1e9)?;
+            let w = candle_nn::ops::softmax(&scores.broadcast_add(&bias)?, D::Minus1)?;
+            w.broadcast_mul(&m4)?
+        }
+        None => candle_nn::ops::softmax(&scores, D::Minus1)?,
+    };
+    Ok((w.matmul(v)?, w))
+}
+
+/// Multi-head attention with input projections and an output projection.
+#[derive(Debug, Clone)]
+pub struct MultiHeadAttention {
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    o: Linear,
+    heads: usize,
+}
+
+impl MultiHeadAttention {
+    /// Width `dim` (divisible by `heads`).
+    pub fn new(dim: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(MultiHeadAttention {
+            q: linear(dim, dim, vb.pp("q"))?,
+            k: linear(dim, dim, vb.pp("k"))?,
+            v: linear(dim, dim, vb.pp("v"))?,
+            o: linear(dim, dim, vb.pp("o"))?,
+            heads,
+        })
+    }
+
+    /// Project keys/values once (`[B, M, D]` → two `[B, H, M, Dh]`), for reuse across calls.
+    pub fn kv(&self, mem: &Tensor) -> Result<(Tensor, Tensor)> {
+        Ok((
+            split_heads(&self.k.forward(mem)?, self.heads)?,
+            split_heads(&self.v.forward(mem)?, self.heads)?,
+        ))
+    }
+
+    /// Attend from `x [B, N, D]` to precomputed keys/values.
+    pub fn forward_kv(
+        &self,
+        x: &Tensor,
+        kv: &(Tensor, Tensor),
+        mask: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let q = split_heads(&self.q.forward(x)?, self.heads)?;
+        let (y, _) = attention(&q, &kv.0, &kv.1, mask)?;
+        self.o.forward(&merge_heads(&y)?)
+    }
+
+    /// Attend from `x [B, N, D]` to `mem [B, M, D]` with key mask `[B, M]`.
+    pub fn forward(&self, x: &Tensor, mem: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let kv = self.kv(mem)?;
+        self.forward_kv(x, &kv, mask)
+    }
+}
+
+/// A pre-LN transformer block: `x + Attn(LN x)`, then `x + FFN(LN x)`.
+#[derive(Debug, Clone)]
+pub struct Block {
+    ln1: LayerNorm,
+    attn: MultiHeadAttention,
+    ln2: LayerNorm,
+    ffn: Mlp,
+}
+
+impl Block {
+    /// Width `dim`, `heads` heads, FFN hidden `dim · ffn_mult`.
+    pub fn new(dim: usize, heads: usize, ffn_mult: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(Block {
+            ln1: LayerNorm::new(dim, vb.pp("ln1"))?,
+            attn: MultiHeadAttention::new(dim, heads, vb.pp("attn"))?,
+            ln2: LayerNorm::new(dim, vb.pp("ln2"))?,
+            ffn: Mlp::new(dim, dim * ffn_mult, dim, vb.pp("ffn"))?,
+        })
+    }
+
+    /// Self-attention over `x [B, N, D]` with key mask `[B, N]`.
+    pub fn forward(&self, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+        let h = self.ln1.forward(x)?;
+        let x = (x + self.attn.forward(&h, &h, mask)?)?;
+        &x + self.ffn.forward(&self.ln2.forward(&x)?)?
+    }
+}
+
+/// Sinusoidal features of a scalar per element: `x [..]` → `[.., 2F]` = `sin(ω_j x), cos(ω_j x)`
+/// with `ω_j = 2π / period_j`, periods log-spaced from `p_min` to `p_max` (same unit as `x`).
+pub fn sinusoidal(x: &Tensor, freqs: usize, p_min: f64, p_max: f64) -> Result<Tensor> {
+    let omegas: Vec<f32> = log_spaced_omegas(freqs, p_min, p_max);
+    let w = Tensor::from_vec(omegas, freqs, x.device())?.to_dtype(x.dtype())?;
+    let xa = x.unsqueeze(D::Minus1)?.broadcast_mul(&w)?;
+    Tensor::cat(&[xa.sin()?, xa.cos()?], D::Minus1)
+}
+
+/// `2π / p` for `n` periods log-spaced from `p_min` to `p_max`.
+pub fn log_spaced_omegas(n: usize, p_min: f64, p_max: f64) -> Vec<f32> {
+    (0..n)
+        .map(|j| {
+            let u = if n > 1 {
+                j as f64 / (n - 1) as f64
+            } else {
+                0.0
+            };
+            let p = p_min * (p_max / p_min).powf(u);
+            (2.0 * std::f64::consts::PI / p) as f32
+        })
+        .collect()
+}
+
+/// Re-initialize every variable of `varmap` from `seed`, deterministically (candle's CPU RNG
+/// cannot be seeded). Rules by name: `*.bias`, `*.beta` → 0; `*.gamma` → 1; `*.weight` →
+/// U(±1/√fan_in) with `fan_in` = product of all dims but the first; `*queries*` → N(0, 0.5²);
+/// anything else (embeddings) → N(0, 0.02²). Each variable draws from its own stream seeded by
+/// `(seed, name)`, so adding a layer does not change the others.
+pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| candle_core::Error::Msg("varmap lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ fnv1a(name.as_bytes()));
+        let vals: Vec<f32> = if name.ends_with(".bias") || name.ends_with("beta") {
+            vec![0.0; n]
+        } else if name.ends_with("gamma") {
+            vec![1.0; n]
+        } else if name.ends_with("weight") {
+            let fan_in: usize = dims.iter().skip(1).product::<usize>().max(1);
+            let a = 1.0 / (fan_in as f32).sqrt();
+            let u = Uniform::new_inclusive(-a, a)
+                .map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+            (0..n).map(|_| u.sample(&mut rng)).collect()
+        } else {
+            let std = if name.contains("queries") { 0.5 } else { 0.02 };
+            let d = Normal::new(0.0f32, std).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+            (0..n).map(|_| d.sample(&mut rng)).collect()
+        };
+        let t = Tensor::from_vec(vals, dims.as_slice(), var.device())?.to_dtype(var.dtype())?;
+        var.set(&t)?;
+    }
+    Ok(())
+}
+
+/// FNV-1a hash (64 bit): stable across runs and platforms.
+pub fn fnv1a(bytes: &[u8]) -> u64 {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= *b as u64;
+        h = h.wrapping_mul(0x0100_0000_01b3);
+    }
+    h
+}
+
+/// All trainable variables with their names, sorted by name.
+pub fn named_vars(varmap: &VarMap) -> Vec<(String, candle_core::Var)> {
+    let data = match varmap.data().lock() {
+        Ok(d) => d,
+        Err(p) => p.into_inner(),
+    };
+    let mut v: Vec<(String, candle_core::Var)> =
+        data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    v.sort_by(|a, b| a.0.cmp(&b.0));
+    v
+}
+
+/// Total number of scalar parameters in `varmap`.
+pub fn num_params(varmap: &VarMap) -> usize {
+    named_vars(varmap).iter().map(|(_, v)| v.elem_count()).sum()
+}
+
+/// A masked mean over tokens: `x [B, N, D]`, `mask [B, N]` → `[B, D]`.
+pub fn masked_mean(x: &Tensor, mask: &Tensor) -> Result<Tensor> {
+    let m = mask.to_dtype(x.dtype())?.unsqueeze(D::Minus1)?;
+    let s = x.broadcast_mul(&m)?.sum(1)?;
+    let c = (m.sum(1)? + 1e-6)?;
+    s.broadcast_div(&c)
+}
+
+/// f32 everywhere.
+pub const DTYPE: DType = DType::F32;

@@ -1,0 +1,261 @@
+//! Encoder units: normalization, time encoding, causal conv, Force Perceiver masks and shapes,
+//! registry.
+
+use candle_core::{DType, Device, IndexOp, Module, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+use hire_core::config::PartConfig;
+use hire_core::registry::{EncoderCtx, HistoryEncoderPlugin};
+use hire_core::{HistoryEncoder, HistoryTensors};
+use hire_isr::encoder::{CausalConv, ForcePerceiver, ForcePerceiverParams, WrenchNorm};
+use hire_isr::nn::{seeded_init, sinusoidal};
+
+fn small() -> ForcePerceiverParams {
+    ForcePerceiverParams {
+        num_queries: 4,
+        dim: 16,
+        heads: 2,
+        layers: 2,
+        conv_channels: 16,
+        ffn_mult: 2,
+        ..Default::default()
+    }
+}
+
+fn history(b: usize, t: usize, valid_from: usize, seed: f32) -> HistoryTensors {
+    let d = Device::Cpu;
+    let w: Vec<f32> = (0..b * t * 6)
+        .map(|i| ((i as f32 * 0.37 + seed).sin()) * 3.0)
+        .collect();
+    let tr: Vec<f32> = (0..b * t)
+        .map(|i| -((t - 1 - i % t) as f32) * 0.04)
+        .collect();
+    let m: Vec<f32> = (0..b * t)
+        .map(|i| if i % t >= valid_from { 1.0 } else { 0.0 })
+        .collect();
+    HistoryTensors {
+        wrench: Tensor::from_vec(w, (b, t, 6), &d).unwrap(),
+        t_rel: Tensor::from_vec(tr, (b, t), &d).unwrap(),
+        mask: Tensor::from_vec(m, (b, t), &d).unwrap(),
+    }
+}
+
+fn perceiver(p: &ForcePerceiverParams, out: usize) -> (VarMap, ForcePerceiver) {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let enc = ForcePerceiver::new(p, vb, out).unwrap();
+    seeded_init(&vm, 1).unwrap();
+    (vm, enc)
+}
+
+#[test]
+fn force_and_moment_scales_are_separate() {
+    let n = WrenchNorm::new(10.0, 0.5, &Device::Cpu).unwrap();
+    let w = Tensor::new(&[[10.0f32, 20.0, -5.0, 0.5, 1.0, -0.25]], &Device::Cpu).unwrap();
+    let y: Vec<f32> = n
+        .forward(&w)
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(y, vec![1.0, 2.0, -0.5, 1.0, 2.0, -0.5]);
+}
+
+#[test]
+fn time_encoding_is_log_spaced_sin_cos() {
+    let t = Tensor::new(&[0.0f32, -1.0], &Device::Cpu).unwrap();
+    let e = sinusoidal(&t, 8, 0.2, 40.0).unwrap();
+    assert_eq!(e.dims(), &[2, 16]);
+    let v: Vec<Vec<f32>> = e.to_vec2().unwrap();
+    // at t = 0: sin = 0, cos = 1
+    assert!(
+        v[0][..8].iter().all(|x| x.abs() < 1e-6)
+            && v[0][8..].iter().all(|x| (x - 1.0).abs() < 1e-6)
+    );
+    // at t = -1 s, the slowest frequency (period 40 s): sin(-2π/40)
+    let expect = (-2.0 * std::f32::consts::PI / 40.0).sin();
+    assert!((v[1][7] - expect).abs() < 1e-5, "{} vs {expect}", v[1][7]);
+    // the fastest (period 0.2 s): sin(-2π · 5) = 0
+    assert!(v[1][0].abs() < 1e-4);
+}
+
+#[test]
+fn causal_conv_output_at_i_ignores_later_bins() {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let conv = CausalConv::new(3, 4, 5, vb).unwrap();
+    seeded_init(&vm, 2).unwrap();
+    let x: Vec<f32> = (0..20 * 3).map(|i| (i as f32 * 0.7).cos()).collect();
+    let mut x2 = x.clone();
+    for v in x2.iter_mut().skip(11 * 3) {
+        *v += 5.0; // change bins > 10
+    }
+    let a = conv
+        .forward(&Tensor::from_vec(x, (1, 20, 3), &Device::Cpu).unwrap())
+        .unwrap();
+    let b = conv
+        .forward(&Tensor::from_vec(x2, (1, 20, 3), &Device::Cpu).unwrap())
+        .unwrap();
+    assert_eq!(a.dims(), &[1, 20, 4]);
+    let a: Vec<Vec<f32>> = a.i(0).unwrap().to_vec2().unwrap();
+    let b: Vec<Vec<f32>> = b.i(0).unwrap().to_vec2().unwrap();
+    assert_eq!(a[..=10], b[..=10], "bins ≤ 10 unchanged");
+    assert_ne!(a[11], b[11], "bin 11 sees its own input");
+}
+
+#[test]
+fn padded_bins_get_zero_attention_and_do_not_matter() {
+    let (_vm, enc) = perceiver(&small(), 24);
+    let h = history(2, 30, 12, 0.0);
+    let (tokens, ws) = enc.forward_with_attention(&h).unwrap();
+    assert_eq!(tokens.dims(), &[2, 4, 24]);
+    assert_eq!(ws.len(), 2);
+    for w in &ws {
+        assert_eq!(w.dims(), &[2, 2, 4, 30]);
+        let pad = w
+            .narrow(3, 0, 12)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
+        assert_eq!(pad, 0.0, "padded bins get exactly zero weight");
+        let rows: Vec<f32> = w.sum(3).unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        assert!(
+            rows.iter().all(|s| (s - 1.0).abs() < 1e-5),
+            "weights over valid bins sum to 1"
+        );
+    }
+    // changing the padded bins' values changes nothing
+    let mut h2 = history(2, 30, 12, 9.0);
+    h2.wrench = Tensor::cat(
+        &[
+            h2.wrench.narrow(1, 0, 12).unwrap(),
+            h.wrench.narrow(1, 12, 18).unwrap(),
+        ],
+        1,
+    )
+    .unwrap();
+    let t2 = enc.forward(&h2, false).unwrap();
+    let diff = (tokens - t2)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert_eq!(diff, 0.0);
+    // ... while changing a valid bin does
+    let h3 = history(2, 30, 12, 0.5);
+    let t3 = enc.forward(&h3, false).unwrap();
+    let t1 = enc.forward(&h, false).unwrap();
+    assert!(
+        (t1 - t3)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+            > 1e-4
+    );
+}
+
+#[test]
+fn all_padding_attends_to_nothing() {
+    let (_vm, enc) = perceiver(&small(), 8);
+    let h = history(1, 10, 10, 0.0); // no valid bin
+    let (t, ws) = enc.forward_with_attention(&h).unwrap();
+    assert!(ws.iter().all(|w| w
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+        == 0.0));
+    assert!(t
+        .flatten_all()
+        .unwrap()
+        .to_vec1::<f32>()
+        .unwrap()
+        .iter()
+        .all(|x| x.is_finite()));
+}
+
+#[test]
+fn default_size_shapes() {
+    let p = ForcePerceiverParams::default();
+    assert_eq!(
+        (p.num_queries, p.dim, p.heads, p.layers, p.ffn_mult),
+        (8, 64, 4, 2, 4)
+    );
+    let (_vm, enc) = perceiver(&p, 128);
+    let h = history(1, 500, 100, 0.0);
+    let (t, ws) = enc.forward_with_attention(&h).unwrap();
+    assert_eq!(t.dims(), &[1, 8, 128]);
+    assert_eq!(enc.features(&h).unwrap().dims(), &[1, 500, 64]);
+    assert_eq!(ws[0].dims(), &[1, 4, 8, 500]);
+}
+
+#[test]
+fn registry_builds_all_three_encoders() {
+    let h = history(3, 20, 0, 0.0);
+    for (name, k) in [("force-perceiver", 8), ("current-wrench", 1), ("none", 0)] {
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+        let part = PartConfig::parse(&format!("type = \"{name}\"")).unwrap();
+        let enc = HistoryEncoderPlugin::build(&part, &EncoderCtx { vb, out_dim: 32 }).unwrap();
+        assert_eq!(enc.num_tokens(), k);
+        assert_eq!(
+            enc.forward(&h, false).unwrap().dims(),
+            &[3, k, 32],
+            "{name}"
+        );
+    }
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let part = PartConfig::parse("type = \"force-perceiver\"\ndim = 30\nheads = 4").unwrap();
+    let err = HistoryEncoderPlugin::build(&part, &EncoderCtx { vb, out_dim: 32 })
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("divisible"), "{err}");
+}
+
+#[test]
+fn current_wrench_reads_only_the_newest_bin() {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let enc = HistoryEncoderPlugin::build(
+        &PartConfig::parse("type = \"current-wrench\"").unwrap(),
+        &EncoderCtx { vb, out_dim: 16 },
+    )
+    .unwrap();
+    let a = history(1, 20, 0, 0.0);
+    let mut b = history(1, 20, 0, 3.0);
+    b.wrench = Tensor::cat(
+        &[
+            b.wrench.narrow(1, 0, 19).unwrap(),
+            a.wrench.narrow(1, 19, 1).unwrap(),
+        ],
+        1,
+    )
+    .unwrap();
+    let ya = enc.forward(&a, false).unwrap();
+    let yb = enc.forward(&b, false).unwrap();
+    assert_eq!(
+        (ya - yb)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap(),
+        0.0
+    );
+}

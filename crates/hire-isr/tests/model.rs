@@ -1,0 +1,268 @@
+//! Whole-model tests: forecast loss, gradient coverage, checkpoints, resume, the Reasoner.
+
+use candle_core::{Device, Tensor};
+use hire_core::{Reasoner, WrenchLog};
+use hire_isr::checkpoint;
+use hire_isr::data::IsrDataset;
+use hire_isr::synthetic;
+use hire_isr::train::{grad_norm, TrainConfig, Trainer};
+use hire_isr::{forecast_loss, IsrConfig, IsrModel, IsrReasoner};
+
+fn data(n: usize, seed: u64) -> IsrDataset {
+    IsrDataset::new(synthetic::episodes(n, seed))
+}
+
+fn tiny_train(steps: usize) -> TrainConfig {
+    TrainConfig {
+        steps,
+        batch_size: 4,
+        warmup_steps: 2,
+        progress: false,
+        lr: 1e-3,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn forecast_loss_matches_hand_computation() {
+    let d = Device::Cpu;
+    // B = 1, H_F = 2: errors per step: h0 = (1, 2, 0, 0, 0, 0) → 5, h1 masked out (error 100)
+    let pred = Tensor::new(
+        &[[
+            [1.0f32, 2.0, 0.0, 0.0, 0.0, 0.0],
+            [10.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        ]],
+        &d,
+    )
+    .unwrap();
+    let target = Tensor::zeros((1, 2, 6), candle_core::DType::F32, &d).unwrap();
+    let mask = Tensor::new(&[[1.0f32, 0.0]], &d).unwrap();
+    let l = forecast_loss(&pred, &target, &mask)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    let expect = 5.0 / (6.0 * 1.0 + 1e-6);
+    assert!((l - expect as f32).abs() < 1e-6, "{l} vs {expect}");
+    // both steps valid: (5 + 100) / 12
+    let mask = Tensor::new(&[[1.0f32, 1.0]], &d).unwrap();
+    let l = forecast_loss(&pred, &target, &mask)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!((l - 105.0 / 12.0).abs() < 1e-5);
+}
+
+#[test]
+fn one_backward_reaches_every_parameter() {
+    let ds = data(6, 0);
+    let cfg = IsrConfig::tiny();
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    assert!(model.has_forecast());
+    let t = Trainer::new(model, tiny_train(1)).unwrap();
+    let r = t.model().config().build_resampler().unwrap();
+    let batch = ds
+        .batch(
+            &[0, 1, 2, 3, 4, 5],
+            &cfg,
+            r.as_ref(),
+            t.model().norm(),
+            &Device::Cpu,
+        )
+        .unwrap();
+    let mut rng = <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(0);
+    let noise = t.noise(&mut rng, 6).unwrap();
+    let losses = t.model().loss(&batch, &noise).unwrap();
+    assert!(losses.forecast > 0.0 && losses.flow > 0.0);
+    let grads = losses.total.backward().unwrap();
+    let vars = hire_isr::nn::named_vars(t.model().varmap());
+    assert!(vars.len() > 40, "{} parameters", vars.len());
+    let mut missing = Vec::new();
+    for (name, v) in &vars {
+        let nz = grads
+            .get(v.as_tensor())
+            .map(|g| {
+                g.abs()
+                    .unwrap()
+                    .max_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+                    > 0.0
+            })
+            .unwrap_or(false);
+        if !nz {
+            missing.push(name.clone());
+        }
+    }
+    assert!(missing.is_empty(), "no gradient for {missing:?}");
+    assert!(grad_norm(&grads, &vars).unwrap() > 0.0);
+}
+
+#[test]
+fn no_forecast_ablation_builds_no_head() {
+    let mut cfg = IsrConfig::tiny();
+    cfg.forecast.lambda = 0.0;
+    let m = IsrModel::new(&cfg, &Default::default(), &Device::Cpu).unwrap();
+    assert!(!m.has_forecast());
+    assert!(hire_isr::nn::named_vars(m.varmap())
+        .iter()
+        .all(|(n, _)| !n.starts_with("forecast")));
+}
+
+#[test]
+fn save_load_gives_identical_outputs_and_mismatch_is_explained() {
+    let ds = data(3, 1);
+    let cfg = IsrConfig::tiny();
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    checkpoint::save(dir.path(), &model, None, None).unwrap();
+    assert!(!std::fs::read_dir(dir.path()).unwrap().any(|e| e
+        .unwrap()
+        .file_name()
+        .to_string_lossy()
+        .contains(".tmp")));
+    let (s, log) = ds.sample(0).unwrap();
+    let mut a = IsrReasoner::new(model, 5).unwrap();
+    let mut b = IsrReasoner::load(dir.path(), Some(&cfg), &Device::Cpu, 5).unwrap();
+    let oa = a.reason(&s.obs, log).unwrap();
+    let ob = b.reason(&s.obs, log).unwrap();
+    assert_eq!(oa, ob, "identical chunk and CCE");
+    assert_eq!(oa.chunk.actions.len(), 10);
+    assert_eq!(oa.cce.data.len(), 32);
+
+    // config mismatch: names the file and the key
+    let mut other = cfg.clone();
+    other.expert.layers = 2;
+    let err = checkpoint::load(dir.path(), Some(&other), &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("config.toml") && err.contains("expert.layers"),
+        "{err}"
+    );
+    // tensor shape mismatch: edit the stored config so it builds another shape
+    let text = std::fs::read_to_string(dir.path().join("config.toml")).unwrap();
+    std::fs::write(
+        dir.path().join("config.toml"),
+        text.replace("width = 32", "width = 16"),
+    )
+    .unwrap();
+    let err = checkpoint::load(dir.path(), None, &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("model.safetensors") && err.contains("shape"),
+        "{err}"
+    );
+}
+
+#[test]
+fn resume_continues_exactly_like_an_uninterrupted_run() {
+    let ds = data(6, 2);
+    let cfg = IsrConfig::tiny();
+    let norm = ds.stats(&cfg);
+    let mut full = Trainer::new(
+        IsrModel::new(&cfg, &norm, &Device::Cpu).unwrap(),
+        tiny_train(4),
+    )
+    .unwrap();
+    let logs_full = full.train(&ds, None).unwrap();
+    assert_eq!(logs_full.len(), 4);
+
+    let dir = tempfile::tempdir().unwrap();
+    let mut first = Trainer::new(
+        IsrModel::new(&cfg, &norm, &Device::Cpu).unwrap(),
+        tiny_train(2),
+    )
+    .unwrap();
+    first.train(&ds, Some(dir.path())).unwrap();
+    let mut resumed =
+        Trainer::resume(dir.path(), Some(&cfg), Some(tiny_train(4)), &Device::Cpu).unwrap();
+    assert_eq!(resumed.step(), 2);
+    let logs_rest = resumed.train(&ds, None).unwrap();
+    assert_eq!(logs_rest.len(), 2);
+    for (a, b) in logs_full[2..].iter().zip(&logs_rest) {
+        assert!((a.loss - b.loss).abs() < 1e-5, "{} vs {}", a.loss, b.loss);
+    }
+}
+
+#[test]
+fn training_reduces_the_loss() {
+    let ds = data(12, 3);
+    let cfg = IsrConfig::tiny();
+    let mut t = Trainer::new(
+        IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap(),
+        TrainConfig {
+            batch_size: 8,
+            ..tiny_train(60)
+        },
+    )
+    .unwrap();
+    let logs = t.train(&ds, None).unwrap();
+    let first: f32 = logs[..10].iter().map(|l| l.flow).sum::<f32>() / 10.0;
+    let last: f32 = logs[50..].iter().map(|l| l.flow).sum::<f32>() / 10.0;
+    assert!(last < 0.7 * first, "flow loss {first} → {last}");
+    assert!(logs.iter().all(|l| l.lr > 0.0 && l.grad_norm.is_finite()));
+}
+
+#[test]
+fn reasoner_is_causal_and_outputs_are_finite() {
+    let ds = data(3, 4);
+    let cfg = IsrConfig::tiny();
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let mut r = IsrReasoner::new(model, 1).unwrap();
+    let (s, log) = ds.sample(2).unwrap();
+    let mut cut = WrenchLog::default();
+    for w in log.iter().filter(|w| w.t <= s.obs.t) {
+        cut.push(*w);
+    }
+    let a = r.reason(&s.obs, log).unwrap();
+    r.reset();
+    let b = r.reason(&s.obs, &cut).unwrap();
+    assert_eq!(a, b, "samples after obs.t are never read");
+    assert!(a.chunk.actions.iter().all(|x| x
+        .tcp_target
+        .translation
+        .vector
+        .iter()
+        .all(|v| v.is_finite())));
+    assert!(a
+        .chunk
+        .actions
+        .iter()
+        .all(|x| (0.0..=1.0).contains(&x.gripper)));
+    assert_eq!(a.chunk.t0, s.obs.t);
+}
+
+#[test]
+fn default_size_model_shapes() {
+    let cfg = IsrConfig::default();
+    assert_eq!(cfg.num_bins().unwrap(), 500);
+    let model = IsrModel::new(&cfg, &Default::default(), &Device::Cpu).unwrap();
+    assert_eq!(model.encoder().num_tokens(), 8);
+    assert_eq!(model.cce_dim(), 128);
+    let n = hire_isr::nn::num_params(model.varmap());
+    assert!(n > 500_000 && n < 5_000_000, "{n} parameters");
+    let mut obs = synthetic::episode(0, 0).reasoner[0].obs.clone();
+    obs.views = vec![
+        hire_core::Image::zeros("global", 48, 48, 2),
+        hire_core::Image::zeros("wrist", 48, 48, 2),
+    ];
+    let mut r = IsrReasoner::new(model, 0).unwrap();
+    let out = r
+        .reason(&obs, &synthetic::episode(1, 0).wrench_log())
+        .unwrap();
+    assert_eq!(out.chunk.actions.len(), 10);
+    assert!((out.chunk.dt - 0.1).abs() < 1e-12);
+    assert_eq!(out.cce.data.len(), 128);
+    // a wrong image size is an error, not a panic
+    obs.views[0] = hire_core::Image::zeros("global", 32, 32, 2);
+    let err = r
+        .reason(&obs, &WrenchLog::default())
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("48"), "{err}");
+}
