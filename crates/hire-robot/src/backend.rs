@@ -39,19 +39,7 @@ pub enum ControlMode {
     },
 }
 
-/// The outcome of one task stage (e.g. `pick`, `insertion`, `end-stop`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct StageOutcome {
-    /// Stage name, as the task defines it.
-    pub name: String,
-    /// Whether the stage was completed.
-    pub completed: bool,
-    /// When it was completed.
-    pub t: Option<Instant>,
-    /// Free-form detail (failure reason, measured value).
-    #[serde(default, skip_serializing_if = "String::is_empty")]
-    pub detail: String,
-}
+pub use hire_core::dataset::StageOutcome;
 
 /// What the task knows at a tick: stage outcomes so far and whether the episode is over.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]

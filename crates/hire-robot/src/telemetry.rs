@@ -195,7 +195,7 @@ impl EpisodeRecord {
         let mut s = String::new();
         for st in &self.stages {
             let when = st.t.map(|t| format!(" at {t}")).unwrap_or_default();
-            let ok = if st.completed { "ok" } else { "not reached" };
+            let ok = if st.success { "ok" } else { "not reached" };
             s.push_str(&format!("{}: {ok}{when}\n", st.name));
         }
         s

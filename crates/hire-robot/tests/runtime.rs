@@ -267,7 +267,7 @@ fn run_episode_reports_stages_and_writes_an_atomic_record() {
     assert_eq!(rec.success, Some(true));
     assert_eq!(rec.stages.len(), 2);
     assert!(
-        rec.stages.iter().all(|s| s.completed),
+        rec.stages.iter().all(|s| s.success),
         "{}",
         rec.stage_summary()
     );

@@ -300,9 +300,8 @@ impl SimWorld for SpringWall {
         }
         let stage = |name: &str, t: Option<Instant>| StageOutcome {
             name: name.into(),
-            completed: t.is_some(),
+            success: t.is_some(),
             t,
-            detail: String::new(),
         };
         let done = self.retreat_t.is_some();
         TaskStatus {
