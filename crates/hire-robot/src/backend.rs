@@ -70,8 +70,9 @@ pub trait RobotBackend: Send {
     fn reset(&mut self, seed: u64) -> Result<RobotState>;
     /// The latest measured state.
     fn state(&mut self) -> Result<RobotState>;
-    /// The newest F/T sample, if one arrived since the last poll (`None` otherwise). A sample is
-    /// in [`hire_core::Frame::Tcp`], as sensed.
+    /// The next F/T sample not yet returned, oldest first (`None` when there is none). The
+    /// runtime drains this every wrench period; a backend that keeps only its newest sample
+    /// (hardware) returns it once. A sample is in [`hire_core::Frame::Tcp`], as sensed.
     fn poll_wrench(&mut self) -> Result<Option<WrenchSample>>;
     /// Send one command (already clamped to `Limits` by the runtime).
     fn send(&mut self, cmd: &BackendCommand) -> Result<()>;

@@ -52,6 +52,9 @@ enum Loop {
     Reasoner = 3,
     Wakeup = 4,
 }
+/// Most F/T samples taken from a backend in one wrench tick.
+const MAX_SAMPLES_PER_POLL: usize = 64;
+
 const LOOP_NAMES: [&str; 5] = ["control", "wrench", "executor", "reasoner", "wakeup"];
 
 /// A message to the reasoner thread.
@@ -111,6 +114,7 @@ struct Runtime<'a> {
     gripper: f64,
     hold: Option<ActiveHold>,
     next_reason_tick: u64,
+    next_wrench_tick: u64,
     in_flight: bool,
     consecutive_misses: u32,
     end: Option<EndReason>,
@@ -178,6 +182,7 @@ impl<'a> Runtime<'a> {
             exec_cmd: None,
             hold: None,
             next_reason_tick: 0,
+            next_wrench_tick: 0,
             in_flight: false,
             consecutive_misses: 0,
             end: None,
@@ -260,7 +265,9 @@ impl<'a> Runtime<'a> {
         } else {
             self.begin_hold(t, HoldCause::NonFiniteSensor, "robot state is not finite");
         }
-        if k.is_multiple_of(self.periods.wrench) {
+        // Poll at every wrench period boundary crossed (the wall clock may skip ticks).
+        if k >= self.next_wrench_tick {
+            self.next_wrench_tick = (k / self.periods.wrench + 1) * self.periods.wrench;
             self.wrench_tick(t, backend, link)?;
         }
         self.collect_reasoner(t, link)?;
@@ -389,48 +396,16 @@ impl<'a> Runtime<'a> {
         link: &mut ReasonerLink<'_>,
     ) -> Result<()> {
         let start = std::time::Instant::now();
-        match backend.poll_wrench()? {
-            Some(s) if !s.wrench.is_finite() => {
-                self.tel.wrench_misses += 1;
-                self.begin_hold(
-                    t,
-                    HoldCause::NonFiniteSensor,
-                    format!("wrench sample at {} is not finite", s.t),
-                );
-            }
-            Some(s) if self.last_sample_t.is_some_and(|lt| s.t <= lt) => {
-                // A frozen stream repeats its last timestamp: not fresh.
-                self.tel.wrench_misses += 1;
-            }
-            Some(s) => {
-                self.log.push(s);
-                self.last_sample_t = Some(s.t);
-                self.last_fresh = t;
-                self.tel.wrench_samples += 1;
-                if let ReasonerLink::Thread { tx, .. } = link {
-                    match tx.try_send(ToReasoner::Sample(s)) {
-                        Ok(()) | Err(TrySendError::Full(_)) => {}
-                        Err(TrySendError::Disconnected(_)) => {
-                            return Err(Error::Thread("reasoner thread hung up".into()))
-                        }
-                    }
-                }
-                if !self.wrench_in_limit(&s) {
-                    self.begin_hold(
-                        t,
-                        HoldCause::WrenchOverLimit,
-                        format!(
-                            "sensed wrench {:?} exceeds the limit",
-                            s.wrench.v.as_slice()
-                        ),
-                    );
-                }
-                if self.hold.is_none() {
-                    let a = self.arbiter.update(&s);
-                    self.on_authority(t, a);
-                }
-            }
-            None => self.tel.wrench_misses += 1,
+        // Drain what arrived since the last poll (normally one sample; more after skipped ticks).
+        let mut fresh = false;
+        for _ in 0..MAX_SAMPLES_PER_POLL {
+            let Some(s) = backend.poll_wrench()? else {
+                break;
+            };
+            fresh |= self.on_sample(t, s, link)?;
+        }
+        if !fresh {
+            self.tel.wrench_misses += 1;
         }
         let age = t.since(self.last_fresh).as_secs_f64();
         if age > self.cfg.safety.stale_wrench_s {
@@ -442,6 +417,54 @@ impl<'a> Runtime<'a> {
         }
         self.latency(Loop::Wrench, start);
         Ok(())
+    }
+
+    /// Handle one polled sample; returns whether it was fresh.
+    fn on_sample(
+        &mut self,
+        t: Instant,
+        s: WrenchSample,
+        link: &mut ReasonerLink<'_>,
+    ) -> Result<bool> {
+        if !s.wrench.is_finite() {
+            self.begin_hold(
+                t,
+                HoldCause::NonFiniteSensor,
+                format!("wrench sample at {} is not finite", s.t),
+            );
+            return Ok(false);
+        }
+        if self.last_sample_t.is_some_and(|lt| s.t <= lt) {
+            // A frozen stream repeats its last timestamp: not fresh.
+            return Ok(false);
+        }
+        self.log.push(s);
+        self.last_sample_t = Some(s.t);
+        self.last_fresh = t;
+        self.tel.wrench_samples += 1;
+        if let ReasonerLink::Thread { tx, .. } = link {
+            match tx.try_send(ToReasoner::Sample(s)) {
+                Ok(()) | Err(TrySendError::Full(_)) => {}
+                Err(TrySendError::Disconnected(_)) => {
+                    return Err(Error::Thread("reasoner thread hung up".into()))
+                }
+            }
+        }
+        if !self.wrench_in_limit(&s) {
+            self.begin_hold(
+                t,
+                HoldCause::WrenchOverLimit,
+                format!(
+                    "sensed wrench {:?} exceeds the limit",
+                    s.wrench.v.as_slice()
+                ),
+            );
+        }
+        if self.hold.is_none() {
+            let a = self.arbiter.update(&s);
+            self.on_authority(t, a);
+        }
+        Ok(true)
     }
 
     fn close_interval(&mut self, t: Instant) {

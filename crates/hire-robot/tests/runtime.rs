@@ -126,7 +126,10 @@ fn reasoner_sees_the_contact_trace_after_release() {
         let mut b = scripted_backend(move |t| if (on..off).contains(&t) { 6.0 } else { 0.0 });
         let mut c = cfg(1.2);
         c.episode.clock = clock;
+        // This test is about the handover, not deadlines: a loaded CI machine may miss some.
+        c.safety.deadline_misses_to_hold = u32::MAX;
         let rec = run_episode(&mut p, &mut b, &c, 3).unwrap();
+        assert!(rec.holds.is_empty(), "{clock:?}: {:?}", rec.holds);
         let iv = &rec.telemetry.intervals;
         assert_eq!(iv.len(), 1, "{clock:?}: {iv:?}");
         let release = iv[0].end.unwrap();

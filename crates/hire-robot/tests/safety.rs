@@ -209,7 +209,8 @@ fn missed_wall_clock_deadlines_trigger_a_hold() {
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
     assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
     assert_eq!(rec.holds[0].cause, HoldCause::DeadlineMiss);
-    assert!(rec.holds[0].t.as_secs_f64() >= 0.2);
+    // After tick 200 every tick overruns (a loaded machine may miss a few earlier).
+    assert!(rec.holds[0].t.as_secs_f64() <= 0.25, "{:?}", rec.holds[0]);
     assert!(rec.telemetry.deadline_misses >= 3);
     assert_eq!(
         rec.end,

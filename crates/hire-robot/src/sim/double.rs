@@ -90,7 +90,7 @@ pub struct SpringWall {
     vel: Vector3<f64>,
     gripper: f64,
     sensed_tcp: Vector6<f64>,
-    pending: Option<WrenchSample>,
+    pending: std::collections::VecDeque<WrenchSample>,
     contact_t: Option<Instant>,
     retreat_t: Option<Instant>,
 }
@@ -108,7 +108,7 @@ impl SpringWall {
             vel: Vector3::zeros(),
             gripper: 1.0,
             sensed_tcp: Vector6::zeros(),
-            pending: None,
+            pending: Default::default(),
             contact_t: None,
             retreat_t: None,
         };
@@ -139,7 +139,7 @@ impl SpringWall {
         self.vel = Vector3::zeros();
         self.gripper = 1.0;
         self.sensed_tcp = Vector6::zeros();
-        self.pending = None;
+        self.pending.clear();
         self.contact_t = None;
         self.retreat_t = None;
     }
@@ -249,7 +249,10 @@ impl SimWorld for SpringWall {
                     w[i] += self.rng.random_range(-a..=a);
                 }
             }
-            self.pending = Some(WrenchSample {
+            if self.pending.len() >= 64 {
+                self.pending.pop_front();
+            }
+            self.pending.push_back(WrenchSample {
                 t,
                 wrench: Wrench::from_vector(Frame::Tcp, w),
             });
@@ -268,7 +271,7 @@ impl SimWorld for SpringWall {
     }
 
     fn poll_wrench(&mut self) -> Option<WrenchSample> {
-        self.pending.take()
+        self.pending.pop_front()
     }
 
     fn render(&mut self, view: &str) -> Result<Option<Image>> {

@@ -30,7 +30,7 @@ pub trait SimWorld: Send {
     fn step(&mut self, cmd: &BackendCommand) -> Result<()>;
     /// The robot's state now.
     fn robot_state(&self) -> RobotState;
-    /// The newest F/T sample not yet returned.
+    /// The next F/T sample not yet returned (oldest first), `None` when there is none.
     fn poll_wrench(&mut self) -> Option<WrenchSample>;
     /// Render a view by name (`None` if unknown).
     fn render(&mut self, view: &str) -> Result<Option<Image>>;
