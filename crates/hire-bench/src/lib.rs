@@ -1,4 +1,45 @@
-//! `hire-bench` as a library: the pieces of the CLI that examples and tests drive from Rust.
+//! `hire-bench` as a library: the experiment machinery behind the `hire-bench` CLI, for
+//! examples and tests to drive from Rust.
+//!
+//! # How it fits together
+//! 1. [`config`] loads method configs (`configs/hire.toml`, `configs/baselines/*.toml`),
+//!    ablation overlays (`configs/ablations/*.toml`) and profiles (`configs/profiles/*.toml`).
+//! 2. [`matrix`] lists the [`cell::Cell`]s (methods × tasks × ablations × seeds), splits them
+//!    into shards, runs them in parallel through a [`cell::CellRunner`], writes one JSON
+//!    result per cell atomically, resumes, and merges shard outputs.
+//! 3. [`pipeline`] is the real runner (demos → train → eval); its three parts plug in as
+//!    traits. [`synthetic`] is a deterministic stand-in for testing the machinery.
+//! 4. [`report`] turns a results dir into the paper's tables and figures.
+//!
+//! ```
+//! use hire_bench::cell::CellRunner;
+//! use hire_bench::matrix::{run_matrix, MatrixOptions, Plan};
+//! use hire_bench::synthetic::SyntheticRunner;
+//! # let dir = tempfile::tempdir().unwrap();
+//! let profile = hire_bench::config::Profile {
+//!     name: "doc".into(), demos_per_task: 1, rollouts_per_task: 2, unseen_objects: 0,
+//!     unseen_rollouts_per_object: 0, train_steps: 1, max_episode_s: 1.0, seeds: vec![0],
+//! };
+//! let plan = Plan::new("doc", &["hire".into()], &[], &["latch".into()], &[0, 1]);
+//! let runner = SyntheticRunner::new(profile);
+//! let summary = run_matrix(&plan, &runner, &MatrixOptions::new(dir.path())).unwrap();
+//! assert_eq!((summary.ran, summary.skipped), (2, 0));
+//! let again = run_matrix(&plan, &runner, &MatrixOptions::new(dir.path())).unwrap();
+//! assert_eq!((again.ran, again.skipped), (0, 2));
+//! ```
+
+pub mod cell;
+pub mod config;
+pub mod error;
+pub mod matrix;
+pub mod metrics;
+pub mod pipeline;
+pub mod provenance;
+pub mod report;
+pub mod stats;
+pub mod synthetic;
+
+pub use error::{Error, Result};
 
 /// Make sure every plugin crate is linked, so its `inventory` registrations are present.
 ///

@@ -1,29 +1,349 @@
 //! `hire-bench`: the command line of `hire`.
 
-use anyhow::Result;
-use clap::{Parser, Subcommand};
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use hire_bench::cell::Cell;
+use hire_bench::config::{Experiment, ProfileConfig, ABLATIONS, METHODS, TASKS};
+use hire_bench::matrix::{self, MatrixOptions, Plan, ShardSpec};
+use hire_bench::pipeline;
+use hire_bench::synthetic::SyntheticRunner;
+use std::path::PathBuf;
 
 /// Reproduce the HIRE paper's experiments on the simulator (or a real arm).
 #[derive(Parser, Debug)]
 #[command(name = "hire-bench", version, about)]
 struct Cli {
+    #[command(flatten)]
+    global: Global,
     #[command(subcommand)]
     command: Command,
 }
 
-#[derive(Subcommand, Debug)]
-enum Command {
-    /// List every registered plugin, grouped by trait.
-    Plugins,
+#[derive(Args, Debug, Clone)]
+struct Global {
+    /// Profile: `quick` (minutes), `paper` (full counts), or a path to a profile `.toml`.
+    #[arg(long, global = true, default_value = "quick")]
+    profile: String,
+    /// Seed (for `matrix`: run only this seed instead of the profile's seeds).
+    #[arg(long, global = true)]
+    seed: Option<u64>,
+    /// Worker threads (cells in parallel); 0 = one per core.
+    #[arg(long, global = true, default_value_t = 0)]
+    jobs: usize,
+    /// Output dir [default: runs/<profile>].
+    #[arg(long, global = true)]
+    out: Option<PathBuf>,
+    /// Configs dir.
+    #[arg(long, global = true, default_value = "configs")]
+    configs: PathBuf,
+    /// No progress bars.
+    #[arg(long, global = true)]
+    no_progress: bool,
 }
 
-fn main() -> Result<()> {
-    let cli = Cli::parse();
-    match cli.command {
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate expert demonstrations for tasks (cached under <out>/work/demos).
+    Demos {
+        /// Tasks [default: all].
+        #[arg(long, value_delimiter = ',')]
+        tasks: Vec<String>,
+    },
+    /// Train one method (with an optional ablation) on one task.
+    Train(One),
+    /// Evaluate one trained method on one task.
+    Eval(One),
+    /// Run the experiment matrix (methods × tasks × ablations × seeds), resumable and sharded.
+    Matrix(MatrixArgs),
+    /// Join the output dirs of several shards into --out.
+    Merge {
+        /// Shard output dirs.
+        #[arg(required = true)]
+        inputs: Vec<PathBuf>,
+    },
+    /// Write the paper's tables and figures from a results dir.
+    Report {
+        /// Results dir [default: --out, or runs/<profile>].
+        #[arg(long)]
+        results: Option<PathBuf>,
+        /// Where to write the report [default: <results>/report].
+        #[arg(long)]
+        report_dir: Option<PathBuf>,
+    },
+    /// List every registered plugin, grouped by trait.
+    Plugins,
+    /// The quickstart: demos → train HIRE and one baseline → eval → report.
+    Run {
+        /// Methods to run [default: hire,vision-only].
+        #[arg(long, value_delimiter = ',')]
+        methods: Vec<String>,
+    },
+}
+
+#[derive(Args, Debug)]
+struct One {
+    /// Method (`hire` or a baseline).
+    #[arg(long, default_value = "hire")]
+    method: String,
+    /// Ablation of `hire`.
+    #[arg(long)]
+    ablation: Option<String>,
+    /// Task.
+    #[arg(long)]
+    task: String,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+enum RunnerKind {
+    /// demos → train → eval with the real parts.
+    Pipeline,
+    /// Deterministic fabricated results for testing the machinery (numbers mean nothing).
+    Synthetic,
+}
+
+#[derive(Args, Debug)]
+struct MatrixArgs {
+    /// Methods, comma-separated, or `all` [default: the profile's].
+    #[arg(long, value_delimiter = ',')]
+    methods: Vec<String>,
+    /// Tasks, comma-separated, or `all` [default: the profile's].
+    #[arg(long, value_delimiter = ',')]
+    tasks: Vec<String>,
+    /// Ablations of `hire`, comma-separated, `all` or `none` [default: the profile's].
+    #[arg(long, value_delimiter = ',')]
+    ablations: Vec<String>,
+    /// Seeds, comma-separated [default: --seed, else the profile's].
+    #[arg(long, value_delimiter = ',')]
+    seeds: Vec<u64>,
+    /// Run shard i of n (`i/n`); else from SLURM_ARRAY_TASK_ID/COUNT or JOB_COMPLETION_INDEX.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Number of shards when the index comes from JOB_COMPLETION_INDEX (Kubernetes).
+    #[arg(long, env = "HIRE_SHARD_COUNT")]
+    shard_count: Option<usize>,
+    /// Which cell runner.
+    #[arg(long, value_enum, default_value_t = RunnerKind::Pipeline)]
+    runner: RunnerKind,
+    /// List the cells of this shard and exit.
+    #[arg(long)]
+    dry_run: bool,
+}
+
+fn expand(list: &[String], all: &[&str]) -> Vec<String> {
+    if list.iter().any(|x| x == "all") {
+        all.iter().map(|s| s.to_string()).collect()
+    } else {
+        list.iter().filter(|x| *x != "none").cloned().collect()
+    }
+}
+
+fn load_profile(g: &Global, exp: &Experiment) -> Result<ProfileConfig> {
+    exp.profile(&g.profile)
+        .with_context(|| format!("loading profile `{}` (from --profile)", g.profile))
+}
+
+fn out_dir(g: &Global, profile: &ProfileConfig) -> PathBuf {
+    g.out
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(&profile.profile.name))
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> Result<()> {
+    let g = &cli.global;
+    let exp = Experiment::new(&g.configs);
+    match &cli.command {
         Command::Plugins => {
             hire_bench::link_plugins();
             print!("{}", hire_core::registry::listing());
         }
+        Command::Demos { tasks } => {
+            let p = load_profile(g, &exp)?;
+            let tasks = if tasks.is_empty() {
+                expand(&["all".into()], &TASKS)
+            } else {
+                expand(tasks, &TASKS)
+            };
+            let runner = pipeline::default_runner(
+                exp.clone(),
+                p.profile.clone(),
+                out_dir(g, &p).join("work"),
+            )?;
+            for t in tasks {
+                let dir = runner.run_demos(&t, g.seed.unwrap_or(p.profile.seeds[0]))?;
+                println!("demos for {t}: {}", dir.display());
+            }
+        }
+        Command::Train(one) | Command::Eval(one) => {
+            let p = load_profile(g, &exp)?;
+            let method = exp.method(&one.method, one.ablation.as_deref())?;
+            let cell = Cell::new(
+                &one.method,
+                one.ablation.as_deref(),
+                &one.task,
+                g.seed.unwrap_or(p.profile.seeds[0]),
+            );
+            let runner = pipeline::default_runner(
+                exp.clone(),
+                p.profile.clone(),
+                out_dir(g, &p).join("work"),
+            )?;
+            if matches!(cli.command, Command::Train(_)) {
+                let dir = runner.run_train(&cell, &method)?;
+                println!("checkpoint of {}: {}", cell.id(), dir.display());
+            } else {
+                let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
+                println!(
+                    "{}: {} rollouts, {} decisions",
+                    cell.id(),
+                    r.episodes.len(),
+                    r.decisions.len()
+                );
+            }
+        }
+        Command::Matrix(m) => run_matrix(g, &exp, m)?,
+        Command::Merge { inputs } => {
+            let Some(out) = &g.out else {
+                bail!("merge needs --out <DIR>: where the merged results go");
+            };
+            let s = matrix::merge(inputs, out)?;
+            println!("{s} into {}", out.display());
+        }
+        Command::Report {
+            results,
+            report_dir,
+        } => {
+            let results = match (results, &g.out) {
+                (Some(r), _) => r.clone(),
+                (None, Some(o)) => o.clone(),
+                (None, None) => out_dir(g, &load_profile(g, &exp)?),
+            };
+            let dir = report_dir.clone().unwrap_or_else(|| results.join("report"));
+            let (report, files) = hire_bench::report::write_report(&results, &dir, Some(&exp))?;
+            for f in &files {
+                println!("wrote {}", f.display());
+            }
+            println!(
+                "report of {} cells ({} missing), profile {}, runner {}: {} Table I entries, {} Fig. 3 bars, {} Table II rows, {} Table III rows, {} Fig. 5 traces",
+                report.meta.cells,
+                report.meta.missing_cells.len(),
+                report.meta.profiles.join(","),
+                report.meta.runners.join(","),
+                report.table1.len(),
+                report.fig3.len(),
+                report.table2.len(),
+                report.table3.len(),
+                report.fig5.len()
+            );
+            if report.synthetic() {
+                eprintln!("note: results come from the synthetic runner; the numbers mean nothing");
+            }
+        }
+        Command::Run { methods } => {
+            let p = load_profile(g, &exp)?;
+            let methods = if methods.is_empty() {
+                vec!["hire".into(), "vision-only".into()]
+            } else {
+                methods.clone()
+            };
+            for m in &methods {
+                exp.method(m, None)?;
+            }
+            let _runner = pipeline::default_runner(
+                exp.clone(),
+                p.profile.clone(),
+                out_dir(g, &p).join("work"),
+            )?;
+        }
+    }
+    Ok(())
+}
+
+fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
+    let p = load_profile(g, exp)?;
+    let methods = if m.methods.is_empty() {
+        p.matrix.methods.clone()
+    } else {
+        expand(&m.methods, &METHODS)
+    };
+    let tasks = if m.tasks.is_empty() {
+        p.matrix.tasks.clone()
+    } else {
+        expand(&m.tasks, &TASKS)
+    };
+    let ablations = if m.ablations.is_empty() {
+        p.matrix.ablations.clone()
+    } else {
+        expand(&m.ablations, &ABLATIONS)
+    };
+    let seeds = if !m.seeds.is_empty() {
+        m.seeds.clone()
+    } else if let Some(s) = g.seed {
+        vec![s]
+    } else {
+        p.profile.seeds.clone()
+    };
+    for t in &tasks {
+        if !TASKS.contains(&t.as_str()) {
+            bail!("unknown task `{t}`; tasks: {}", TASKS.join(", "));
+        }
+    }
+    // Validate every config before anything starts.
+    for mth in &methods {
+        exp.method(mth, None)
+            .with_context(|| format!("method `{mth}`"))?;
+    }
+    for a in &ablations {
+        exp.method("hire", Some(a))
+            .with_context(|| format!("ablation `{a}`"))?;
+    }
+    let plan = Plan::new(&p.profile.name, &methods, &ablations, &tasks, &seeds);
+    let shard = match &m.shard {
+        Some(s) => Some(ShardSpec::parse(s)?),
+        None => ShardSpec::from_env(m.shard_count)?,
+    };
+    let out = out_dir(g, &p);
+    if m.dry_run {
+        for c in plan.shard_cells(shard) {
+            println!("{}", c.id());
+        }
+        return Ok(());
+    }
+    let mut opts = MatrixOptions::new(&out);
+    opts.jobs = g.jobs;
+    opts.shard = shard;
+    opts.progress = !g.no_progress;
+    let summary = match m.runner {
+        RunnerKind::Synthetic => {
+            eprintln!("note: the synthetic runner fabricates results to test the machinery; they mean nothing");
+            matrix::run_matrix(&plan, &SyntheticRunner::new(p.profile.clone()), &opts)?
+        }
+        RunnerKind::Pipeline => {
+            let runner =
+                pipeline::default_runner(exp.clone(), p.profile.clone(), out.join("work"))?;
+            matrix::run_matrix(&plan, &runner, &opts)?
+        }
+    };
+    let shard_txt = shard.map_or(String::new(), |s| format!(" (shard {s})"));
+    println!(
+        "matrix{shard_txt}: {summary}; results in {}",
+        out.join(matrix::CELLS_DIR).display()
+    );
+    if !summary.failed.is_empty() {
+        bail!(
+            "{} cells failed (errors in {}); rerun the same command to retry only the missing cells",
+            summary.failed.len(),
+            out.join(matrix::FAILED_DIR).display()
+        );
     }
     Ok(())
 }

@@ -1,0 +1,230 @@
+//! Cells of the experiment matrix and what running one produces.
+//!
+//! A [`Cell`] is one (method, ablation, task, seed) combination. A [`CellRunner`] turns it into a
+//! [`CellResult`]: per-episode stage outcomes and task metrics, the aliased-decision
+//! predictions, optional wrench traces around decisions (Fig. 5) and the wall time. The matrix
+//! writes each result as JSON under `<out>/cells/<cell-id>.json`; the report reads only those
+//! files, so anything that writes them (a cluster job, another tool) feeds the report.
+//!
+//! ```
+//! use hire_bench::cell::Cell;
+//! let c = Cell::new("hire", Some("no-cce"), "latch", 3);
+//! assert_eq!(c.id(), "hire+no-cce__latch__s3");
+//! assert_eq!(c.variant(), "hire+no-cce");
+//! assert_eq!(Cell::parse_id(&c.id()).unwrap(), c);
+//! ```
+
+use crate::{Error, Result};
+use hire_core::dataset::StageOutcome;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// One (method, ablation, task, seed) combination of the matrix.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Cell {
+    /// Method name: `hire` or a baseline (`vision-only`, `naive-force`, ...): the config
+    /// `configs/hire.toml` or `configs/baselines/<method>.toml`.
+    pub method: String,
+    /// Ablation overlay applied to the method (`configs/ablations/<name>.toml`), if any.
+    pub ablation: Option<String>,
+    /// Task name: `transparent`, `connector` or `latch`.
+    pub task: String,
+    /// Seed for demos, training and evaluation of this cell.
+    pub seed: u64,
+}
+
+impl Cell {
+    /// A cell.
+    pub fn new(method: &str, ablation: Option<&str>, task: &str, seed: u64) -> Self {
+        Cell {
+            method: method.into(),
+            ablation: ablation.map(Into::into),
+            task: task.into(),
+            seed,
+        }
+    }
+
+    /// The method with its ablation, e.g. `hire` or `hire+shuffled-history`: one row of a table.
+    pub fn variant(&self) -> String {
+        match &self.ablation {
+            Some(a) => format!("{}+{a}", self.method),
+            None => self.method.clone(),
+        }
+    }
+
+    /// A file-name-safe id, unique per cell: `<variant>__<task>__s<seed>`.
+    pub fn id(&self) -> String {
+        format!("{}__{}__s{}", self.variant(), self.task, self.seed)
+    }
+
+    /// The inverse of [`Cell::id`].
+    pub fn parse_id(id: &str) -> Result<Cell> {
+        let bad = || {
+            Error::Invalid(format!(
+                "`{id}` is not a cell id (<method>[+<ablation>]__<task>__s<seed>)"
+            ))
+        };
+        let mut parts = id.split("__");
+        let (variant, task, seed) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
+            (Some(v), Some(t), Some(s), None) => (v, t, s),
+            _ => return Err(bad()),
+        };
+        let seed = seed
+            .strip_prefix('s')
+            .and_then(|s| s.parse::<u64>().ok())
+            .ok_or_else(bad)?;
+        let (method, ablation) = match variant.split_once('+') {
+            Some((m, a)) => (m, Some(a)),
+            None => (variant, None),
+        };
+        if method.is_empty() || task.is_empty() || ablation == Some("") {
+            return Err(bad());
+        }
+        Ok(Cell::new(method, ablation, task, seed))
+    }
+}
+
+/// Which evaluation set an episode belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Split {
+    /// The task's training distribution (Table I, Table II).
+    Seen,
+    /// Unseen objects outside the training ranges (Table III).
+    Unseen,
+}
+
+/// One evaluation rollout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EpisodeResult {
+    /// The rollout's randomization seed.
+    pub seed: u64,
+    /// Seen or unseen distribution.
+    pub split: Split,
+    /// Object name for unseen-object rollouts (Table III columns), else `None`.
+    #[serde(default)]
+    pub object: Option<String>,
+    /// Stage outcomes in task order (cumulative: a stage counts only if reached).
+    pub stages: Vec<StageOutcome>,
+    /// Task metrics by name, SI units (see [`crate::metrics`] for the names the report reads).
+    #[serde(default)]
+    pub metrics: BTreeMap<String, f64>,
+    /// Simulated (or real) episode length (s).
+    pub duration_s: f64,
+}
+
+impl EpisodeResult {
+    /// Whether every stage succeeded.
+    pub fn success(&self) -> bool {
+        !self.stages.is_empty() && self.stages.iter().all(|s| s.success)
+    }
+}
+
+/// One prediction at an aliased decision state (Fig. 3): the chunk decoded to a class by
+/// [`hire_core::dataset::DecisionPoint::decode`].
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DecisionPrediction {
+    /// Decision name, e.g. `latch.start-vs-end-stop`.
+    pub decision: String,
+    /// Ground-truth class index.
+    pub label: usize,
+    /// Predicted class index; `None` when the chunk could not be decoded (counts as wrong).
+    pub predicted: Option<usize>,
+}
+
+/// A recorded wrench trace before an aliased decision (Fig. 5), TCP frame.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct WrenchTrace {
+    /// Decision name the trace leads up to.
+    pub decision: String,
+    /// The class (what physically happened), e.g. `end-stop` or `inner-obstruction`.
+    pub class: String,
+    /// Sample times relative to the decision (s, ≤ 0).
+    pub t_s: Vec<f64>,
+    /// `[fx, fy, fz, mx, my, mz]` per sample (N, N·m), TCP frame.
+    pub wrench: Vec<[f64; 6]>,
+}
+
+/// Where and how a result was produced.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Provenance {
+    /// Runner name (`pipeline`, `synthetic`, ...).
+    pub runner: String,
+    /// Profile name (`quick`, `paper`).
+    pub profile: String,
+    /// `git` commit of the code (`+dirty` when the tree had changes), or `unknown`.
+    pub commit: String,
+    /// Host name.
+    pub host: String,
+    /// Logical cores available to the process.
+    pub cores: usize,
+}
+
+/// Everything a cell produced.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CellResult {
+    /// The cell.
+    pub cell: Cell,
+    /// Evaluation rollouts.
+    pub episodes: Vec<EpisodeResult>,
+    /// Predictions at aliased decision states.
+    #[serde(default)]
+    pub decisions: Vec<DecisionPrediction>,
+    /// Wrench traces before decisions (optional; Fig. 5).
+    #[serde(default)]
+    pub wrench_traces: Vec<WrenchTrace>,
+    /// Wall time of the whole cell (demos, training, evaluation) (s).
+    pub wall_time_s: f64,
+    /// Runner, profile, commit, machine.
+    pub provenance: Provenance,
+}
+
+impl CellResult {
+    /// An empty result for `cell` (no episodes yet; provenance and wall time are set by the
+    /// matrix).
+    pub fn empty(cell: &Cell) -> CellResult {
+        CellResult {
+            cell: cell.clone(),
+            episodes: Vec::new(),
+            decisions: Vec::new(),
+            wrench_traces: Vec::new(),
+            wall_time_s: 0.0,
+            provenance: Provenance {
+                runner: String::new(),
+                profile: String::new(),
+                commit: String::new(),
+                host: String::new(),
+                cores: 0,
+            },
+        }
+    }
+
+    /// This result with wall time and machine blanked: what must agree between two runs of the
+    /// same cell (a sharded and an unsharded matrix, a rerun).
+    pub fn outcome(&self) -> CellResult {
+        let mut r = self.clone();
+        r.wall_time_s = 0.0;
+        r.provenance.host = String::new();
+        r.provenance.cores = 0;
+        r.provenance.commit = String::new();
+        r
+    }
+}
+
+/// Runs one cell: demos → train → eval for the cell's method, ablation, task and seed.
+///
+/// Implementations must be deterministic in the cell (same cell, same result up to wall
+/// time) so that sharded and resumed runs equal one run, and `Sync` because cells run in
+/// parallel. An error fails only this cell; the matrix records it and goes on.
+pub trait CellRunner: Sync {
+    /// A short name recorded in each result's provenance (`pipeline`, `synthetic`, ...).
+    fn name(&self) -> &str;
+    /// Run the cell. `CellResult::provenance` and `wall_time_s` are filled in by the matrix.
+    fn run(&self, cell: &Cell) -> Result<CellResult>;
+}

@@ -1,0 +1,261 @@
+//! The real cell pipeline: demos → train → eval for one method, ablation, task and seed.
+//!
+//! Three traits are the plug-in points; [`PipelineRunner`] chains them as a [`CellRunner`]:
+//! - [`DemoSource`] (hire-sim's scripted experts): writes `count` demonstrations for a task
+//!   and seed into a directory;
+//! - [`Trainer`] (hire-isr / hire-ime / hire-baselines trainers): trains the method's policy
+//!   from a demo directory and writes a checkpoint directory;
+//! - [`Evaluator`] (hire-robot's cross-rate runtime on the simulated backend): rolls the
+//!   checkpoint out and fills a [`CellResult`] (stage outcomes, metrics, decision predictions,
+//!   wrench traces).
+//!
+//! Demos are generated once per (task, seed, count) and shared by every method's cell (the
+//! methods train on the same data); checkpoints are kept per cell. Both are cached under the
+//! work dir, so a resumed matrix does not redo them. Until the crates provide their parts,
+//! [`PipelineRunner::unavailable`] fails every step with [`Error::Missing`] naming the part.
+
+use crate::cell::{Cell, CellResult, CellRunner};
+use crate::config::{Experiment, MethodConfig, Profile};
+use crate::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex};
+
+/// Writes expert demonstrations.
+pub trait DemoSource: Sync {
+    /// Write `count` demonstrations of `task` randomized from `seed` into `dir` (created).
+    fn demos(&self, task: &str, seed: u64, count: usize, dir: &Path) -> Result<()>;
+}
+
+/// Trains a method's policy.
+pub trait Trainer: Sync {
+    /// Train `method` for `task` on the demos in `demos` with `steps` optimizer steps and the
+    /// method's [`crate::config::TrainBudget`]; write the checkpoint into `dir` (created).
+    fn train(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        steps: u64,
+        demos: &Path,
+        dir: &Path,
+    ) -> Result<()>;
+}
+
+/// Evaluates a trained policy.
+pub trait Evaluator: Sync {
+    /// Roll out the checkpoint in `checkpoint` for `cell` (`profile.rollouts_per_task` seen
+    /// rollouts; for `transparent` also the unseen objects) and return the result.
+    fn eval(
+        &self,
+        cell: &Cell,
+        method: &MethodConfig,
+        profile: &Profile,
+        checkpoint: &Path,
+    ) -> Result<CellResult>;
+}
+
+/// A stand-in for a part that is not available in this build.
+#[derive(Debug, Clone, Copy)]
+pub struct Unavailable;
+
+impl DemoSource for Unavailable {
+    fn demos(&self, task: &str, _: u64, _: usize, _: &Path) -> Result<()> {
+        Err(missing_demos(task))
+    }
+}
+
+impl Trainer for Unavailable {
+    fn train(
+        &self,
+        m: &MethodConfig,
+        task: &str,
+        _: u64,
+        _: u64,
+        _: &Path,
+        _: &Path,
+    ) -> Result<()> {
+        Err(missing_train(&m.meta.name, task))
+    }
+}
+
+impl Evaluator for Unavailable {
+    fn eval(&self, cell: &Cell, _: &MethodConfig, _: &Profile, _: &Path) -> Result<CellResult> {
+        Err(missing_eval(&cell.variant(), &cell.task))
+    }
+}
+
+/// The error of `demos` without the simulator.
+pub fn missing_demos(task: &str) -> Error {
+    Error::Missing {
+        step: "demos",
+        part: "the simulated tasks and scripted experts of hire-sim",
+        detail: format!(
+            "task `{task}`: implement `hire_bench::pipeline::DemoSource` on hire-sim's expert \
+             dataset writer"
+        ),
+    }
+}
+
+/// The error of `train` without the trainers.
+pub fn missing_train(method: &str, task: &str) -> Error {
+    Error::Missing {
+        step: "train",
+        part: "the policy trainers of hire-isr, hire-ime and hire-baselines",
+        detail: format!(
+            "method `{method}`, task `{task}`: implement `hire_bench::pipeline::Trainer` on them"
+        ),
+    }
+}
+
+/// The error of `eval` without the runtime.
+pub fn missing_eval(variant: &str, task: &str) -> Error {
+    Error::Missing {
+        step: "eval",
+        part: "the cross-rate runtime of hire-robot on the simulated backend",
+        detail: format!(
+            "`{variant}` on `{task}`: implement `hire_bench::pipeline::Evaluator` on it"
+        ),
+    }
+}
+
+/// demos → train → eval per cell, with demos and checkpoints cached under `work`.
+pub struct PipelineRunner {
+    /// Where method and ablation configs are found.
+    pub experiment: Experiment,
+    /// Counts and budgets.
+    pub profile: Profile,
+    /// Cache dir: `demos/<task>/s<seed>-n<count>/`, `checkpoints/<cell-id>/`.
+    pub work: PathBuf,
+    /// Demo writer.
+    pub demos: Box<dyn DemoSource>,
+    /// Trainer.
+    pub trainer: Box<dyn Trainer>,
+    /// Evaluator.
+    pub evaluator: Box<dyn Evaluator>,
+    locks: Mutex<BTreeMap<PathBuf, Arc<Mutex<()>>>>,
+}
+
+/// Marks a cache dir as complete (written last).
+const DONE: &str = ".done";
+
+impl PipelineRunner {
+    /// A pipeline from its three parts.
+    pub fn new(
+        experiment: Experiment,
+        profile: Profile,
+        work: impl Into<PathBuf>,
+        demos: Box<dyn DemoSource>,
+        trainer: Box<dyn Trainer>,
+        evaluator: Box<dyn Evaluator>,
+    ) -> Self {
+        PipelineRunner {
+            experiment,
+            profile,
+            work: work.into(),
+            demos,
+            trainer,
+            evaluator,
+            locks: Mutex::new(BTreeMap::new()),
+        }
+    }
+
+    /// The pipeline as this build has it: every step reports the part it is missing.
+    pub fn unavailable(experiment: Experiment, profile: Profile, work: impl Into<PathBuf>) -> Self {
+        Self::new(
+            experiment,
+            profile,
+            work,
+            Box::new(Unavailable),
+            Box::new(Unavailable),
+            Box::new(Unavailable),
+        )
+    }
+
+    /// The demo dir of a task and seed.
+    pub fn demo_dir(&self, task: &str, seed: u64) -> PathBuf {
+        self.work
+            .join("demos")
+            .join(task)
+            .join(format!("s{seed}-n{}", self.profile.demos_per_task))
+    }
+
+    /// The checkpoint dir of a cell.
+    pub fn checkpoint_dir(&self, cell: &Cell) -> PathBuf {
+        self.work.join("checkpoints").join(cell.id())
+    }
+
+    /// Run `make` into `dir` unless `dir` is already complete; one writer per dir at a time.
+    fn cached(&self, dir: &Path, make: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+        let lock = {
+            let mut locks = self.locks.lock().unwrap_or_else(|p| p.into_inner());
+            locks.entry(dir.to_path_buf()).or_default().clone()
+        };
+        let _guard = lock.lock().unwrap_or_else(|p| p.into_inner());
+        if dir.join(DONE).exists() {
+            return Ok(());
+        }
+        std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+        make(dir)?;
+        std::fs::write(dir.join(DONE), b"")
+            .map_err(|e| Error::io("cannot write", dir.join(DONE), e))
+    }
+
+    /// Generate (or reuse) the demos of a task and seed; returns their dir.
+    pub fn run_demos(&self, task: &str, seed: u64) -> Result<PathBuf> {
+        let dir = self.demo_dir(task, seed);
+        self.cached(&dir, |d| {
+            self.demos.demos(task, seed, self.profile.demos_per_task, d)
+        })?;
+        Ok(dir)
+    }
+
+    /// Train (or reuse) the cell's checkpoint; returns its dir.
+    pub fn run_train(&self, cell: &Cell, method: &MethodConfig) -> Result<PathBuf> {
+        let demos = self.run_demos(&cell.task, cell.seed)?;
+        let dir = self.checkpoint_dir(cell);
+        self.cached(&dir, |d| {
+            self.trainer.train(
+                method,
+                &cell.task,
+                cell.seed,
+                self.profile.train_steps,
+                &demos,
+                d,
+            )
+        })?;
+        Ok(dir)
+    }
+}
+
+impl CellRunner for PipelineRunner {
+    fn name(&self) -> &str {
+        "pipeline"
+    }
+
+    fn run(&self, cell: &Cell) -> Result<CellResult> {
+        let method = self
+            .experiment
+            .method(&cell.method, cell.ablation.as_deref())?;
+        let ckpt = self.run_train(cell, &method)?;
+        self.evaluator.eval(cell, &method, &self.profile, &ckpt)
+    }
+}
+
+/// The pipeline this build provides, or [`Error::Missing`] naming the first part that is not
+/// available yet. **This is where the real parts plug in**: construct
+/// [`PipelineRunner::new`] with hire-sim's [`DemoSource`], the trainers' [`Trainer`] and
+/// hire-robot's [`Evaluator`] once they exist.
+pub fn default_runner(
+    experiment: Experiment,
+    profile: Profile,
+    work: impl Into<PathBuf>,
+) -> Result<PipelineRunner> {
+    let _ = (experiment, profile, work.into());
+    Err(Error::Missing {
+        step: "the pipeline",
+        part: "hire-sim's experts (demos), the trainers of hire-isr/hire-ime/hire-baselines and \
+               hire-robot's simulated runtime (eval)",
+        detail: "they plug in at `hire_bench::pipeline::default_runner`".into(),
+    })
+}

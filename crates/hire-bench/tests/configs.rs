@@ -1,0 +1,151 @@
+//! Every config under configs/ parses; errors name the file and key.
+
+mod common;
+
+use hire_bench::config::{Experiment, ABLATIONS, METHODS, TASKS};
+use std::path::Path;
+
+#[test]
+fn every_config_parses() {
+    let exp = Experiment::new(common::configs_dir());
+    let files = exp.all_files();
+    let mut checked = 0;
+    for f in &files {
+        let rel = f.strip_prefix(&exp.dir).unwrap();
+        let stem = f.file_stem().unwrap().to_string_lossy().to_string();
+        let parent = rel.parent().and_then(Path::to_str).unwrap_or("");
+        match parent {
+            "" if stem == "hire" => {
+                let m = exp.method("hire", None).unwrap();
+                for t in TASKS {
+                    assert!(m.manifold(t).is_some(), "hire has a manifold for {t}");
+                }
+                assert_eq!(m.part("encoder").unwrap().type_name, "force-perceiver");
+                assert_eq!(m.part("resampler").unwrap().type_name, "peak-preserving");
+                assert_eq!(m.part("controller").unwrap().type_name, "selection-hybrid");
+                assert_eq!(m.part("arbiter").unwrap().type_name, "contact-hysteresis");
+                assert_eq!(m.manifold("latch").unwrap().type_name, "rotation");
+            }
+            "baselines" => {
+                let m = exp
+                    .method(&stem, None)
+                    .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+                assert_eq!(m.meta.name, stem);
+                assert!(m.meta.reference.is_some(), "{stem} names its paper");
+            }
+            "ablations" => {
+                let m = exp
+                    .method("hire", Some(&stem))
+                    .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+                assert_eq!(m.ablation.as_ref().unwrap().name, stem);
+                assert_eq!(m.meta.name, "hire", "an overlay of hire.toml");
+            }
+            "profiles" => {
+                let p = exp
+                    .profile(&stem)
+                    .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+                assert_eq!(p.profile.name, stem);
+                for m in &p.matrix.methods {
+                    exp.method(m, None).unwrap();
+                }
+                for a in &p.matrix.ablations {
+                    exp.method("hire", Some(a)).unwrap();
+                }
+            }
+            other => panic!("unexpected config {} in `{other}`", f.display()),
+        }
+        checked += 1;
+    }
+    assert_eq!(
+        checked,
+        1 + (METHODS.len() - 1) + ABLATIONS.len() + 2,
+        "{files:?}"
+    );
+    let mut known = exp.known(false);
+    known.sort();
+    let mut want: Vec<String> = METHODS.iter().map(|s| s.to_string()).collect();
+    want.sort();
+    assert_eq!(known, want);
+}
+
+#[test]
+fn ablations_change_what_they_say() {
+    let exp = Experiment::new(common::configs_dir());
+    let nm = exp.method("hire", Some("no-manifold")).unwrap();
+    assert!(TASKS
+        .iter()
+        .all(|t| nm.manifold(t).unwrap().type_name == "cartesian"));
+    assert!(nm
+        .doc
+        .source_of("policy.manifold.latch.type")
+        .ends_with("no-manifold.toml"));
+    assert!(nm
+        .doc
+        .source_of("policy.reasoner.window_s")
+        .ends_with("hire.toml"));
+    let sh = exp.method("hire", Some("shuffled-history")).unwrap();
+    assert_eq!(sh.part("resampler").unwrap().type_name, "shuffled");
+    let cw = exp.method("hire", Some("current-wrench")).unwrap();
+    assert_eq!(cw.part("encoder").unwrap().type_name, "current-wrench");
+    let quick = exp.profile("quick").unwrap();
+    let paper = exp.profile("paper").unwrap();
+    assert_eq!(
+        (
+            paper.profile.demos_per_task,
+            paper.profile.rollouts_per_task
+        ),
+        (300, 30)
+    );
+    assert_eq!(
+        paper.profile.unseen_objects * paper.profile.unseen_rollouts_per_object,
+        20
+    );
+    assert_eq!(paper.matrix.methods.len(), 8);
+    assert_eq!(paper.matrix.ablations.len(), ABLATIONS.len());
+    assert!(quick.profile.demos_per_task < paper.profile.demos_per_task);
+}
+
+#[test]
+fn errors_name_the_file_and_the_key() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    std::fs::create_dir_all(d.join("ablations")).unwrap();
+    std::fs::create_dir_all(d.join("profiles")).unwrap();
+    let hire = std::fs::read_to_string(common::configs_dir().join("hire.toml")).unwrap();
+    std::fs::write(d.join("hire.toml"), &hire).unwrap();
+    let exp = Experiment::new(d);
+    std::fs::write(d.join("ablations/typo.toml"), "extends = \"../hire.toml\"\n[ablation]\nname = \"typo\"\ndisplay = \"x\"\nsummary = \"x\"\n[train]\nbatch_sise = 4\n").unwrap();
+    let e = exp.method("hire", Some("typo")).unwrap_err().to_string();
+    assert!(
+        e.contains("typo.toml") && e.contains("train.batch_sise"),
+        "{e}"
+    );
+    std::fs::write(d.join("ablations/bad-part.toml"), "extends = \"../hire.toml\"\n[ablation]\nname = \"bad-part\"\ndisplay = \"x\"\nsummary = \"x\"\n[policy.planner]\ntype = \"x\"\n").unwrap();
+    let e = exp
+        .method("hire", Some("bad-part"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad-part.toml") && e.contains("policy.planner"),
+        "{e}"
+    );
+    std::fs::write(d.join("ablations/bad-limits.toml"), "extends = \"../hire.toml\"\n[ablation]\nname = \"bad-limits\"\ndisplay = \"x\"\nsummary = \"x\"\n[policy.limits]\nmax_delta_perp = \"big\"\n").unwrap();
+    let e = exp
+        .method("hire", Some("bad-limits"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("bad-limits.toml") && e.contains("policy.limits.max_delta_perp"),
+        "{e}"
+    );
+    std::fs::write(d.join("profiles/p.toml"), "[profile]\nname = \"p\"\ndemos_per_task = 1\nrollouts_per_task = 1\nunseen_objects = 0\nunseen_rollouts_per_object = 0\ntrain_steps = 1\nmax_episode_s = 1.0\nseeds = [0]\n[matrix]\nmethods = []\ntasks = [\"kitchen\"]\n").unwrap();
+    let e = exp.profile("p").unwrap_err().to_string();
+    assert!(
+        e.contains("p.toml") && e.contains("matrix.tasks") && e.contains("kitchen"),
+        "{e}"
+    );
+    let e = exp.method("nope", None).unwrap_err().to_string();
+    assert!(e.contains("nope.toml") && e.contains("hire"), "{e}");
+    let e = exp.method("rdp", Some("no-cce")).unwrap_err().to_string();
+    assert!(e.contains("applies to `hire` only"), "{e}");
+}
