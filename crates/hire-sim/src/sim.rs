@@ -427,6 +427,20 @@ impl Sim {
         }
     }
 
+    /// [`Sim::observation`] without rendering (empty `views`).
+    pub fn observation_without_images(&self) -> Observation {
+        let st = self.robot_state();
+        Observation {
+            t: self.time(),
+            views: vec![],
+            instruction: self.instruction(),
+            tcp_pose: st.tcp_pose,
+            tcp_twist: st.tcp_twist,
+            gripper: st.gripper,
+            wrench: st.wrench_tcp,
+        }
+    }
+
     /// Stage outcomes so far, in task order.
     pub fn stage_outcomes(&self) -> Vec<StageOutcome> {
         self.scene.stages()

@@ -11,7 +11,8 @@
 //!
 //! Precision metrics over the rotation interval (first handle motion → end-stop or departure):
 //! `latch.angular_rmse_deg` (TCP polar angle about the pivot vs handle angle, both relative to
-//! the interval start), `latch.radial_rmse_mm` (TCP radius vs the nominal contact radius),
+//! the interval start), `latch.radial_rmse_mm` (TCP polar radius vs the nominal contact
+//! radius [`contact_polar_radius`]),
 //! `latch.normal_force_rmse_n` (plate normal force vs 3 N), `latch.radial_force_p95_n` (|radial
 //! force|, 95th percentile), `latch.contact_retention_pct` (steps with plate normal > 0.5 N and
 //! the arm touched, %).
@@ -37,8 +38,25 @@ pub const ARM_RADIUS: f64 = 0.045;
 pub const ARM_HALF_WIDTH: f64 = 0.004;
 /// Handle bottom / top above the plate (m).
 pub const HANDLE_Z: [f64; 2] = [0.001, 0.016];
-/// Nominal contact radius of the finger centre (m).
+/// Distance along the arm from the pivot to the finger centre (m).
 pub const CONTACT_RADIUS: f64 = 0.03;
+/// Offset of the finger centre from the arm's axis when its face touches the arm side (m):
+/// finger half width 8 mm + arm half width 4 mm.
+pub const CONTACT_OFFSET: f64 = 0.012;
+/// Offset before contact (3 mm gap) (m).
+pub const START_OFFSET: f64 = 0.015;
+
+/// Polar radius of the finger centre about the pivot in contact (m): the rotation manifold's
+/// nominal radius.
+pub fn contact_polar_radius() -> f64 {
+    (CONTACT_RADIUS * CONTACT_RADIUS + CONTACT_OFFSET * CONTACT_OFFSET).sqrt()
+}
+
+/// Angle by which the finger centre trails the arm in contact (rad); the tool yaw is the
+/// polar angle plus this, so the finger face stays parallel to the arm.
+pub fn contact_lag() -> f64 {
+    CONTACT_OFFSET.atan2(CONTACT_RADIUS)
+}
 /// Hover height of the TCP above the plate before/after the turn (m).
 pub const HOVER_Z: f64 = 0.035;
 /// Normal-force reference (N).
@@ -139,17 +157,26 @@ impl LatchScene {
         }
     }
 
-    /// Polar angle where the finger starts: behind the arm by the finger + arm half widths
-    /// plus a 3 mm gap, at the nominal contact radius.
+    /// Polar angle (about the pivot) where the finger starts: beside the arm with a 3 mm gap.
     pub fn start_phi(&self) -> f64 {
-        let offset = (0.008 + ARM_HALF_WIDTH + 0.003) / CONTACT_RADIUS;
-        self.theta0 - offset
+        self.theta0 - START_OFFSET.atan2(CONTACT_RADIUS)
     }
 
     fn hover_pose(&self) -> Pose {
-        let phi = self.start_phi();
-        let p = self.pivot + CONTACT_RADIUS * Vector3::new(phi.cos(), phi.sin(), 0.0);
-        tool_down(p.x, p.y, HOVER_Z, phi)
+        hover_pose(&self.truth_now())
+    }
+
+    fn truth_now(&self) -> LatchTruth {
+        LatchTruth {
+            pivot: [self.pivot.x, self.pivot.y, self.pivot.z],
+            theta0: self.theta0,
+            angle: self.angle,
+            start_phi: self.start_phi(),
+            end_stop: self.stages.is_done(1),
+            arm_contact: self.arm_contact,
+            hub_contact: self.hub_contact,
+            friction_torque: self.friction,
+        }
     }
 }
 
@@ -211,7 +238,8 @@ impl TaskScene for LatchScene {
         world.insert_collider(
             ColliderBuilder::cuboid(0.15, 0.15, 0.005)
                 .translation(Vector::new(0.0, 0.0, -0.005))
-                .friction(0.2)
+                .friction(0.05)
+                .friction_combine_rule(CoefficientCombineRule::Min)
                 .user_data(mat(0.7)),
             Some(plate),
         );
@@ -231,7 +259,8 @@ impl TaskScene for LatchScene {
             ColliderBuilder::cylinder(hz as f32, HUB_RADIUS as f32)
                 .rotation(Vector::new(std::f32::consts::FRAC_PI_2, 0.0, 0.0))
                 .density(300.0)
-                .friction(0.3)
+                .friction(0.1)
+                .friction_combine_rule(CoefficientCombineRule::Min)
                 .user_data(mat(0.35)),
             Some(handle),
         );
@@ -248,7 +277,8 @@ impl TaskScene for LatchScene {
                 ColliderBuilder::cuboid(half_len as f32, ARM_HALF_WIDTH as f32, hz as f32)
                     .position(iso_to_g(&pose))
                     .density(300.0)
-                    .friction(0.3)
+                    .friction(0.1)
+                    .friction_combine_rule(CoefficientCombineRule::Min)
                     .user_data(mat(0.35)),
                 Some(handle),
             );
@@ -262,6 +292,7 @@ impl TaskScene for LatchScene {
             ))
             .local_anchor2(Vector::ZERO)
             .limits([0.0, std::f32::consts::FRAC_PI_2])
+            .motor_model(MotorModel::ForceBased)
             .motor_velocity(0.0, 1.0)
             .motor_max_force(self.friction as f32);
         world.insert_impulse_joint(plate, handle, joint);
@@ -295,7 +326,11 @@ impl TaskScene for LatchScene {
         let normal = f.z;
         let tip_z = ctx.tcp.translation.vector.z;
         // Stage 1: contact.
-        if normal > 1.0 && normal < 6.0 && tip_z < 0.004 && (r - CONTACT_RADIUS).abs() < 0.012 {
+        if normal > 1.0
+            && normal < 6.0
+            && tip_z < 0.004
+            && (r - contact_polar_radius()).abs() < 0.012
+        {
             self.stages.complete(0, ctx.t);
         }
         // Rotation interval.
@@ -315,7 +350,7 @@ impl TaskScene for LatchScene {
                     .rem_euclid(2.0 * std::f64::consts::PI)
                     - std::f64::consts::PI;
                 self.acc_ang.push(dphi.to_degrees());
-                self.acc_rad.push((r - CONTACT_RADIUS) * 1000.0);
+                self.acc_rad.push((r - contact_polar_radius()) * 1000.0);
                 self.acc_fn.push(normal - NORMAL_FORCE);
                 self.acc_fr.push(fr);
                 self.acc_keep.push(normal > 0.5 && self.arm_contact);
@@ -382,26 +417,27 @@ impl TaskScene for LatchScene {
     }
 
     fn truth(&self, _world: &PhysicsWorld) -> Truth {
-        Truth::Latch(LatchTruth {
-            pivot: [self.pivot.x, self.pivot.y, self.pivot.z],
-            theta0: self.theta0,
-            angle: self.angle,
-            start_phi: self.start_phi(),
-            end_stop: self.stages.is_done(1),
-            arm_contact: self.arm_contact,
-            hub_contact: self.hub_contact,
-            friction_torque: self.friction,
-        })
+        Truth::Latch(self.truth_now())
     }
+}
+
+/// The TCP pose at polar angle `phi` and polar radius `r` about the pivot, height `z`, with
+/// the finger face parallel to the arm (yaw = `phi` + [`contact_lag`]).
+pub fn polar_pose(t: &LatchTruth, phi: f64, r: f64, z: f64) -> Pose {
+    tool_down(
+        t.pivot[0] + r * phi.cos(),
+        t.pivot[1] + r * phi.sin(),
+        z,
+        phi + contact_lag(),
+    )
+}
+
+/// The start polar radius (finger beside the arm with a 3 mm gap) (m).
+pub fn start_polar_radius() -> f64 {
+    (CONTACT_RADIUS * CONTACT_RADIUS + START_OFFSET * START_OFFSET).sqrt()
 }
 
 /// The hover pose above the finger's start position (same before and after the turn).
 pub fn hover_pose(t: &LatchTruth) -> Pose {
-    let phi = t.start_phi;
-    tool_down(
-        t.pivot[0] + CONTACT_RADIUS * phi.cos(),
-        t.pivot[1] + CONTACT_RADIUS * phi.sin(),
-        HOVER_Z,
-        phi,
-    )
+    polar_pose(t, t.start_phi, start_polar_radius(), HOVER_Z)
 }

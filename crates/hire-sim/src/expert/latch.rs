@@ -1,0 +1,332 @@
+//! Latch expert: approach behind an arm, press 3 N on the plate, push the arm around the pivot
+//! (rotation about the pivot, yaw following the polar angle), feel the end-stop, unload, lift,
+//! return through the start hover pose (the aliased state) to home.
+
+use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
+use crate::tasks::latch::{
+    contact_polar_radius, polar_pose, start_polar_radius, LatchTruth, HOVER_Z, NORMAL_FORCE,
+};
+use crate::{Sim, Truth};
+use hire_core::{Action, Authority, HybridCommand, Pose};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+use std::collections::BTreeMap;
+use std::f64::consts::FRAC_PI_2;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Ph {
+    Approach,
+    Rotate,
+    EndStop,
+    Unload,
+    Lift,
+    Return,
+    Done,
+}
+
+/// The latch expert.
+pub struct LatchExpert {
+    ph: Ph,
+    path: Path,
+    now: f64,
+    t_ph: f64,
+    phi_cmd: f64,
+    r_cmd: f64,
+    r_nom: f64,
+    omega: f64,
+    pert: Option<Fault>,
+    drift_start: f64,
+    drift_on: bool,
+    recovering: bool,
+    lost_since: Option<f64>,
+    had_arm: bool,
+    obstruct_since: Option<f64>,
+    truth: LatchTruth,
+    approach_noise: (f64, f64),
+}
+
+fn truth(sim: &Sim) -> LatchTruth {
+    match sim.truth() {
+        Truth::Latch(t) => t,
+        _ => unreachable!("latch expert on a latch sim"),
+    }
+}
+
+impl LatchExpert {
+    /// A new expert for `sim`.
+    pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        let t = truth(sim);
+        let n = cfg.noise;
+        let r_nom = contact_polar_radius() + n * rng.random_range(-0.0008..0.0008);
+        let omega = if n > 0.0 {
+            rng.random_range(0.45..0.6)
+        } else {
+            0.5
+        };
+        let u: f64 = rng.random();
+        let pick: bool = rng.random();
+        let pert = cfg.fault.or_else(|| {
+            (u < cfg.recovery_prob).then_some(if pick {
+                Fault::LatchInwardDrift
+            } else {
+                Fault::LatchOutwardDrift
+            })
+        });
+        let drift_start = rng.random_range(0.35..0.8);
+        let approach_noise = (
+            n * rng.random_range(-0.001..0.001),
+            n * rng.random_range(-0.001..0.001),
+        );
+        let mut e = LatchExpert {
+            ph: Ph::Approach,
+            path: Path::start(0.0, sim.tcp_pose(), 0.0),
+            now: 0.0,
+            t_ph: 0.0,
+            phi_cmd: t.start_phi,
+            r_cmd: r_nom,
+            r_nom,
+            omega,
+            pert,
+            drift_start,
+            drift_on: false,
+            recovering: false,
+            lost_since: None,
+            had_arm: false,
+            obstruct_since: None,
+            truth: t.clone(),
+            approach_noise,
+        };
+        e.path = e.approach_path(0.0, sim.tcp_pose(), t.start_phi, true);
+        e
+    }
+
+    fn approach_path(&self, t0: f64, from: Pose, phi: f64, first: bool) -> Path {
+        let t = &self.truth;
+        let mut hover = polar_pose(t, phi, start_polar_radius(), HOVER_Z);
+        hover.translation.vector.x += self.approach_noise.0;
+        hover.translation.vector.y += self.approach_noise.1;
+        let mut above = from;
+        above.translation.vector.z = from.translation.vector.z.max(HOVER_Z);
+        let mut low = hover;
+        low.translation.vector.z = -0.003;
+        Path::start(t0, from, 0.0)
+            .then_at(above, 0.0, 0.08, 0.05)
+            .then_at(hover, 0.0, 0.08, 0.3)
+            .wait(if first { 0.6 } else { 0.2 })
+            .then_at(low, 0.0, 0.02, 0.2)
+            .wait(10.0)
+    }
+
+    fn polar_of(&self, p: &Pose) -> (f64, f64) {
+        let d = p.translation.vector;
+        let x = d.x - self.truth.pivot[0];
+        let y = d.y - self.truth.pivot[1];
+        (y.atan2(x), (x * x + y * y).sqrt())
+    }
+
+    fn set(&mut self, ph: Ph) {
+        self.ph = ph;
+        self.t_ph = self.now;
+    }
+}
+
+impl Script for LatchExpert {
+    fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick {
+        let dt = sim.dt();
+        self.now = sim.time().as_secs_f64();
+        self.truth = truth(sim);
+        let t = self.truth.clone();
+        let mut out = Tick::default();
+        let w = sim.true_wrench_world();
+        let (phi, _r) = self.polar_of(&sim.tcp_pose());
+        let rhat = nalgebra::Vector2::new(phi.cos(), phi.sin());
+        let f_rad = w.force().xy().dot(&rhat);
+        match self.ph {
+            Ph::Approach => {
+                if auth == Authority::Executor {
+                    self.phi_cmd = phi;
+                    self.r_cmd = self.r_nom;
+                    self.had_arm = false;
+                    self.lost_since = None;
+                    self.set(Ph::Rotate);
+                }
+            }
+            Ph::Rotate => {
+                if auth == Authority::Reasoner && self.now - self.t_ph > 0.3 {
+                    // Lost contact unexpectedly: re-approach behind the arm.
+                    let phi_back = t.start_phi + t.angle;
+                    self.path = self.approach_path(self.now, sim.tcp_pose(), phi_back, false);
+                    self.set(Ph::Approach);
+                    return out;
+                }
+                // Advance, with the lead over the finger bounded (≈ 3.5 mm of arc).
+                let lead = self.phi_cmd - phi;
+                if lead < 0.08 {
+                    self.phi_cmd += self.omega * dt;
+                }
+                if t.arm_contact {
+                    self.had_arm = true;
+                    self.lost_since = None;
+                }
+                // Injected drift and its recovery.
+                if let Some(f) = self.pert {
+                    if !self.recovering && t.angle > self.drift_start {
+                        self.drift_on = true;
+                    }
+                    if self.drift_on {
+                        match f {
+                            Fault::LatchInwardDrift => {
+                                self.r_cmd -= 0.010 * dt;
+                                if t.hub_contact {
+                                    let s = *self.obstruct_since.get_or_insert(self.now);
+                                    if self.now - s > 0.4 || f_rad.abs() > 4.5 {
+                                        self.drift_on = false;
+                                        self.recovering = true;
+                                    }
+                                }
+                            }
+                            Fault::LatchOutwardDrift => {
+                                self.r_cmd += 0.025 * dt;
+                                if self.had_arm && !t.arm_contact {
+                                    let s = *self.lost_since.get_or_insert(self.now);
+                                    if self.now - s > 0.15 {
+                                        self.drift_on = false;
+                                        self.recovering = true;
+                                        self.r_cmd = self.r_nom;
+                                        self.set(Ph::Lift);
+                                        return out;
+                                    }
+                                }
+                            }
+                            _ => {}
+                        }
+                    }
+                }
+                if self.recovering && !self.drift_on {
+                    let e = self.r_nom - self.r_cmd;
+                    self.r_cmd += e.clamp(-0.01 * dt, 0.01 * dt);
+                }
+                let f_tan = w.force().xy().perp(&rhat).abs();
+                if t.angle >= 89f64.to_radians() || (t.angle > 80f64.to_radians() && f_tan > 5.0) {
+                    self.set(Ph::EndStop);
+                }
+            }
+            Ph::EndStop => {
+                let lead = self.phi_cmd - phi;
+                if lead < 0.08 {
+                    self.phi_cmd += self.omega * dt;
+                }
+                if self.now - self.t_ph > 0.3 {
+                    self.phi_cmd = phi;
+                    self.set(Ph::Unload);
+                }
+            }
+            Ph::Unload => {
+                if self.now - self.t_ph > 0.3 {
+                    self.set(Ph::Lift);
+                    out.request_release = true;
+                }
+            }
+            Ph::Lift => {
+                if auth == Authority::Reasoner {
+                    if t.end_stop {
+                        let hover = polar_pose(&t, t.start_phi, start_polar_radius(), HOVER_Z);
+                        let mut up = sim.tcp_pose();
+                        up.translation.vector.z = HOVER_Z;
+                        self.path = Path::start(self.now, sim.tcp_pose(), 0.0)
+                            .then_at(up, 0.0, 0.05, 0.2)
+                            .then_at(hover, 0.0, 0.06, 0.3)
+                            .wait(0.7)
+                            .then_at(sim.home(), 0.0, 0.1, 0.5)
+                            .wait(0.5);
+                        self.set(Ph::Return);
+                    } else {
+                        let phi_back = t.start_phi + t.angle;
+                        self.path = self.approach_path(self.now, sim.tcp_pose(), phi_back, false);
+                        self.set(Ph::Approach);
+                    }
+                } else if self.now - self.t_ph > 0.6 {
+                    out.request_release = true;
+                }
+            }
+            Ph::Return => {
+                if self.path.done(self.now) {
+                    self.set(Ph::Done);
+                }
+            }
+            Ph::Done => {}
+        }
+        out
+    }
+
+    fn plan(&self, t: f64) -> Action {
+        match self.ph {
+            Ph::Rotate | Ph::EndStop => {
+                let phi = self.phi_cmd + self.omega * (t - self.now).max(0.0);
+                let phi = phi.min(self.truth.start_phi + FRAC_PI_2 + 0.1);
+                Action {
+                    tcp_target: polar_pose(&self.truth, phi, self.r_cmd, -0.002),
+                    gripper: 0.0,
+                }
+            }
+            Ph::Unload | Ph::Lift => {
+                let (phi, r) = (self.phi_cmd, self.r_cmd);
+                Action {
+                    tcp_target: polar_pose(&self.truth, phi, r, 0.03),
+                    gripper: 0.0,
+                }
+            }
+            _ => self.path.sample(t),
+        }
+    }
+
+    fn contact(&mut self, sim: &Sim) -> HybridCommand {
+        let t = &self.truth;
+        match self.ph {
+            Ph::Rotate | Ph::EndStop => press_z(
+                polar_pose(t, self.phi_cmd, self.r_cmd, 0.0),
+                -NORMAL_FORCE,
+                0.0,
+            ),
+            Ph::Unload => {
+                let s = ((self.now - self.t_ph) / 0.3).clamp(0.0, 1.0);
+                press_z(
+                    polar_pose(t, self.phi_cmd, self.r_cmd, 0.0),
+                    -NORMAL_FORCE * (1.0 - s),
+                    0.0,
+                )
+            }
+            _ => {
+                // Lift straight up out of contact.
+                let mut p = sim.tcp_pose();
+                p.translation.vector.z = 0.03;
+                HybridCommand::motion(p, 0.0)
+            }
+        }
+    }
+
+    fn finished(&self) -> bool {
+        self.ph == Ph::Done
+    }
+
+    fn manifold_params(&self, _sim: &Sim) -> BTreeMap<String, f64> {
+        let t = &self.truth;
+        BTreeMap::from([
+            ("pivot_x".into(), t.pivot[0]),
+            ("pivot_y".into(), t.pivot[1]),
+            ("pivot_z".into(), t.pivot[2]),
+            ("axis_x".into(), 0.0),
+            ("axis_y".into(), 0.0),
+            ("axis_z".into(), 1.0),
+            ("radius".into(), contact_polar_radius()),
+            ("yaw_offset".into(), crate::tasks::latch::contact_lag()),
+            ("normal_force".into(), NORMAL_FORCE),
+            ("angle_start".into(), t.start_phi),
+            ("angle_end".into(), t.start_phi + FRAC_PI_2),
+        ])
+    }
+
+    fn perturbation(&self) -> Option<Fault> {
+        self.pert
+    }
+}

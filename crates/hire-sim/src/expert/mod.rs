@@ -1,0 +1,398 @@
+//! Scripted experts that solve each task through the interface a policy uses.
+//!
+//! # How an expert episode runs ([`run_episode`])
+//! 1. Every 1 ms: if the sensor produced a 100 Hz sample, it goes to the wrench stream and to
+//!    the caller's [`AuthorityArbiter`].
+//! 2. Authority = reasoner: every 200 ms the expert emits an [`ActionChunk`] of `H` = 10
+//!    waypoints at 10 Hz sampled from its free-space plan; the chunk is interpolated at 1 kHz.
+//! 3. Authority = executor: every 20 ms the expert emits a [`HybridCommand`] (pose target +
+//!    wrench target on force axes in a task frame), held until the next tick.
+//! 4. The caller's [`HybridController`] turns the current hybrid command into a
+//!    [`hire_core::BackendCommand`], clamped by [`Limits::clamp`], which [`Sim::step`] executes.
+//!
+//! Experts may read privileged state ([`Sim::truth`]); they inject noise (approach offsets,
+//! speeds, radial errors) and, with probability `recovery_prob`, a perturbation they then
+//! recover from, so demonstrations contain off-nominal states and the aliased decision points.
+
+pub mod connector;
+pub mod latch;
+pub mod transparent;
+
+use crate::{Result, Sim, SimConfig, TaskKind};
+use hire_core::dataset::{ContactInterval, Episode, EpisodeMeta, ExecutorSample, ReasonerSample};
+use hire_core::{
+    interpolate_pose, Action, ActionChunk, Authority, AuthorityArbiter, ContactEntry,
+    HybridCommand, HybridController, Instant, Limits, Pose, WrenchSample,
+};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// An injected off-nominal behaviour (for signature tests and recovery demonstrations).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Fault {
+    /// Latch: drift radially inward during the turn until the hub blocks (then recover).
+    LatchInwardDrift,
+    /// Latch: drift radially outward during the turn until the arm is lost (then recover).
+    LatchOutwardDrift,
+    /// Connector: aim the first insertion off the opening (failed acquisition, then retry).
+    ConnectorMissedAcquisition,
+    /// Transparent: lift off early from the first probe (then re-probe).
+    TransparentShallowProbe,
+}
+
+/// Expert behaviour settings.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ExpertConfig {
+    /// Scale of the injected noise (0 = nominal script).
+    pub noise: f64,
+    /// Probability of a random perturbation + recovery in an episode.
+    pub recovery_prob: f64,
+    /// A forced perturbation (overrides the random one).
+    pub fault: Option<Fault>,
+}
+
+impl Default for ExpertConfig {
+    fn default() -> Self {
+        ExpertConfig {
+            noise: 1.0,
+            recovery_prob: 0.2,
+            fault: None,
+        }
+    }
+}
+
+/// What to record.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RecordConfig {
+    /// Render and store images in reasoner samples.
+    pub images: bool,
+    /// Store the wrist view in every n-th executor sample (0 = never).
+    pub executor_image_stride: usize,
+    /// Chunk length `H` and spacing (s).
+    pub chunk_len: usize,
+    /// Spacing of chunk actions (s).
+    pub chunk_dt: f64,
+}
+
+impl Default for RecordConfig {
+    fn default() -> Self {
+        RecordConfig {
+            images: true,
+            executor_image_stride: 5,
+            chunk_len: 10,
+            chunk_dt: 0.1,
+        }
+    }
+}
+
+/// A piecewise-linear timed path of TCP targets (free-space plans and contact references).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    pts: Vec<(f64, Pose, f64)>,
+}
+
+impl Path {
+    /// Start at `pose` / `gripper` at time `t0` (s).
+    pub fn start(t0: f64, pose: Pose, gripper: f64) -> Self {
+        Path {
+            pts: vec![(t0, pose, gripper)],
+        }
+    }
+    /// Move to `pose` / `gripper` over `dur` seconds.
+    pub fn then(mut self, pose: Pose, gripper: f64, dur: f64) -> Self {
+        let t = self.end_time() + dur.max(1e-3);
+        self.pts.push((t, pose, gripper));
+        self
+    }
+    /// Move to `pose` at speed `v` (m/s), at least `min_dur` s.
+    pub fn then_at(self, pose: Pose, gripper: f64, v: f64, min_dur: f64) -> Self {
+        let d = (pose.translation.vector - self.end_pose().translation.vector).norm();
+        let ang = pose.rotation.angle_to(&self.end_pose().rotation);
+        let dur = (d / v.max(1e-4)).max(ang / 0.8).max(min_dur);
+        self.then(pose, gripper, dur)
+    }
+    /// Stay for `dur` seconds.
+    pub fn wait(self, dur: f64) -> Self {
+        let (p, g) = (self.end_pose(), self.end_gripper());
+        self.then(p, g, dur)
+    }
+    /// Time of the last point (s).
+    pub fn end_time(&self) -> f64 {
+        self.pts.last().map(|p| p.0).unwrap_or(0.0)
+    }
+    /// The last pose.
+    pub fn end_pose(&self) -> Pose {
+        self.pts.last().map(|p| p.1).unwrap_or_else(Pose::identity)
+    }
+    /// The last gripper value.
+    pub fn end_gripper(&self) -> f64 {
+        self.pts.last().map(|p| p.2).unwrap_or(1.0)
+    }
+    /// Whether `t` (s) is past the end.
+    pub fn done(&self, t: f64) -> bool {
+        t >= self.end_time()
+    }
+    /// The target at time `t` (s), held at the ends.
+    pub fn sample(&self, t: f64) -> Action {
+        let first = &self.pts[0];
+        if t <= first.0 {
+            return Action {
+                tcp_target: first.1,
+                gripper: first.2,
+            };
+        }
+        for w in self.pts.windows(2) {
+            let (a, b) = (&w[0], &w[1]);
+            if t <= b.0 {
+                let s = (t - a.0) / (b.0 - a.0).max(1e-9);
+                return Action {
+                    tcp_target: interpolate_pose(&a.1, &b.1, s),
+                    gripper: a.2 + (b.2 - a.2) * s,
+                };
+            }
+        }
+        let l = self.pts.last().unwrap_or(first);
+        Action {
+            tcp_target: l.1,
+            gripper: l.2,
+        }
+    }
+}
+
+/// What an expert wants after a tick.
+#[derive(Debug, Clone, Default)]
+pub struct Tick {
+    /// Ask the arbiter to hand authority back (unloading complete).
+    pub request_release: bool,
+}
+
+/// A task's scripted expert (state machine). `plan` serves chunking in free space, `contact`
+/// the 50 Hz commands during contact.
+pub trait Script: Send {
+    /// Advance the state machine at 1 kHz (after reading the sim).
+    fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick;
+    /// The free-space target the expert plans for time `t` (s).
+    fn plan(&self, t: f64) -> Action;
+    /// The contact command now.
+    fn contact(&mut self, sim: &Sim) -> HybridCommand;
+    /// Whether the script has nothing left to do.
+    fn finished(&self) -> bool;
+    /// Manifold parameters of the current contact interval (privileged).
+    fn manifold_params(&self, sim: &Sim) -> BTreeMap<String, f64>;
+    /// Which perturbation this episode got, if any.
+    fn perturbation(&self) -> Option<Fault>;
+}
+
+/// Build the expert for `sim`'s task.
+pub fn script_for(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
+    let mut rng =
+        <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(sim.seed() ^ 0xE4_9E27);
+    match sim.task() {
+        TaskKind::Latch => Box::new(latch::LatchExpert::new(sim, cfg, &mut rng)),
+        TaskKind::Connector => Box::new(connector::ConnectorExpert::new(sim, cfg, &mut rng)),
+        TaskKind::Transparent => Box::new(transparent::TransparentExpert::new(sim, cfg, &mut rng)),
+    }
+}
+
+/// Run one expert episode and record it.
+///
+/// `arbiter` and `controller` are the caller's (in practice hire-ime's contact-hysteresis
+/// arbiter and hybrid controller; [`crate::testing`] has minimal ones). Both are reset first.
+pub fn run_episode(
+    task: TaskKind,
+    seed: u64,
+    sim_cfg: &SimConfig,
+    expert_cfg: &ExpertConfig,
+    rec: &RecordConfig,
+    arbiter: &mut dyn AuthorityArbiter,
+    controller: &mut dyn HybridController,
+) -> Result<Episode> {
+    let mut sim = Sim::new(task, seed, sim_cfg.clone())?;
+    let mut script = script_for(&sim, expert_cfg);
+    arbiter.reset();
+    controller.reset();
+    let limits = Limits::default();
+    let dt = sim.dt();
+    let mut wrench: Vec<WrenchSample> = Vec::new();
+    let mut reasoner: Vec<ReasonerSample> = Vec::new();
+    let mut executor: Vec<ExecutorSample> = Vec::new();
+    let mut intervals: Vec<ContactInterval> = Vec::new();
+    let mut auth = Authority::Reasoner;
+    let mut chunk: Option<ActionChunk> = None;
+    let mut hybrid = HybridCommand::motion(sim.tcp_pose(), sim.robot_state().gripper);
+    let mut open_interval: Option<ContactInterval> = None;
+    let mut exec_count = 0usize;
+    let mut tail_after_finish = 0u32;
+    loop {
+        let t = sim.time();
+        let tus = t.as_micros();
+        let mut switched = false;
+        if let Some(s) = sim.poll_wrench() {
+            wrench.push(s);
+            let a = arbiter.update(&s);
+            if a != auth {
+                switched = true;
+                auth = a;
+                controller.reset();
+                match a {
+                    Authority::Executor => {
+                        let trace: Vec<WrenchSample> =
+                            wrench.iter().rev().take(20).rev().cloned().collect();
+                        open_interval = Some(ContactInterval {
+                            start: t,
+                            end: t,
+                            entry: ContactEntry {
+                                t,
+                                tcp_pose: sim.tcp_pose(),
+                                trace,
+                            },
+                            manifold: task.manifold().into(),
+                            manifold_params: script.manifold_params(&sim),
+                        });
+                    }
+                    Authority::Reasoner => {
+                        if let Some(mut iv) = open_interval.take() {
+                            iv.end = t;
+                            intervals.push(iv);
+                        }
+                        chunk = None;
+                    }
+                }
+            }
+        }
+        let tick = script.tick(&sim, auth);
+        if tick.request_release {
+            arbiter.request_release();
+        }
+        let ts = t.as_secs_f64();
+        // 5 Hz reasoner samples (always recorded; `in_contact` tells them apart).
+        if tus.is_multiple_of(200_000) {
+            let target = make_chunk(script.as_ref(), t, rec);
+            let obs = if rec.images {
+                sim.observation()
+            } else {
+                let mut o = sim.observation_without_images();
+                o.views.clear();
+                o
+            };
+            reasoner.push(ReasonerSample {
+                obs,
+                target: target.clone(),
+                stage: sim.current_stage(),
+                decision: sim.decision_point(),
+                in_contact: auth == Authority::Executor,
+            });
+            if auth == Authority::Reasoner {
+                chunk = Some(target);
+            }
+        }
+        match auth {
+            Authority::Reasoner => {
+                if chunk.is_none() || switched {
+                    chunk = Some(make_chunk(script.as_ref(), t, rec));
+                }
+                if let Some(a) = chunk.as_ref().and_then(|c| c.sample(t)) {
+                    hybrid = HybridCommand::motion(a.tcp_target, a.gripper);
+                }
+            }
+            Authority::Executor => {
+                if tus.is_multiple_of(20_000) || switched {
+                    hybrid = script.contact(&sim);
+                    let interval = intervals.len();
+                    let wrist = (rec.images
+                        && rec.executor_image_stride > 0
+                        && exec_count.is_multiple_of(rec.executor_image_stride))
+                    .then(|| sim.render(crate::View::Wrist));
+                    exec_count += 1;
+                    executor.push(ExecutorSample {
+                        state: sim.robot_state(),
+                        wrist,
+                        expert: hybrid.clone(),
+                        interval,
+                    });
+                }
+            }
+        }
+        let _ = ts;
+        let state = sim.robot_state();
+        let bc = controller.step(&hybrid, &state, dt);
+        let bc = limits
+            .clamp(&bc)
+            .unwrap_or_else(|_| limits.hold(&state.tcp_pose, state.gripper));
+        sim.step(&bc);
+        if sim.done() || script.finished() {
+            // Let the last sensor period complete so the stream ends cleanly.
+            tail_after_finish += 1;
+            if tail_after_finish > 10
+                || sim.failure().is_some()
+                || sim.time().as_secs_f64() >= sim.horizon_s()
+            {
+                break;
+            }
+        }
+    }
+    if let Some(mut iv) = open_interval.take() {
+        iv.end = sim.time();
+        intervals.push(iv);
+    }
+    let mut metrics = sim.metrics();
+    if let Some(f) = sim.failure() {
+        metrics.insert(format!("failure.{f}"), 1.0);
+    }
+    if let Some(p) = script.perturbation() {
+        metrics.insert(format!("perturbation.{}", fault_name(p)), 1.0);
+    }
+    let faults = sim.sensor_fault_counts();
+    metrics.insert("sensor.dropouts".into(), faults[0] as f64);
+    Ok(Episode {
+        meta: EpisodeMeta {
+            task: task.name().into(),
+            seed,
+            instruction: sim.instruction(),
+            stages: sim.stage_outcomes(),
+            metrics,
+            duration_s: sim.time().as_secs_f64(),
+        },
+        wrench,
+        reasoner,
+        executor,
+        intervals,
+    })
+}
+
+fn fault_name(f: Fault) -> &'static str {
+    match f {
+        Fault::LatchInwardDrift => "latch-inward-drift",
+        Fault::LatchOutwardDrift => "latch-outward-drift",
+        Fault::ConnectorMissedAcquisition => "connector-missed-acquisition",
+        Fault::TransparentShallowProbe => "transparent-shallow-probe",
+    }
+}
+
+fn make_chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
+    let ts = t.as_secs_f64();
+    ActionChunk {
+        t0: t,
+        dt: rec.chunk_dt,
+        actions: (0..rec.chunk_len.max(1))
+            .map(|k| script.plan(ts + (k + 1) as f64 * rec.chunk_dt))
+            .collect(),
+    }
+}
+
+/// A hybrid command regulating `force_on_env` (N, world frame) along world z and following
+/// `pose` on the other axes.
+pub fn press_z(pose: Pose, force_on_env_z: f64, gripper: f64) -> HybridCommand {
+    let mut w = nalgebra::Vector6::zeros();
+    w[2] = force_on_env_z;
+    HybridCommand {
+        pose_target: pose,
+        wrench_target: w,
+        force_axes: [false, false, true, false, false, false],
+        frame: nalgebra::Isometry3::identity(),
+        gripper,
+    }
+}

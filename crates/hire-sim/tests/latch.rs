@@ -1,0 +1,144 @@
+//! Latch: expert stages, precision metrics, and the three wrench signatures of paper Fig. 5.
+
+use hire_core::dataset::Episode;
+use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
+use hire_sim::signatures::{latch_polar_wrench, PolarWrench};
+use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::{SimConfig, TaskKind};
+
+fn episode(seed: u64, fault: Option<Fault>) -> Episode {
+    let ecfg = ExpertConfig {
+        fault,
+        recovery_prob: 0.0,
+        ..Default::default()
+    };
+    let rec = RecordConfig {
+        images: false,
+        ..Default::default()
+    };
+    run_episode(
+        TaskKind::Latch,
+        seed,
+        &SimConfig::default(),
+        &ecfg,
+        &rec,
+        &mut HysteresisArbiter::default(),
+        &mut PassThroughController::default(),
+    )
+    .unwrap()
+}
+
+fn stage_t(ep: &Episode, name: &str) -> f64 {
+    ep.meta
+        .stages
+        .iter()
+        .find(|s| s.name == name)
+        .and_then(|s| s.t)
+        .unwrap()
+        .as_secs_f64()
+}
+
+#[test]
+fn expert_passes_every_stage_with_sane_metrics() {
+    for seed in [11, 12] {
+        let ep = episode(seed, None);
+        assert!(
+            ep.meta.stages.iter().all(|s| s.success),
+            "seed {seed}: {:?}",
+            ep.meta.stages
+        );
+        let m = &ep.meta.metrics;
+        assert!(m["latch.contact_retention_pct"] > 95.0, "{m:?}");
+        assert!(m["latch.normal_force_rmse_n"] < 0.5, "{m:?}");
+        assert!(m["latch.radial_rmse_mm"] < 2.0, "{m:?}");
+        assert!(m["latch.angular_rmse_deg"] < 3.0, "{m:?}");
+        assert!(m["latch.radial_force_p95_n"].is_finite());
+        assert!((m["latch.final_angle_deg"] - 90.0).abs() < 1.0);
+        // One contact interval, rotation manifold with its pivot.
+        assert_eq!(ep.intervals.len(), 1);
+        assert_eq!(ep.intervals[0].manifold, "rotation");
+        assert!(ep.intervals[0].manifold_params.contains_key("pivot_x"));
+        // Aliased decision points before (label 0) and after (label 1) the turn.
+        let labels: Vec<usize> = ep
+            .reasoner
+            .iter()
+            .filter_map(|r| r.decision.as_ref().map(|d| d.label))
+            .collect();
+        assert!(labels.contains(&0) && labels.contains(&1), "{labels:?}");
+    }
+}
+
+fn window(p: &[PolarWrench], t0: f64, t1: f64) -> Vec<PolarWrench> {
+    p.iter()
+        .filter(|s| s.t >= t0 && s.t <= t1)
+        .cloned()
+        .collect()
+}
+
+#[test]
+fn end_stop_is_tangential_dominant_with_weak_radial() {
+    let ep = episode(11, None);
+    let p = latch_polar_wrench(&ep);
+    let t = stage_t(&ep, "end-stop");
+    let w = window(&p, t - 0.05, t + 0.4);
+    let peak = w
+        .iter()
+        .max_by(|a, b| a.tangential.abs().total_cmp(&b.tangential.abs()))
+        .unwrap();
+    let rot = window(&p, t - 2.0, t - 0.5);
+    let mean_tan = rot.iter().map(|s| s.tangential.abs()).sum::<f64>() / rot.len() as f64;
+    assert!(
+        peak.tangential.abs() > 3.0 * mean_tan,
+        "peak {peak:?}, rotation mean {mean_tan}"
+    );
+    assert!(
+        peak.tangential.abs() > 2.0 * peak.radial.abs(),
+        "end-stop peak {peak:?}"
+    );
+}
+
+#[test]
+fn inner_obstruction_is_radial_dominant() {
+    let ep = episode(11, Some(Fault::LatchInwardDrift));
+    let p = latch_polar_wrench(&ep);
+    let t_end = stage_t(&ep, "end-stop");
+    let during = window(&p, 0.0, t_end - 0.1);
+    let peak = during
+        .iter()
+        .max_by(|a, b| a.radial.abs().total_cmp(&b.radial.abs()))
+        .unwrap();
+    assert!(peak.radial > 2.5, "inward obstruction peak {peak:?}");
+    assert!(
+        peak.radial.abs() > 1.5 * peak.tangential.abs(),
+        "obstruction peak {peak:?}"
+    );
+}
+
+#[test]
+fn outward_contact_loss_is_a_rapid_tangential_decay() {
+    let ep = episode(11, Some(Fault::LatchOutwardDrift));
+    let p = latch_polar_wrench(&ep);
+    // Find the first 10 ms step where |tangential| falls from a pushing level (mean of the
+    // previous 100 ms > 0.5 N) to below 30 % of it within 60 ms while still pressing the plate.
+    let mut found = None;
+    for i in 10..p.len().saturating_sub(6) {
+        let before: f64 = p[i - 10..i].iter().map(|s| s.tangential.abs()).sum::<f64>() / 10.0;
+        if before < 0.5 || p[i].normal < 2.0 {
+            continue;
+        }
+        if let Some(j) =
+            (i..i + 6).find(|&j| p[j].tangential.abs() < 0.3 * before && p[j].normal > 2.0)
+        {
+            found = Some((p[i].t, p[j].t, before));
+            break;
+        }
+    }
+    let (t0, t1, before) = found.expect("no rapid tangential decay under a sustained normal load");
+    assert!(t1 - t0 <= 0.06, "decay took {} s from {before} N", t1 - t0);
+    // The expert recovers: the end-stop is still reached.
+    assert!(
+        ep.meta.stages.iter().all(|s| s.success),
+        "{:?}",
+        ep.meta.stages
+    );
+}
