@@ -1,0 +1,64 @@
+//! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
+
+use super::{initial_command, polish, sanitize, TickBounds};
+use hire_core::{ImeCommand, InteractionManifold, Limits, Projection, Projector};
+
+/// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
+/// into `±max_delta_perp`, each wrench axis into its bound, unselected axes to zero (and, if a
+/// manifold declares a friction cone, the tangential force scaled into it). Never fails.
+#[derive(Debug, Clone, Default)]
+pub struct BoxProjector {
+    last: Option<ImeCommand>,
+}
+
+impl BoxProjector {
+    /// A projector with no previous command.
+    pub fn new() -> Self {
+        Self::default()
+    }
+}
+
+impl Projector for BoxProjector {
+    fn project(
+        &mut self,
+        raw: &ImeCommand,
+        manifold: &dyn InteractionManifold,
+        limits: &Limits,
+        dt: f64,
+    ) -> Projection {
+        let c = manifold.constraints();
+        let dim = manifold.transverse_dim();
+        let prev = match &self.last {
+            Some(p) if p.delta_perp.len() == dim => p.clone(),
+            _ => initial_command(&c, dim),
+        };
+        let mut x = sanitize(raw, &prev, dim);
+        let bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
+        polish(&mut x, &bounds, &c, true);
+        self.last = Some(x.clone());
+        Projection {
+            command: x,
+            fell_back: false,
+        }
+    }
+
+    fn begin(&mut self, start: &ImeCommand) {
+        let mut s = start.clone();
+        if !s.rho.is_finite() {
+            s.rho = 0.0;
+        }
+        s.delta_perp
+            .iter_mut()
+            .filter(|d| !d.is_finite())
+            .for_each(|d| *d = 0.0);
+        s.w_ref
+            .iter_mut()
+            .filter(|w| !w.is_finite())
+            .for_each(|w| *w = 0.0);
+        self.last = Some(s);
+    }
+
+    fn failures(&self) -> u64 {
+        0
+    }
+}
