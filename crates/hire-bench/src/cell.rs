@@ -108,11 +108,22 @@ pub struct EpisodeResult {
     pub object: Option<String>,
     /// Stage outcomes in task order (cumulative: a stage counts only if reached).
     pub stages: Vec<StageOutcome>,
-    /// Task metrics by name, SI units (see [`crate::metrics`] for the names the report reads).
-    #[serde(default)]
+    /// Task metrics by name (see [`crate::metrics`] for the names the report reads). A metric
+    /// that is undefined for this rollout is absent; `null` (how JSON writers store NaN) reads
+    /// as absent.
+    #[serde(default, deserialize_with = "finite_metrics")]
     pub metrics: BTreeMap<String, f64>,
     /// Simulated (or real) episode length (s).
     pub duration_s: f64,
+}
+
+fn finite_metrics<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, f64>, D::Error> {
+    let m: BTreeMap<String, Option<f64>> = Deserialize::deserialize(d)?;
+    Ok(m.into_iter()
+        .filter_map(|(k, v)| v.filter(|x| x.is_finite()).map(|x| (k, x)))
+        .collect())
 }
 
 impl EpisodeResult {
@@ -135,7 +146,11 @@ pub struct DecisionPrediction {
     pub predicted: Option<usize>,
 }
 
-/// A recorded wrench trace before an aliased decision (Fig. 5), TCP frame.
+/// A recorded wrench trace before an aliased decision (Fig. 5).
+///
+/// Channels are named, so a trace can hold the raw TCP-frame wrench
+/// (`fx fy fz mx my mz`, see [`WrenchTrace::tcp`]) or a task decomposition such as the
+/// latch's `radial tangential normal` forces about the pivot (hire-sim's `signatures`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct WrenchTrace {
@@ -143,10 +158,70 @@ pub struct WrenchTrace {
     pub decision: String,
     /// The class (what physically happened), e.g. `end-stop` or `inner-obstruction`.
     pub class: String,
+    /// Frame or decomposition of the channels, e.g. `tcp` or `latch-polar`.
+    pub frame: String,
+    /// Channel names; forces in N, moments in N·m. Channels named `m*` are moments.
+    pub channels: Vec<String>,
     /// Sample times relative to the decision (s, ≤ 0).
     pub t_s: Vec<f64>,
-    /// `[fx, fy, fz, mx, my, mz]` per sample (N, N·m), TCP frame.
-    pub wrench: Vec<[f64; 6]>,
+    /// Per sample, one value per channel.
+    pub values: Vec<Vec<f64>>,
+}
+
+/// Channel names of a TCP-frame wrench.
+pub const TCP_CHANNELS: [&str; 6] = ["fx", "fy", "fz", "mx", "my", "mz"];
+
+impl WrenchTrace {
+    /// The TCP-frame wrench samples within `window_s` before `at` (inclusive), times relative
+    /// to `at`. Non-finite samples (sensor dropouts) are skipped.
+    pub fn tcp(
+        decision: &str,
+        class: &str,
+        samples: &[hire_core::WrenchSample],
+        at: hire_core::Instant,
+        window_s: f64,
+    ) -> WrenchTrace {
+        let at_s = at.as_secs_f64();
+        let mut t_s = Vec::new();
+        let mut values = Vec::new();
+        for s in samples {
+            let dt = s.t.as_secs_f64() - at_s;
+            if dt <= 0.0 && dt >= -window_s && s.wrench.is_finite() {
+                t_s.push(dt);
+                values.push(s.wrench.as_vector().iter().copied().collect());
+            }
+        }
+        WrenchTrace {
+            decision: decision.into(),
+            class: class.into(),
+            frame: "tcp".into(),
+            channels: TCP_CHANNELS.iter().map(|c| c.to_string()).collect(),
+            t_s,
+            values,
+        }
+    }
+
+    /// Indices of the force channels (all channels not named `m*`).
+    pub fn force_channels(&self) -> Vec<usize> {
+        (0..self.channels.len())
+            .filter(|i| !self.channels[*i].starts_with('m'))
+            .collect()
+    }
+
+    /// Per sample, the Euclidean norm over the force channels (N).
+    pub fn force_norm(&self) -> Vec<f64> {
+        let idx = self.force_channels();
+        self.values
+            .iter()
+            .map(|v| {
+                idx.iter()
+                    .filter_map(|i| v.get(*i))
+                    .map(|x| x * x)
+                    .sum::<f64>()
+                    .sqrt()
+            })
+            .collect()
+    }
 }
 
 /// Where and how a result was produced.
@@ -203,6 +278,42 @@ impl CellResult {
                 cores: 0,
             },
         }
+    }
+
+    /// Drop what JSON cannot hold: non-finite metrics (undefined, e.g. a retention over an
+    /// empty interval) and trace samples with a non-finite value. Returns how many were dropped.
+    pub fn sanitize(&mut self) -> usize {
+        let mut dropped = 0;
+        for e in &mut self.episodes {
+            let before = e.metrics.len();
+            e.metrics.retain(|_, v| v.is_finite());
+            dropped += before - e.metrics.len();
+            if !e.duration_s.is_finite() {
+                e.duration_s = 0.0;
+                dropped += 1;
+            }
+        }
+        for tr in &mut self.wrench_traces {
+            let keep: Vec<bool> = tr
+                .t_s
+                .iter()
+                .zip(&tr.values)
+                .map(|(t, v)| t.is_finite() && v.iter().all(|x| x.is_finite()))
+                .collect();
+            let n = tr.t_s.len().min(tr.values.len());
+            dropped +=
+                keep.iter().filter(|k| !**k).count() + tr.t_s.len() + tr.values.len() - 2 * n;
+            let mut it = keep.iter();
+            tr.t_s.truncate(n);
+            tr.values.truncate(n);
+            tr.t_s.retain(|_| *it.next().unwrap_or(&false));
+            let mut it = keep.iter();
+            tr.values.retain(|_| *it.next().unwrap_or(&false));
+        }
+        if !self.wall_time_s.is_finite() {
+            self.wall_time_s = 0.0;
+        }
+        dropped
     }
 
     /// This result with wall time and machine blanked: what must agree between two runs of the

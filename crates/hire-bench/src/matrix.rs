@@ -486,6 +486,7 @@ pub fn run_matrix(
                         message: format!("the runner returned a result for cell {}", r.cell.id()),
                     });
                 }
+                r.sanitize();
                 r.wall_time_s = start.elapsed().as_secs_f64();
                 r.provenance = Provenance {
                     runner: runner.name().to_string(),

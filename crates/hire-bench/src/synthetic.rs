@@ -104,12 +104,12 @@ impl SyntheticRunner {
         if task == "latch" && stages.first().is_some_and(|s| s.success) {
             let e = 1.0 - skill;
             m.insert(
-                metrics::LATCH_ANGULAR_RMSE_RAD.into(),
-                (0.1 + 0.5 * e) * (0.5 + rng.unit()),
+                metrics::LATCH_ANGULAR_RMSE_DEG.into(),
+                (5.0 + 30.0 * e) * (0.5 + rng.unit()),
             );
             m.insert(
-                metrics::LATCH_RADIAL_RMSE_M.into(),
-                (0.001 + 0.004 * e) * (0.5 + rng.unit()),
+                metrics::LATCH_RADIAL_RMSE_MM.into(),
+                (1.0 + 4.0 * e) * (0.5 + rng.unit()),
             );
             m.insert(
                 metrics::LATCH_NORMAL_FORCE_RMSE_N.into(),
@@ -120,8 +120,8 @@ impl SyntheticRunner {
                 (1.0 + 10.0 * e) * (0.5 + rng.unit()),
             );
             m.insert(
-                metrics::LATCH_CONTACT_RETENTION.into(),
-                (skill * (0.9 + 0.1 * rng.unit())).min(1.0),
+                metrics::LATCH_CONTACT_RETENTION_PCT.into(),
+                (100.0 * skill * (0.9 + 0.1 * rng.unit())).min(100.0),
             );
         }
         EpisodeResult {
@@ -193,12 +193,12 @@ impl CellRunner for SyntheticRunner {
                 for (k, class) in classes.iter().enumerate() {
                     let peak = 2.0 + 3.0 * k as f64;
                     let t_s: Vec<f64> = (0..100).map(|i| -2.0 + i as f64 * 0.02).collect();
-                    let wrench = t_s
+                    let values = t_s
                         .iter()
                         .map(|t| {
                             let bump = peak * (-((t + 1.0 - 0.3 * k as f64).powi(2)) / 0.05).exp();
                             let n = 0.05 * (rng.unit() - 0.5);
-                            [
+                            vec![
                                 0.3 * bump + n,
                                 0.1 * k as f64 * bump + n,
                                 bump + n,
@@ -211,8 +211,13 @@ impl CellRunner for SyntheticRunner {
                     r.wrench_traces.push(WrenchTrace {
                         decision: (*name).into(),
                         class: (*class).into(),
+                        frame: "tcp".into(),
+                        channels: crate::cell::TCP_CHANNELS
+                            .iter()
+                            .map(|c| c.to_string())
+                            .collect(),
                         t_s,
-                        wrench,
+                        values,
                     });
                 }
             }

@@ -248,3 +248,56 @@ fn atomic_writes_leave_no_temporary_files() {
         .collect();
     assert_eq!(names.len(), 1, "{names:?}");
 }
+
+/// A runner whose results hold NaN (an undefined metric, a sensor dropout in a trace).
+struct WithNan(SyntheticRunner);
+
+impl hire_bench::cell::CellRunner for WithNan {
+    fn name(&self) -> &str {
+        "synthetic"
+    }
+    fn run(
+        &self,
+        cell: &hire_bench::cell::Cell,
+    ) -> hire_bench::Result<hire_bench::cell::CellResult> {
+        let mut r = self.0.run(cell)?;
+        r.episodes[0]
+            .metrics
+            .insert("latch.contact_retention_pct".into(), f64::NAN);
+        r.episodes[0].metrics.insert("ok".into(), 1.0);
+        if let Some(tr) = r.wrench_traces.first_mut() {
+            tr.values[3][2] = f64::NAN;
+        }
+        Ok(r)
+    }
+}
+
+#[test]
+fn non_finite_values_do_not_break_result_files() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan =
+        hire_bench::matrix::Plan::new("quick", &["hire".into()], &[], &["latch".into()], &[0]);
+    let s = run_matrix(
+        &plan,
+        &WithNan(SyntheticRunner::new(tiny_profile())),
+        &opts(tmp.path(), 1),
+    )
+    .unwrap();
+    assert_eq!(s.ran, 1);
+    let r = matrix::load_results(tmp.path()).unwrap().remove(0);
+    assert!(!r.episodes[0]
+        .metrics
+        .contains_key("latch.contact_retention_pct"));
+    assert_eq!(r.episodes[0].metrics.get("ok"), Some(&1.0));
+    let tr = &r.wrench_traces[0];
+    assert_eq!(tr.values.len(), 99, "the NaN sample is dropped");
+    assert_eq!(tr.t_s.len(), 99);
+    // A rerun treats it as finished.
+    let again = run_matrix(
+        &plan,
+        &SyntheticRunner::new(tiny_profile()),
+        &opts(tmp.path(), 1),
+    )
+    .unwrap();
+    assert_eq!(again.skipped, 1);
+}

@@ -72,7 +72,6 @@ const LATCH: [&str; 3] = ["contact", "end-stop", "return"];
 const TRANSPARENT: [&str; 2] = ["pick", "place"];
 
 fn fixture() -> Vec<CellResult> {
-    let deg = std::f64::consts::PI / 180.0;
     let hire_latch = result(
         Cell::new("hire", None, "latch", 0),
         vec![
@@ -82,9 +81,9 @@ fn fixture() -> Vec<CellResult> {
                 Split::Seen,
                 None,
                 &[
-                    (metrics::LATCH_ANGULAR_RMSE_RAD, 10.0 * deg),
-                    (metrics::LATCH_RADIAL_RMSE_M, 0.001),
-                    (metrics::LATCH_CONTACT_RETENTION, 0.95),
+                    (metrics::LATCH_ANGULAR_RMSE_DEG, 10.0),
+                    (metrics::LATCH_RADIAL_RMSE_MM, 1.0),
+                    (metrics::LATCH_CONTACT_RETENTION_PCT, 95.0),
                 ],
             ),
             ep(
@@ -93,9 +92,9 @@ fn fixture() -> Vec<CellResult> {
                 Split::Seen,
                 None,
                 &[
-                    (metrics::LATCH_ANGULAR_RMSE_RAD, 20.0 * deg),
-                    (metrics::LATCH_RADIAL_RMSE_M, 0.002),
-                    (metrics::LATCH_CONTACT_RETENTION, 0.85),
+                    (metrics::LATCH_ANGULAR_RMSE_DEG, 20.0),
+                    (metrics::LATCH_RADIAL_RMSE_MM, 2.0),
+                    (metrics::LATCH_CONTACT_RETENTION_PCT, f64::NAN),
                 ],
             ),
             ep(&LATCH, 0, Split::Seen, None, &[]),
@@ -124,16 +123,31 @@ fn fixture() -> Vec<CellResult> {
         ],
         vec![],
     );
-    hire_tr.wrench_traces.push(WrenchTrace {
-        decision: "transparent.d".into(),
-        class: "after-contact".into(),
-        t_s: vec![-0.2, -0.1, 0.0],
-        wrench: vec![
-            [0.0; 6],
-            [3.0, 0.0, 4.0, 0.0, 0.0, 0.0],
-            [0.0, 0.0, 1.0, 0.0, 0.0, 0.0],
-        ],
-    });
+    let samples: Vec<hire_core::WrenchSample> = [
+        (0.7, [9.0; 6]),
+        (0.8, [0.0; 6]),
+        (0.9, [3.0, 0.0, 4.0, 0.0, 0.0, 9.0]),
+        (1.0, [0.0, 0.0, 1.0, 0.0, 0.0, 0.0]),
+        (1.1, [7.0; 6]),
+    ]
+    .iter()
+    .map(|(t, w)| hire_core::WrenchSample {
+        t: hire_core::Instant::from_secs_f64(*t),
+        wrench: hire_core::Wrench::from_vector(
+            hire_core::Frame::Tcp,
+            hire_core::nalgebra::Vector6::from_row_slice(w),
+        ),
+    })
+    .collect();
+    let tr = WrenchTrace::tcp(
+        "transparent.d",
+        "after-contact",
+        &samples,
+        hire_core::Instant::from_secs_f64(1.0),
+        0.25,
+    );
+    assert_eq!(tr.t_s.len(), 3, "only the 0.25 s before the decision");
+    hire_tr.wrench_traces.push(tr);
     let vision = result(
         Cell::new("vision-only", None, "latch", 0),
         vec![
@@ -230,7 +244,11 @@ fn table_two_converts_units_and_counts_rollouts() {
         "from seed 1"
     );
     assert_eq!(hire.values[3], (None, 0));
-    assert!((hire.values[4].0.unwrap() - 90.0).abs() < 1e-9, "%");
+    assert_eq!(
+        hire.values[4],
+        (Some(95.0), 1),
+        "a NaN metric is undefined, not counted"
+    );
     let nm = rep
         .table2
         .iter()
@@ -239,7 +257,7 @@ fn table_two_converts_units_and_counts_rollouts() {
     assert_eq!(nm.values[3], (Some(7.0), 1));
     let md = rep.markdown();
     assert!(
-        md.contains("15.00 (n = 2)") && md.contains("90.00 (n = 2)") && md.contains("7.00 (n = 1)"),
+        md.contains("15.00 (n = 2)") && md.contains("95.00 (n = 1)") && md.contains("7.00 (n = 1)"),
         "{md}"
     );
     assert!(

@@ -227,10 +227,6 @@ fn task_order(t: &str) -> (usize, String) {
     )
 }
 
-fn force_norm(w: &[f64; 6]) -> f64 {
-    (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt()
-}
-
 impl Report {
     /// Build a report from results (any order), the plan (for missing cells) and labels.
     pub fn build(
@@ -404,6 +400,7 @@ impl Report {
                     let xs: Vec<f64> = eps
                         .iter()
                         .filter_map(|e| e.metrics.get(c.key).copied())
+                        .filter(|x| x.is_finite())
                         .collect();
                     (mean(&xs).map(|m| m * c.scale), xs.len())
                 })
@@ -455,7 +452,7 @@ impl Report {
             .into_iter()
             .flat_map(|r| {
                 r.wrench_traces.iter().map(move |tr| {
-                    let norms: Vec<f64> = tr.wrench.iter().map(force_norm).collect();
+                    let norms: Vec<f64> = tr.force_norm();
                     let (pi, peak) =
                         norms
                             .iter()
@@ -470,7 +467,7 @@ impl Report {
                         seed: r.cell.seed,
                         decision: tr.decision.clone(),
                         class: tr.class.clone(),
-                        samples: tr.wrench.len(),
+                        samples: tr.values.len(),
                         peak_force_n: if peak.is_finite() { peak } else { 0.0 },
                         peak_t_s: tr.t_s.get(pi).copied().unwrap_or(0.0),
                         final_force_n: norms.last().copied().unwrap_or(0.0),
@@ -523,12 +520,21 @@ pub fn signature_cells<'a>(results: &[&'a CellResult]) -> Vec<&'a CellResult> {
     by_task.into_values().collect()
 }
 
-/// The traces of Fig. 5 grouped per task: (task, decision, traces).
+/// The traces Fig. 5 plots, per task: one per (decision, class) of the task's chosen cell.
 pub fn signature_traces(results: &[CellResult]) -> Vec<(String, Vec<&WrenchTrace>)> {
     let refs: Vec<&CellResult> = results.iter().collect();
     signature_cells(&refs)
         .into_iter()
-        .map(|r| (r.cell.task.clone(), r.wrench_traces.iter().collect()))
+        .map(|r| {
+            // One trace per (decision, class): the first recorded.
+            let mut seen = BTreeSet::new();
+            let traces = r
+                .wrench_traces
+                .iter()
+                .filter(|t| seen.insert((t.decision.clone(), t.class.clone())))
+                .collect();
+            (r.cell.task.clone(), traces)
+        })
         .collect()
 }
 

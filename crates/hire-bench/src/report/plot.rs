@@ -157,81 +157,105 @@ where
     Ok(())
 }
 
-/// Fig. 5: per task, ‖F‖ over the time before the aliased decision, one line per class.
+/// Fig. 5: one panel per (task, class) in a grid (a row per task), the force channels of the
+/// trace over the time before the aliased decision; panels of a task share the y range.
 pub fn fig5(traces: &[(String, Vec<&WrenchTrace>)], path: &Path) -> Result<()> {
     let err = perr(path);
     ensure_font().map_err(&err)?;
-    let root =
-        BitMapBackend::new(path, (420 * traces.len().max(1) as u32, 420)).into_drawing_area();
-    draw_fig5(&root, traces).map_err(&err)?;
+    let cols = traces
+        .iter()
+        .map(|(_, t)| t.len())
+        .max()
+        .unwrap_or(1)
+        .max(1) as u32;
+    let rows = traces.len().max(1) as u32;
+    let root = BitMapBackend::new(path, (340 * cols, 300 * rows + 40)).into_drawing_area();
+    draw_fig5(&root, traces, cols as usize).map_err(&err)?;
     root.present().map_err(|e| err(e.to_string()))
 }
 
 fn draw_fig5<DB: DrawingBackend>(
     root: &DrawingArea<DB, Shift>,
     traces: &[(String, Vec<&WrenchTrace>)],
+    cols: usize,
 ) -> std::result::Result<(), String>
 where
     DB::ErrorType: 'static,
 {
     let s = |e: DrawingAreaErrorKind<DB::ErrorType>| e.to_string();
     root.fill(&WHITE).map_err(s)?;
-    let panels = root.split_evenly((1, traces.len().max(1)));
-    for (panel, (task, trs)) in panels.iter().zip(traces) {
-        let norm = |w: &[f64; 6]| (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt();
-        let (mut t0, mut t1, mut fmax) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64);
+    let root = root
+        .titled(
+            "Fig. 5 — wrench-history signatures before aliased decisions",
+            (FONT_FAMILY, 20),
+        )
+        .map_err(s)?;
+    let panels = root.split_evenly((traces.len().max(1), cols));
+    for (row, (task, trs)) in traces.iter().enumerate() {
+        // Shared ranges per task.
+        let (mut t0, mut t1, mut lo, mut hi) = (f64::INFINITY, f64::NEG_INFINITY, 0.0f64, 0.0f64);
         for tr in trs {
-            for (t, w) in tr.t_s.iter().zip(&tr.wrench) {
-                if t.is_finite() && norm(w).is_finite() {
-                    t0 = t0.min(*t);
-                    t1 = t1.max(*t);
-                    fmax = fmax.max(norm(w));
+            let idx = tr.force_channels();
+            for (t, v) in tr.t_s.iter().zip(&tr.values) {
+                for x in idx.iter().filter_map(|i| v.get(*i)) {
+                    if t.is_finite() && x.is_finite() {
+                        t0 = t0.min(*t);
+                        t1 = t1.max(*t);
+                        lo = lo.min(*x);
+                        hi = hi.max(*x);
+                    }
                 }
             }
         }
         if t0.is_nan() || t1.is_nan() || t0 >= t1 {
             (t0, t1) = (-1.0, 0.0);
         }
-        let decision = trs.first().map_or("", |t| t.decision.as_str());
-        let mut chart = ChartBuilder::on(panel)
-            .caption(format!("{task}: {decision}"), (FONT_FAMILY, 14))
-            .margin(12)
-            .x_label_area_size(36)
-            .y_label_area_size(48)
-            .build_cartesian_2d(t0..t1, 0f64..(fmax * 1.1).max(1.0))
-            .map_err(s)?;
-        chart
-            .configure_mesh()
-            .x_desc("time before decision (s)")
-            .y_desc("‖F‖ (N)")
-            .label_style((FONT_FAMILY, 13))
-            .draw()
-            .map_err(s)?;
-        for (k, tr) in trs.iter().enumerate() {
-            let color = COLORS[(k + 1) % COLORS.len()];
-            let pts: Vec<(f64, f64)> = tr
-                .t_s
-                .iter()
-                .zip(&tr.wrench)
-                .map(|(t, w)| (*t, norm(w)))
-                .filter(|(t, f)| t.is_finite() && f.is_finite())
-                .collect();
+        let pad = ((hi - lo) * 0.08).max(0.1);
+        for (col, tr) in trs.iter().enumerate() {
+            let Some(panel) = panels.get(row * cols + col) else {
+                continue;
+            };
+            let mut chart = ChartBuilder::on(panel)
+                .caption(format!("{task}: {}", tr.class), (FONT_FAMILY, 15))
+                .margin(10)
+                .x_label_area_size(34)
+                .y_label_area_size(44)
+                .build_cartesian_2d(t0..t1, (lo - pad)..(hi + pad))
+                .map_err(s)?;
             chart
-                .draw_series(LineSeries::new(pts, color.stroke_width(2)))
-                .map_err(s)?
-                .label(tr.class.clone())
-                .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
-                });
+                .configure_mesh()
+                .x_desc("time before decision (s)")
+                .y_desc(format!("force (N), {}", tr.frame))
+                .label_style((FONT_FAMILY, 12))
+                .draw()
+                .map_err(s)?;
+            for (k, ch) in tr.force_channels().into_iter().enumerate() {
+                let color = COLORS[(k + 1) % COLORS.len()];
+                let pts: Vec<(f64, f64)> = tr
+                    .t_s
+                    .iter()
+                    .zip(&tr.values)
+                    .filter_map(|(t, v)| v.get(ch).map(|x| (*t, *x)))
+                    .filter(|(t, x)| t.is_finite() && x.is_finite())
+                    .collect();
+                let name = tr.channels.get(ch).cloned().unwrap_or_default();
+                chart
+                    .draw_series(LineSeries::new(pts, color.stroke_width(2)))
+                    .map_err(s)?
+                    .label(name)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperLeft)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .label_font((FONT_FAMILY, 12))
+                .draw()
+                .map_err(s)?;
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::UpperLeft)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .label_font((FONT_FAMILY, 13))
-            .draw()
-            .map_err(s)?;
     }
     Ok(())
 }
