@@ -473,3 +473,38 @@ fn walk_toml(dir: &Path, out: &mut Vec<PathBuf>) {
         }
     }
 }
+
+/// Check the parts of `cfg` that have a registry in `hire-core` against the linked plugins:
+/// resampler, arbiter and controller are built from their parameters (so bad parameters are
+/// caught, naming file and key); history encoder and manifolds are looked up by name (building
+/// them needs a parameter store or a contact entry). Call [`crate::link_plugins`] first.
+/// Parts without a core registry (`reasoner`, `executor`) are left to their crates.
+/// Returns `key = type` for each part checked.
+pub fn check_plugins(cfg: &MethodConfig) -> Result<Vec<String>> {
+    use hire_core::registry::{
+        ArbiterPlugin, ControllerPlugin, HistoryEncoderPlugin, ManifoldPlugin, ResamplerPlugin,
+    };
+    let mut done = Vec::new();
+    let mut note = |key: &str, part: &PartConfig| done.push(format!("{key} = {}", part.type_name));
+    if let Some(p) = cfg.part("resampler") {
+        ResamplerPlugin::build(p)?;
+        note("resampler", p);
+    }
+    if let Some(p) = cfg.part("encoder") {
+        HistoryEncoderPlugin::find(p)?;
+        note("encoder", p);
+    }
+    if let Some(p) = cfg.part("arbiter") {
+        ArbiterPlugin::build(p)?;
+        note("arbiter", p);
+    }
+    if let Some(p) = cfg.part("controller") {
+        ControllerPlugin::build(p, &cfg.limits)?;
+        note("controller", p);
+    }
+    for (task, p) in &cfg.manifolds {
+        ManifoldPlugin::find(p)?;
+        note(&format!("manifold.{task}"), p);
+    }
+    Ok(done)
+}

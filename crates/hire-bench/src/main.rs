@@ -297,14 +297,19 @@ fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
             bail!("unknown task `{t}`; tasks: {}", TASKS.join(", "));
         }
     }
-    // Validate every config before anything starts.
+    // Validate every config, and its parts against the linked plugins, before anything starts.
+    hire_bench::link_plugins();
     for mth in &methods {
-        exp.method(mth, None)
+        let cfg = exp
+            .method(mth, None)
             .with_context(|| format!("method `{mth}`"))?;
+        hire_bench::config::check_plugins(&cfg).with_context(|| format!("method `{mth}`"))?;
     }
     for a in &ablations {
-        exp.method("hire", Some(a))
+        let cfg = exp
+            .method("hire", Some(a))
             .with_context(|| format!("ablation `{a}`"))?;
+        hire_bench::config::check_plugins(&cfg).with_context(|| format!("ablation `{a}`"))?;
     }
     let plan = Plan::new(&p.profile.name, &methods, &ablations, &tasks, &seeds);
     let shard = match &m.shard {

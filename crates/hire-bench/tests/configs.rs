@@ -149,3 +149,38 @@ fn errors_name_the_file_and_the_key() {
     let e = exp.method("rdp", Some("no-cce")).unwrap_err().to_string();
     assert!(e.contains("applies to `hire` only"), "{e}");
 }
+
+#[test]
+fn registry_parts_name_linked_plugins_with_valid_parameters() {
+    hire_bench::link_plugins();
+    let exp = Experiment::new(common::configs_dir());
+    let mut cfgs = vec![];
+    for m in METHODS {
+        cfgs.push(exp.method(m, None).unwrap());
+    }
+    for a in ABLATIONS {
+        cfgs.push(exp.method("hire", Some(a)).unwrap());
+    }
+    for c in &cfgs {
+        let done = hire_bench::config::check_plugins(c)
+            .unwrap_or_else(|e| panic!("{}: {e}", c.doc.name()));
+        assert!(
+            done.iter().any(|d| d.starts_with("controller = ")),
+            "{done:?}"
+        );
+    }
+    let hire = exp.method("hire", None).unwrap();
+    assert_eq!(hire_bench::config::check_plugins(&hire).unwrap().len(), 7);
+    // A misspelt type is caught with the file, key and the registered names.
+    let mut bad = hire.clone();
+    bad.parts.get_mut("arbiter").unwrap().type_name = "contact-hysteresys".into();
+    let e = hire_bench::config::check_plugins(&bad)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("hire.toml")
+            && e.contains("policy.arbiter.type")
+            && e.contains("contact-hysteresis"),
+        "{e}"
+    );
+}
