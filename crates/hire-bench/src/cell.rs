@@ -146,6 +146,38 @@ pub struct DecisionPrediction {
     pub predicted: Option<usize>,
 }
 
+impl DecisionPrediction {
+    /// Decode the policy's chunk at an aliased decision point (relative to the TCP pose
+    /// `from`, world ← tcp) to a class, with no auxiliary classifier.
+    ///
+    /// ```
+    /// use hire_bench::cell::DecisionPrediction;
+    /// use hire_core::dataset::DecisionPoint;
+    /// use hire_core::{Action, ActionChunk, Instant, Pose};
+    /// let point = DecisionPoint {
+    ///     name: "latch.start-vs-end-stop".into(), label: 1,
+    ///     classes: vec!["press-and-turn".into(), "return-home".into()],
+    ///     prototypes: vec![[0.0, 0.0, -0.015, 0.0], [0.0, 0.0, 0.05, 0.0]],
+    ///     scale: [0.01, 0.01, 0.01, 1.0],
+    /// };
+    /// let up = Pose::translation(0.0, 0.0, 0.05);
+    /// let chunk = ActionChunk { t0: Instant(0), dt: 0.1, actions: vec![Action { tcp_target: up, gripper: 0.0 }] };
+    /// let p = DecisionPrediction::decode(&point, &Pose::identity(), &chunk);
+    /// assert_eq!((p.label, p.predicted), (1, Some(1)));
+    /// ```
+    pub fn decode(
+        point: &hire_core::dataset::DecisionPoint,
+        from: &hire_core::Pose,
+        chunk: &hire_core::ActionChunk,
+    ) -> DecisionPrediction {
+        DecisionPrediction {
+            decision: point.name.clone(),
+            label: point.label,
+            predicted: point.decode(from, chunk),
+        }
+    }
+}
+
 /// A recorded wrench trace before an aliased decision (Fig. 5).
 ///
 /// Channels are named, so a trace can hold the raw TCP-frame wrench
