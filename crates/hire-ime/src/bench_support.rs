@@ -188,6 +188,14 @@ pub fn report(n: usize) -> Vec<String> {
 
 /// [`report`] with a given QP configuration.
 pub fn report_with(n: usize, qp: &QpConfig) -> Vec<String> {
+    let mut out = projection_report(n, qp);
+    out.extend(controller_report(n));
+    out.extend(arbiter_report(n));
+    out
+}
+
+/// Projection percentiles per manifold (one executor tick = one projection).
+pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
     let limits = Limits::default();
     let mut out = Vec::new();
     for m in manifolds() {
@@ -197,25 +205,33 @@ pub fn report_with(n: usize, qp: &QpConfig) -> Vec<String> {
             black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
         });
         out.push(format!(
-            "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (failures {})",
+            "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, failures {})",
             m.name(),
             p.failures()
         ));
     }
+    out
+}
+
+/// Controller step percentiles.
+pub fn controller_report(n: usize) -> Vec<String> {
     let (mut c, data) = controller_workload(n + n / 10);
     let (med, p99) = percentiles(n, |i| {
         let (cmd, s) = &data[i % data.len()];
         black_box(c.step(black_box(cmd), black_box(s), 1e-3));
     });
-    out.push(format!(
-        "controller/selection-hybrid median {med:7.3} µs  p99 {p99:7.3} µs"
-    ));
+    vec![format!(
+        "controller/selection-hybrid median {med:7.3} µs  p99 {p99:7.3} µs  (n = {n})"
+    )]
+}
+
+/// Arbiter update percentiles.
+pub fn arbiter_report(n: usize) -> Vec<String> {
     let (mut a, data) = arbiter_workload(n + n / 10);
     let (med, p99) = percentiles(n, |i| {
         black_box(a.update(black_box(&data[i % data.len()])));
     });
-    out.push(format!(
-        "arbiter/contact-hysteresis  median {med:7.3} µs  p99 {p99:7.3} µs"
-    ));
-    out
+    vec![format!(
+        "arbiter/contact-hysteresis  median {med:7.3} µs  p99 {p99:7.3} µs  (n = {n})"
+    )]
 }

@@ -4,7 +4,7 @@
 mod common;
 
 use common::*;
-use hire_core::{ImeCommand, InteractionManifold, Limits, Projector};
+use hire_core::{HybridController, ImeCommand, InteractionManifold, Limits, Projector};
 use hire_ime::projection::{polish, satisfies, BoxProjector, QpConfig, QpProjector, TickBounds};
 use nalgebra::{DVector, Vector6};
 use proptest::prelude::*;
@@ -125,21 +125,30 @@ proptest! {
         let m = m.m();
         let limits = Limits::default();
         let (mut p, boxed) = projector_for(m);
+        let mut ctl = hire_ime::SelectionHybrid::new(Default::default(), limits.clone()).unwrap();
         let mut prev = start(m);
         p.begin(&prev);
         for raw in &raws {
             let out = p.project(raw, m, &limits, dt).command;
             // A fallback returns the previous command with its own selection.
-            let b = TickBounds::new(&m.constraints(), &limits, prev.rho, &out.s, dt);
+            let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &out.s, dt);
+            if boxed {
+                b.r_max = m.constraints().max_delta_perp;
+            }
             prop_assert!(satisfies(&out, &b, &m.constraints(), boxed, 1e-9), "{}: {:?} from {:?}", m.name(), out, raw);
             prop_assert!((out.rho - prev.rho).abs() <= limits.max_rho_rate * dt + 1e-12);
             for i in 0..6 {
                 prop_assert!(out.w_ref[i].abs() <= limits.max_wrench[i]);
             }
-            let dmax = if boxed { out.delta_perp.amax() } else { out.delta_perp.norm() };
-            prop_assert!(dmax <= limits.max_delta_perp + 1e-12);
+            if !boxed {
+                prop_assert!(out.delta_perp.norm() <= limits.max_delta_perp + 1e-12);
+            }
+            // Through the controller, what reaches a backend stays within the Limits.
             let hybrid = hire_core::ime_to_hybrid(&out, m, 1.0);
             prop_assert!(hybrid.pose_target.translation.vector.iter().all(|x| x.is_finite()));
+            let state = hire_core::RobotState::at_rest(hire_core::Instant::ZERO, m.embed(prev.rho, &prev.delta_perp));
+            let sent = ctl.step(&hybrid, &state, 1e-3);
+            prop_assert!(limits.admits(&sent) && !sent.hold);
             prev = out;
         }
     }
@@ -152,7 +161,10 @@ proptest! {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (mut p, boxed) = projector_for(m);
         let prev = start(m);
-        let b = TickBounds::new(&m.constraints(), &limits, prev.rho, &s, dt);
+        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &s, dt);
+        if boxed {
+            b.r_max = m.constraints().max_delta_perp;
+        }
         let x = feasible_sample(&mut rng, m, &b, s, boxed);
         p.begin(&prev);
         let out = p.project(&x, m, &limits, dt);
@@ -180,7 +192,10 @@ proptest! {
         let out = p.project(&raw, m, &limits, dt);
         prop_assert!(!out.fell_back);
         let best = q_dist(&out.command, &raw);
-        let b = TickBounds::new(&m.constraints(), &limits, prev.rho, &raw.s, dt);
+        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &raw.s, dt);
+        if boxed {
+            b.r_max = m.constraints().max_delta_perp;
+        }
         let c = m.constraints();
         for k in 0..400 {
             let y = if k % 2 == 0 {
@@ -318,11 +333,16 @@ fn failed_solve_returns_last_safe_command_and_counts() {
 #[test]
 fn box_projector_clamps_per_axis() {
     let e = nalgebra::Isometry3::identity();
-    let m = hire_ime::manifolds::Cartesian::new(&e, &Default::default()).unwrap();
+    let params = hire_ime::manifolds::CartesianParams {
+        max_delta_perp: 0.01,
+        ..Default::default()
+    };
+    let m = hire_ime::manifolds::Cartesian::new(&e, &params).unwrap();
     let mut p = BoxProjector::new();
     p.begin(&start(&m));
+    // Limits::max_delta_perp bounds corrections, not cartesian displacements.
     let limits = Limits {
-        max_delta_perp: 0.01,
+        max_delta_perp: 0.001,
         ..Limits::default()
     };
     let raw = ImeCommand {

@@ -4,8 +4,10 @@ use super::{initial_command, polish, sanitize, TickBounds};
 use hire_core::{ImeCommand, InteractionManifold, Limits, Projection, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
-/// into `±max_delta_perp`, each wrench axis into its bound, unselected axes to zero (and, if a
-/// manifold declares a friction cone, the tangential force scaled into it). Never fails.
+/// into the manifold's `±max_delta_perp` (a displacement bound of the cartesian chart, so
+/// `Limits::max_delta_perp`, a bound on *corrections*, does not apply), each wrench axis into
+/// its bound, unselected axes to zero (and, if a manifold declares a friction cone, the
+/// tangential force scaled into it). Never fails.
 #[derive(Debug, Clone, Default)]
 pub struct BoxProjector {
     last: Option<ImeCommand>,
@@ -33,7 +35,14 @@ impl Projector for BoxProjector {
             _ => initial_command(&c, dim),
         };
         let mut x = sanitize(raw, &prev, dim);
-        let bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
+        let mut bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
+        // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:
+        // only the manifold's own box applies (the twist caps bound how fast it is reached).
+        bounds.r_max = if c.max_delta_perp.is_finite() {
+            c.max_delta_perp.max(0.0)
+        } else {
+            0.0
+        };
         polish(&mut x, &bounds, &c, true);
         self.last = Some(x.clone());
         Projection {

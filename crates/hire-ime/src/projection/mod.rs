@@ -15,9 +15,11 @@
 //! 1. [`sanitize`]: NaN entries are replaced by the previous safe command's value, ±∞ by a
 //!    large finite value of the same sign; a δ⊥ of the wrong length is truncated or padded.
 //! 2. The bounds of this tick are computed ([`TickBounds`]).
-//! 3. The projector solves (or clamps), then *polishes*: the solution is clamped onto the
-//!    constraints exactly (removing the interior-point solver's 1e-6 slack), so every output
-//!    satisfies every constraint to rounding.
+//! 3. The projector solves (or clamps). The QP solution is then refined on its active set
+//!    (exact values for the separable blocks, the solver's for the friction-coupled force) and
+//!    *polished*: clamped onto the constraints exactly, removing the interior-point solver's
+//!    slack, so every output satisfies every constraint to rounding and feasible inputs come
+//!    back unchanged.
 //! 4. A failed or infeasible solve returns the previous safe command and counts a failure.
 //!
 //! ```
