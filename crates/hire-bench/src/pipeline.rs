@@ -185,7 +185,8 @@ impl PipelineRunner {
         self.work.join("checkpoints").join(cell.id())
     }
 
-    /// Run `make` into `dir` unless `dir` is already complete; one writer per dir at a time.
+    /// Run `make` into a fresh `dir` unless `dir` is already complete (has the marker file);
+    /// one writer per dir at a time within this process.
     fn cached(&self, dir: &Path, make: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
         let lock = {
             let mut locks = self.locks.lock().unwrap_or_else(|p| p.into_inner());
@@ -194,6 +195,10 @@ impl PipelineRunner {
         let _guard = lock.lock().unwrap_or_else(|p| p.into_inner());
         if dir.join(DONE).exists() {
             return Ok(());
+        }
+        // A dir without the marker is what an interrupted step left: start it afresh.
+        if dir.exists() {
+            std::fs::remove_dir_all(dir).map_err(|e| Error::io("cannot clear", dir, e))?;
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
         make(dir)?;
