@@ -15,10 +15,10 @@
 //! A larger (pretrained) backbone implements [`Backbone`] and registers with
 //! [`register_backbone!`](crate::register_backbone).
 
-use crate::nn::{linear, Block, LayerNorm};
+use crate::nn::{linear, Block, LayerNorm, Linear};
 use crate::{Error, Result};
 use candle_core::{DType, Device, Module, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 use hire_core::config::PartConfig;
 use hire_core::Observation;
 use serde::{Deserialize, Serialize};
@@ -389,8 +389,9 @@ impl Backbone for SmallTransformer {
         }
         let mut x = Tensor::cat(&toks, 1)?;
         let mask = Tensor::cat(&masks, 1)?;
+        let km = crate::nn::KeyMask::new(&mask)?;
         for blk in &self.blocks {
-            x = blk.forward(&x, Some(&mask))?;
+            x = blk.forward(&x, Some(&km))?;
         }
         Ok(Prefix {
             features: self.ln_f.forward(&x)?,

@@ -28,9 +28,12 @@
 //! assert_eq!(enc.forward(&h, false).unwrap().dims(), &[2, 8, 128]); // [B, K, d_backbone]
 //! ```
 
-use crate::nn::{attention, linear, merge_heads, sinusoidal, split_heads, LayerNorm, Mlp};
+use crate::nn::{
+    attention, gelu, linear, merge_heads, sinusoidal, split_heads, split_heads_t, KeyMask,
+    LayerNorm, Linear, Mlp,
+};
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 use hire_core::{HistoryEncoder, HistoryTensors};
 use serde::{Deserialize, Serialize};
 
@@ -175,9 +178,9 @@ struct ResampleLayer {
 }
 
 impl ResampleLayer {
-    fn forward(&self, q: &Tensor, x: &Tensor, mask: &Tensor) -> Result<(Tensor, Tensor)> {
+    fn forward(&self, q: &Tensor, x: &Tensor, mask: &KeyMask) -> Result<(Tensor, Tensor)> {
         let qh = split_heads(&self.wq.forward(q)?, self.heads)?;
-        let kh = split_heads(&self.wk.forward(x)?, self.heads)?;
+        let kh = split_heads_t(&self.wk.forward(x)?, self.heads)?;
         let vh = split_heads(&self.wv.forward(x)?, self.heads)?;
         let (y, w) = attention(&qh, &kh, &vh, Some(mask))?;
         let qt = (q + merge_heads(&y)?)?;
@@ -256,7 +259,7 @@ impl ForcePerceiver {
         )?;
         let mut x = Tensor::cat(&[w, te], D::Minus1)?.broadcast_mul(&m)?;
         for c in &self.convs {
-            x = c.forward(&x)?.gelu()?.broadcast_mul(&m)?;
+            x = gelu(&c.forward(&x)?)?.broadcast_mul(&m)?;
         }
         Ok(x)
     }
@@ -272,8 +275,9 @@ impl ForcePerceiver {
             .broadcast_as((b, k, d))?
             .contiguous()?;
         let mut ws = Vec::new();
+        let mask = KeyMask::new(&h.mask)?;
         for l in &self.layers {
-            let (nq, w) = l.forward(&q, &x, &h.mask)?;
+            let (nq, w) = l.forward(&q, &x, &mask)?;
             q = nq;
             ws.push(w);
         }

@@ -10,9 +10,9 @@
 //! ([`ActionExpert::prefix_kv`]) and reused by all Euler steps; only the expert runs per step.
 
 use crate::backbone::Prefix;
-use crate::nn::{linear, sinusoidal, LayerNorm, Mlp, MultiHeadAttention};
+use crate::nn::{linear, sinusoidal, KeyMask, LayerNorm, Linear, Mlp, MultiHeadAttention};
 use candle_core::{Module, Result, Tensor};
-use candle_nn::{Linear, VarBuilder};
+use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
 /// Action-expert and chunk parameters (defaults = DESIGN.md §1).
@@ -72,7 +72,7 @@ struct ExpertLayer {
 #[derive(Debug, Clone)]
 pub struct PrefixKv {
     kv: Vec<(Tensor, Tensor)>,
-    mask: Tensor,
+    mask: KeyMask,
 }
 
 /// The action expert.
@@ -144,19 +144,28 @@ impl ActionExpert {
                 .iter()
                 .map(|l| l.cross.kv(&prefix.features))
                 .collect::<Result<_>>()?,
-            mask: prefix.mask.clone(),
+            mask: KeyMask::new(&prefix.mask)?,
         })
+    }
+
+    /// Flow-time embeddings `[N, 1, D]` of `tau [N]`.
+    pub fn time_embedding(&self, tau: &Tensor) -> Result<Tensor> {
+        let te = sinusoidal(&(tau * 100.0)?, self.cfg.time_freqs, 1.0, 1000.0)?; // [N, 2F]
+        self.time_mlp.forward(&te)?.unsqueeze(1)
     }
 
     /// Velocity `v [B, H, 7]` at noisy actions `x [B, H, 7]` and flow times `tau [B]`.
     pub fn velocity(&self, x: &Tensor, tau: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
-        let te = sinusoidal(&(tau * 100.0)?, self.cfg.time_freqs, 1.0, 1000.0)?; // [B, 2F]
-        let te = self.time_mlp.forward(&te)?.unsqueeze(1)?; // [B, 1, D]
+        self.velocity_te(x, &self.time_embedding(tau)?, kv)
+    }
+
+    /// Velocity with a precomputed time embedding `te [B or 1, 1, D]`.
+    pub fn velocity_te(&self, x: &Tensor, te: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
         let mut h = self
             .in_proj
             .forward(x)?
             .broadcast_add(&self.pos)?
-            .broadcast_add(&te)?;
+            .broadcast_add(te)?;
         for (l, kvl) in self.layers.iter().zip(&kv.kv) {
             let a = l.ln1.forward(&h)?;
             h = (&h + l.self_attn.forward(&a, &a, None)?)?;
@@ -170,13 +179,13 @@ impl ActionExpert {
 
     /// Integrate from noise `eps [B, H, 7]` at τ = 1 to τ = 0 in `flow_steps` Euler steps.
     pub fn sample(&self, eps: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
-        let b = eps.dim(0)?;
         let n = self.cfg.flow_steps;
         let dt = 1.0 / n as f64;
+        let taus: Vec<f32> = (0..n).map(|s| (1.0 - s as f64 * dt) as f32).collect();
+        let te = self.time_embedding(&Tensor::from_vec(taus, n, eps.device())?)?; // [n, 1, D]
         let mut x = eps.clone();
         for s in 0..n {
-            let tau = Tensor::full((1.0 - s as f64 * dt) as f32, b, eps.device())?;
-            let v = self.velocity(&x, &tau, kv)?;
+            let v = self.velocity_te(&x, &te.narrow(0, s, 1)?, kv)?;
             x = (x - (v * dt)?)?;
         }
         Ok(x)

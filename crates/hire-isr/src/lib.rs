@@ -28,6 +28,7 @@ pub mod error;
 pub mod expert;
 pub mod model;
 pub mod nn;
+pub mod perf;
 pub mod reasoner;
 pub mod resample;
 pub mod synthetic;

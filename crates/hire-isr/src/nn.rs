@@ -5,14 +5,55 @@
 //! (`vb.pp(..)`), so checkpoint keys are stable.
 
 use candle_core::{DType, Module, Result, Tensor, D};
-use candle_nn::{Linear, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal, Uniform};
 
-/// A linear layer `y = x Wᵀ + b` (`W: [out, in]`), any leading dims.
+/// A linear layer `y = x W + b` with `W: [in, out]` stored contiguous (parameter `w`) and
+/// `b: [out]`; any leading dims. Storing `W` un-transposed makes candle's CPU matmul 2–4×
+/// faster at ISR sizes than `candle_nn::Linear`'s `x Wᵀ`.
+#[derive(Debug, Clone)]
+pub struct Linear {
+    w: Tensor,
+    b: Tensor,
+}
+
+impl Linear {
+    /// Output width.
+    pub fn out_dim(&self) -> usize {
+        self.w.dims().get(1).copied().unwrap_or(0)
+    }
+}
+
+impl Module for Linear {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let dims = x.dims().to_vec();
+        let k = dims.last().copied().unwrap_or(0);
+        let rows: usize = dims[..dims.len().saturating_sub(1)].iter().product();
+        let y = x
+            .reshape((rows, k))?
+            .matmul(&self.w)?
+            .broadcast_add(&self.b)?;
+        let mut out = dims;
+        if let Some(l) = out.last_mut() {
+            *l = self.out_dim();
+        }
+        y.reshape(out)
+    }
+}
+
+/// A [`Linear`] `in_dim → out_dim` with parameters `w` and `b` under `vb`.
 pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
-    candle_nn::linear(in_dim, out_dim, vb)
+    let a = 1.0 / (in_dim.max(1) as f64).sqrt();
+    Ok(Linear {
+        w: vb.get_with_hints(
+            (in_dim, out_dim),
+            "w",
+            candle_nn::Init::Uniform { lo: -a, up: a },
+        )?,
+        b: vb.get_with_hints(out_dim, "b", candle_nn::Init::Const(0.0))?,
+    })
 }
 
 /// Layer normalization over the last dim, from primitive ops (has a backward pass).
@@ -63,8 +104,25 @@ impl Mlp {
 
 impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.fc2.forward(&self.fc1.forward(x)?.gelu()?)
+        self.fc2.forward(&gelu(&self.fc1.forward(x)?)?)
     }
+}
+
+/// GELU, sigmoid approximation `x · σ(1.702 x)`. On candle's CPU backend `σ` is several
+/// times faster than the `tanh`/`erf` GELUs and than `exp`, and it has a backward pass.
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    x * candle_nn::ops::sigmoid(&(x * 1.702)?)?
+}
+
+/// Softmax over the last dim from primitive ops (has a backward pass, unlike
+/// `softmax_last_dim`). `exp(z)` for `z = x − max ≤ 0` is computed as `σ(z) / (1 − σ(z))`,
+/// which is exact in real arithmetic, accurate in f32 for `z ≤ 0`, and several times faster
+/// than candle's CPU `exp`; `z = −1e9` (masked) gives exactly 0.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    let z = x.broadcast_sub(&x.max_keepdim(D::Minus1)?)?;
+    let s = candle_nn::ops::sigmoid(&z)?;
+    let e = (&s / (1.0 - &s)?)?;
+    e.broadcast_div(&e.sum_keepdim(D::Minus1)?)
 }
 
 /// Split `[B, N, D]` into heads `[B, H, N, D/H]` (contiguous).
@@ -75,35 +133,58 @@ pub fn split_heads(x: &Tensor, heads: usize) -> Result<Tensor> {
         .contiguous()
 }
 
+/// Split `[B, N, D]` into transposed heads `[B, H, D/H, N]` (contiguous): keys ready for
+/// `q · kᵀ` without a strided matmul.
+pub fn split_heads_t(x: &Tensor, heads: usize) -> Result<Tensor> {
+    let (b, n, d) = x.dims3()?;
+    x.reshape((b, n, heads, d / heads))?
+        .permute((0, 2, 3, 1))?
+        .contiguous()
+}
+
 /// Merge heads `[B, H, N, Dh]` back into `[B, N, H·Dh]`.
 pub fn merge_heads(x: &Tensor) -> Result<Tensor> {
     let (b, h, n, dh) = x.dims4()?;
     x.transpose(1, 2)?.contiguous()?.reshape((b, n, h * dh))
 }
 
-/// Scaled dot-product attention over heads: `q [B,H,N,Dh]`, `k, v [B,H,M,Dh]`, optional key
-/// validity `mask [B, M]` (1 valid, 0 padding). Returns `(out [B,H,N,Dh], weights [B,H,N,M])`.
+/// A key-validity mask prepared once for several attention calls.
+#[derive(Debug, Clone)]
+pub struct KeyMask {
+    /// `[B, 1, 1, M]`, 1 valid, 0 padding.
+    pub mul: Tensor,
+    /// `[B, 1, 1, M]`, 0 valid, −1e9 padding.
+    pub bias: Tensor,
+}
+
+impl KeyMask {
+    /// From a `[B, M]` mask (1 valid, 0 padding).
+    pub fn new(mask: &Tensor) -> Result<Self> {
+        let (b, m) = mask.dims2()?;
+        let mul = mask.reshape((b, 1, 1, m))?;
+        let bias = ((&mul - 1.0)? * 1e9)?;
+        Ok(KeyMask { mul, bias })
+    }
+}
+
+/// Scaled dot-product attention over heads: `q [B,H,N,Dh]`, transposed keys `kt [B,H,Dh,M]`
+/// (see [`split_heads_t`]), values `v [B,H,M,Dh]`, optional key mask. Returns
+/// `(out [B,H,N,Dh], weights [B,H,N,M])`.
 ///
 /// Masked keys get exactly zero weight: the softmax is taken with a −1e9 bias on them and the
 /// weights are multiplied by the mask afterwards, so a query with no valid key attends to
 /// nothing (zero output) instead of spreading uniformly over padding.
 pub fn attention(
     q: &Tensor,
-    k: &Tensor,
+    kt: &Tensor,
     v: &Tensor,
-    mask: Option<&Tensor>,
+    mask: Option<&KeyMask>,
 ) -> Result<(Tensor, Tensor)> {
     let dh = q.dim(D::Minus1)?;
-    let scores = (q.matmul(&k.transpose(2, 3)?)? * (1.0 / (dh as f64).sqrt()))?;
+    let scores = (q.matmul(kt)? * (1.0 / (dh as f64).sqrt()))?;
     let w = match mask {
-        Some(m) => {
-            let (b, mk) = m.dims2()?;
-            let m4 = m.reshape((b, 1, 1, mk))?;
-            let bias = ((&m4 - 1.0)? * 1e9)?;
-            let w = candle_nn::ops::softmax(&scores.broadcast_add(&bias)?, D::Minus1)?;
-            w.broadcast_mul(&m4)?
-        }
-        None => candle_nn::ops::softmax(&scores, D::Minus1)?,
+        Some(m) => softmax(&scores.broadcast_add(&m.bias)?)?.broadcast_mul(&m.mul)?,
+        None => softmax(&scores)?,
     };
     Ok((w.matmul(v)?, w))
 }
@@ -130,10 +211,11 @@ impl MultiHeadAttention {
         })
     }
 
-    /// Project keys/values once (`[B, M, D]` → two `[B, H, M, Dh]`), for reuse across calls.
+    /// Project keys/values once (`[B, M, D]` → `kᵀ [B, H, Dh, M]`, `v [B, H, M, Dh]`), for
+    /// reuse across calls.
     pub fn kv(&self, mem: &Tensor) -> Result<(Tensor, Tensor)> {
         Ok((
-            split_heads(&self.k.forward(mem)?, self.heads)?,
+            split_heads_t(&self.k.forward(mem)?, self.heads)?,
             split_heads(&self.v.forward(mem)?, self.heads)?,
         ))
     }
@@ -143,15 +225,15 @@ impl MultiHeadAttention {
         &self,
         x: &Tensor,
         kv: &(Tensor, Tensor),
-        mask: Option<&Tensor>,
+        mask: Option<&KeyMask>,
     ) -> Result<Tensor> {
         let q = split_heads(&self.q.forward(x)?, self.heads)?;
         let (y, _) = attention(&q, &kv.0, &kv.1, mask)?;
         self.o.forward(&merge_heads(&y)?)
     }
 
-    /// Attend from `x [B, N, D]` to `mem [B, M, D]` with key mask `[B, M]`.
-    pub fn forward(&self, x: &Tensor, mem: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+    /// Attend from `x [B, N, D]` to `mem [B, M, D]`.
+    pub fn forward(&self, x: &Tensor, mem: &Tensor, mask: Option<&KeyMask>) -> Result<Tensor> {
         let kv = self.kv(mem)?;
         self.forward_kv(x, &kv, mask)
     }
@@ -177,8 +259,8 @@ impl Block {
         })
     }
 
-    /// Self-attention over `x [B, N, D]` with key mask `[B, N]`.
-    pub fn forward(&self, x: &Tensor, mask: Option<&Tensor>) -> Result<Tensor> {
+    /// Self-attention over `x [B, N, D]` with a key mask.
+    pub fn forward(&self, x: &Tensor, mask: Option<&KeyMask>) -> Result<Tensor> {
         let h = self.ln1.forward(x)?;
         let x = (x + self.attn.forward(&h, &h, mask)?)?;
         &x + self.ffn.forward(&self.ln2.forward(&x)?)?
@@ -210,8 +292,8 @@ pub fn log_spaced_omegas(n: usize, p_min: f64, p_max: f64) -> Vec<f32> {
 }
 
 /// Re-initialize every variable of `varmap` from `seed`, deterministically (candle's CPU RNG
-/// cannot be seeded). Rules by name: `*.bias`, `*.beta` → 0; `*.gamma` → 1; `*.weight` →
-/// U(±1/√fan_in) with `fan_in` = product of all dims but the first; `*queries*` → N(0, 0.5²);
+/// cannot be seeded). Rules by name: `*.b`, `*.beta` → 0; `*.gamma` → 1; `*.w` (a
+/// [`Linear`] `[in, out]`) → U(±1/√in); `*queries*` → N(0, 0.5²);
 /// anything else (embeddings) → N(0, 0.02²). Each variable draws from its own stream seeded by
 /// `(seed, name)`, so adding a layer does not change the others.
 pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
@@ -226,12 +308,12 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
         let dims = var.dims().to_vec();
         let n: usize = dims.iter().product();
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ fnv1a(name.as_bytes()));
-        let vals: Vec<f32> = if name.ends_with(".bias") || name.ends_with("beta") {
+        let vals: Vec<f32> = if name.ends_with(".b") || name.ends_with("beta") {
             vec![0.0; n]
         } else if name.ends_with("gamma") {
             vec![1.0; n]
-        } else if name.ends_with("weight") {
-            let fan_in: usize = dims.iter().skip(1).product::<usize>().max(1);
+        } else if name.ends_with(".w") {
+            let fan_in: usize = dims.first().copied().unwrap_or(1).max(1);
             let a = 1.0 / (fan_in as f32).sqrt();
             let u = Uniform::new_inclusive(-a, a)
                 .map_err(|e| candle_core::Error::Msg(e.to_string()))?;

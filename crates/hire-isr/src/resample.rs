@@ -207,9 +207,10 @@ pub struct ShuffledParams {
 /// bins (the `t_rel` stamps and the mask stay in place), destroying temporal order while
 /// keeping the set of wrench values.
 ///
-/// The permutation is a function of `(seed, now, number of valid bins)` only: the same seed
-/// gives the same permutation at the same decision time, and different decisions get
-/// different permutations (a fixed permutation could be learned and undone).
+/// The permutation is a function of `(seed, now, the pooled values)` only: the same seed
+/// gives the same permutation for the same history, and different histories and decisions
+/// get different permutations (a permutation shared by all histories, e.g. one per decision
+/// time, can be learned and undone by the network).
 pub struct Shuffled {
     inner: Box<dyn Resampler>,
     seed: u64,
@@ -247,13 +248,15 @@ impl Shuffled {
         Ok(Shuffled::new(inner, p.seed))
     }
 
-    /// The permutation applied to `n_valid` valid bins at decision time `now`.
-    pub fn permutation(&self, now: Instant, n_valid: usize) -> Vec<usize> {
+    /// The permutation applied to the `n_valid` valid bins of a history whose content hash
+    /// is `content` at decision time `now`.
+    pub fn permutation(&self, now: Instant, content: u64, n_valid: usize) -> Vec<usize> {
         let mix = self
             .seed
             .wrapping_mul(0x9E37_79B9_7F4A_7C15)
             .wrapping_add(now.as_micros().wrapping_mul(0xD1B5_4A32_D192_ED03))
-            .wrapping_add(n_valid as u64);
+            .wrapping_add(n_valid as u64)
+            ^ content;
         let mut rng = ChaCha8Rng::seed_from_u64(mix);
         let mut p: Vec<usize> = (0..n_valid).collect();
         p.shuffle(&mut rng);
@@ -265,8 +268,13 @@ impl Resampler for Shuffled {
     fn resample(&self, log: &WrenchLog, now: Instant, window: Duration) -> PooledHistory {
         let mut h = self.inner.resample(log, now, window);
         let idx: Vec<usize> = (0..h.len()).filter(|&i| h.valid[i]).collect();
-        let perm = self.permutation(now, idx.len());
         let vals: Vec<[f64; 6]> = idx.iter().map(|&i| h.wrench[i]).collect();
+        let bytes: Vec<u8> = vals
+            .iter()
+            .flatten()
+            .flat_map(|x| x.to_bits().to_le_bytes())
+            .collect();
+        let perm = self.permutation(now, crate::nn::fnv1a(&bytes), idx.len());
         for (k, &i) in idx.iter().enumerate() {
             h.wrench[i] = vals[perm[k]];
         }

@@ -31,7 +31,7 @@ pub struct TrainConfig {
     pub batch_size: usize,
     /// Peak learning rate.
     pub lr: f64,
-    /// Decoupled weight decay (on `*.weight` tensors only).
+    /// Decoupled weight decay (on linear weights `*.w` only).
     pub weight_decay: f64,
     /// Linear warm-up steps.
     pub warmup_steps: usize,
@@ -125,7 +125,7 @@ impl AdamW {
             let m = ((&self.m[i] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
             let v = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let upd = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + self.eps)?)?;
-            let decay = if name.ends_with("weight") {
+            let decay = if name.ends_with(".w") {
                 1.0 - lr * self.weight_decay
             } else {
                 1.0

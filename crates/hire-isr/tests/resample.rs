@@ -165,3 +165,21 @@ fn registered_by_name_with_config_rate() {
         .unwrap();
     assert!(err.to_string().contains("rate"), "{err}");
 }
+
+#[test]
+fn shuffled_permutation_differs_between_histories_at_the_same_time() {
+    // A permutation shared by all histories at one decision time could be learned and undone.
+    let now = Instant::from_micros(1_990_000);
+    let w = Duration::from_secs(2);
+    let s = Shuffled::new(Box::new(PeakPreserving::new(25.0)), 7);
+    let mut other = WrenchLog::default();
+    for x in log().iter() {
+        let mut y = *x;
+        y.wrench.v[1] += 0.01;
+        other.push(y);
+    }
+    let pos = |h: &hire_core::PooledHistory| h.wrench.iter().position(|w| w[0] == 3.0);
+    let a = s.resample(&log(), now, w);
+    let b = s.resample(&other, now, w);
+    assert_ne!(pos(&a), pos(&b), "the peak lands in different bins");
+}
