@@ -15,7 +15,10 @@
 //! ```
 //!
 //! A file may start from another with `extends = "relative/path.toml"`: the named file is
-//! loaded first and this file is laid over it (tables merge key by key, other values replace).
+//! loaded first and this file is laid over it. Tables merge key by key and other values
+//! replace, except that a table whose `type` differs from the base table's `type` replaces the
+//! base table whole: swapping a plugin (an ablation's usual move) drops the old plugin's
+//! parameters instead of handing them to the new one.
 
 use crate::{Error, Result};
 use serde::de::DeserializeOwned;
@@ -79,10 +82,18 @@ fn record_sources(
     }
 }
 
+/// Whether an overlay table swaps a plugin part for another type (then it replaces the whole
+/// table: the old plugin's parameters would not fit the new one).
+fn swaps_type(base: &toml::Table, over: &toml::Table) -> bool {
+    matches!((base.get("type"), over.get("type")), (Some(a), Some(b)) if a != b)
+}
+
 fn merge(into: &mut toml::Table, from: &toml::Table) {
     for (k, v) in from {
         match (into.get_mut(k), v) {
-            (Some(toml::Value::Table(a)), toml::Value::Table(b)) => merge(a, b),
+            (Some(toml::Value::Table(a)), toml::Value::Table(b)) if !swaps_type(a, b) => {
+                merge(a, b)
+            }
             _ => {
                 into.insert(k.clone(), v.clone());
             }

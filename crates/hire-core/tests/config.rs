@@ -213,3 +213,25 @@ fn cli_style_set_overrides_and_names_its_source() {
         .unwrap();
     assert!(err.to_string().contains("expected a table"), "{err}");
 }
+
+#[test]
+fn swapping_a_part_type_in_an_overlay_drops_the_old_parameters() {
+    let base = ConfigDoc::from_str(
+        "[policy.resampler]\ntype = \"peak-preserving\"\nwindow_s = 20.0\n[policy.arbiter]\ntype = \"a\"\nx = 1\n",
+        "hire.toml",
+    )
+    .unwrap();
+    let over = ConfigDoc::from_str(
+        "[policy.resampler]\ntype = \"shuffled\"\nseed = 3\n[policy.arbiter]\ny = 2\n",
+        "shuffled.toml",
+    )
+    .unwrap();
+    let doc = base.overlaid(&over);
+    let r = doc.part("policy.resampler").unwrap();
+    assert_eq!(r.type_name, "shuffled");
+    assert!(r.params.get("window_s").is_none(), "{:?}", r.params);
+    assert_eq!(r.params.get("seed").and_then(|v| v.as_integer()), Some(3));
+    // Same type (or no type in the overlay): keys merge.
+    let a = doc.part("policy.arbiter").unwrap();
+    assert_eq!(a.params.len(), 2);
+}
