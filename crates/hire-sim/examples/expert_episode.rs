@@ -81,6 +81,32 @@ fn main() -> anyhow::Result<()> {
             );
         }
     }
+    if let Ok(v) = std::env::var("PROBE") {
+        let sim = hire_sim::Sim::new(task, seed, SimConfig::default())?;
+        println!("  truth {:?}", sim.truth());
+        let c: Vec<f64> = v.split(',').map(|x| x.parse().unwrap()).collect();
+        for k in 0..20 {
+            let x = c[0] + (k as f64 - 10.0) * 0.001;
+            println!(
+                "  probe x {:.4} y {:.4}: {:?}  | transposed {:?}",
+                x,
+                c[1],
+                sim.surface_height(x, c[1]),
+                sim.surface_height(c[0], c[1] + (k as f64 - 10.0) * 0.001)
+            );
+        }
+    }
+    if std::env::var("EXEC").is_ok() {
+        for e in ep.executor.iter().step_by(5) {
+            let p = e.state.tcp_pose.translation.vector;
+            let q = e.expert.pose_target.translation.vector;
+            let f = e.state.wrench_tcp.force();
+            println!("  t {:.2} iv {} p [{:.4} {:.4} {:.4}] tgt [{:.4} {:.4} {:.4}] f [{:.2} {:.2} {:.2}]", e.state.t.as_secs_f64(), e.interval, p.x, p.y, p.z, q.x, q.y, q.z, f.x, f.y, f.z);
+        }
+        for iv in &ep.intervals {
+            println!("  interval {:?}", iv.manifold_params);
+        }
+    }
     if std::env::var("TRACE").is_ok() {
         for s in ep.wrench.iter().step_by(5) {
             let f = s.wrench.force();

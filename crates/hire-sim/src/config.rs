@@ -154,7 +154,7 @@ impl Default for PhysicsConfig {
             dt: 0.001,
             contact_frequency_hz: 500.0,
             contact_damping_ratio: 10.0,
-            prediction_distance: 0.002,
+            prediction_distance: 0.001,
             solver_iterations: 4,
         }
     }
@@ -198,7 +198,7 @@ impl Default for ControllerConfig {
             stiffness_lin: 2000.0,
             stiffness_rot: 30.0,
             damping_ratio: 1.0,
-            force_damping: 40.0,
+            force_damping: 100.0,
             force_ki: 4.0,
             moment_damping: 0.4,
             reference_tau: 0.05,

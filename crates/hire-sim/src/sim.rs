@@ -93,6 +93,10 @@ impl Sim {
             ip.static_contact_softness = soft;
             ip.normalized_prediction_distance = config.physics.prediction_distance as f32;
             ip.num_solver_iterations = config.physics.solver_iterations.max(1);
+            // Contact recycling reuses contact points while a pair drifts less than 5 cm
+            // (× length_unit): far too coarse for millimetre clearances — stale contacts jam the
+            // plug and keep touching flags alive. Always recompute.
+            ip.contact_recycling = false;
         }
         let home = scene.home();
         let c = &config.controller;
@@ -164,6 +168,9 @@ impl Sim {
         let mut scene = std::mem::replace(&mut sim.scene, tasks::placeholder());
         scene.build(&mut sim.world, gripper);
         sim.scene = scene;
+        // One settling step so the broad phase (ray casts, contacts) is built at t = 0; the
+        // clock stays at zero.
+        sim.world.step();
         Ok(sim)
     }
 
@@ -488,6 +495,45 @@ impl Sim {
     /// Privileged ground truth for experts and tests (never give it to a policy).
     pub fn truth(&self) -> Truth {
         self.scene.truth(&self.world)
+    }
+
+    /// Height (world z, m) of the first surface below `(x, y)` seen from 1 m up, ignoring the
+    /// gripper and everything it holds (a probe for tests and experts).
+    pub fn surface_height(&self, x: f64, y: f64) -> Option<f64> {
+        let ray = Ray::new(
+            Vector::new(x as f32, y as f32, 1.0),
+            Vector::new(0.0, 0.0, -1.0),
+        );
+        let filter = QueryFilter::default().exclude_rigid_body(self.gripper);
+        self.world
+            .query_pipeline_with_filter(filter)
+            .cast_ray(&ray, 2.0, true)
+            .map(|(_, t)| 1.0 - t as f64)
+    }
+
+    /// Active contacts of the gripper's colliders: `(own collider index, other collider
+    /// raw index, world normal, impulse)` (for debugging scenes).
+    pub fn gripper_contacts(&self) -> Vec<(usize, u32, [f64; 3], f64)> {
+        let mut out = vec![];
+        let body = &self.world.bodies[self.gripper];
+        for (k, &ch) in body.colliders().iter().enumerate() {
+            for pair in self.world.contact_pairs_with(ch) {
+                if !pair.has_any_active_contact() {
+                    continue;
+                }
+                let other = if pair.collider1 == ch {
+                    pair.collider2
+                } else {
+                    pair.collider1
+                };
+                for m in pair.manifolds() {
+                    let n = v_from_g(m.data.normal);
+                    let imp: f64 = m.points.iter().map(|p| p.data.impulse as f64).sum();
+                    out.push((k, other.into_raw_parts().0, [n.x, n.y, n.z], imp));
+                }
+            }
+        }
+        out
     }
 
     /// Number of physics steps taken.

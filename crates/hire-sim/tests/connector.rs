@@ -1,0 +1,67 @@
+//! Connector: the expert mates and demates, including a failed acquisition and retry.
+
+use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
+use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::{SimConfig, TaskKind};
+
+fn run(seed: u64, fault: Option<Fault>) -> hire_core::dataset::Episode {
+    run_episode(
+        TaskKind::Connector,
+        seed,
+        &SimConfig::default(),
+        &ExpertConfig {
+            fault,
+            recovery_prob: 0.0,
+            ..Default::default()
+        },
+        &RecordConfig {
+            images: false,
+            ..Default::default()
+        },
+        &mut HysteresisArbiter::default(),
+        &mut PassThroughController::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn expert_mates_and_demates() {
+    for seed in [21, 22] {
+        let ep = run(seed, None);
+        assert!(
+            ep.meta.stages.iter().all(|s| s.success),
+            "seed {seed}: {:?}",
+            ep.meta.stages
+        );
+        assert_eq!(ep.meta.metrics["connector.clicked"], 1.0);
+        assert!(ep.meta.metrics["peak_force_n"] < 15.0);
+        assert!(ep.intervals.iter().all(|i| i.manifold == "insertion"));
+        let names: Vec<&str> = ep
+            .reasoner
+            .iter()
+            .filter_map(|r| r.decision.as_ref().map(|d| d.name.as_str()))
+            .collect();
+        assert!(
+            names.contains(&"connector.pre-insertion")
+                && names.contains(&"connector.cycle-complete"),
+            "{names:?}"
+        );
+    }
+}
+
+#[test]
+fn failed_acquisition_is_recovered_and_marked() {
+    let ep = run(23, Some(Fault::ConnectorMissedAcquisition));
+    assert!(
+        ep.meta.stages.iter().all(|s| s.success),
+        "{:?}",
+        ep.meta.stages
+    );
+    assert!(ep.meta.metrics["connector.failed_acquisitions"] >= 1.0);
+    let names: Vec<&str> = ep
+        .reasoner
+        .iter()
+        .filter_map(|r| r.decision.as_ref().map(|d| d.name.as_str()))
+        .collect();
+    assert!(names.contains(&"connector.failed-acquisition"), "{names:?}");
+}
