@@ -287,19 +287,19 @@ impl<'a> Runtime<'a> {
                 }
             }
         }
-        if self.hold.is_none() && self.executor_drives() {
-            if let Some(next) = self.ctx.as_ref().map(|c| c.next_tick) {
-                if k >= next {
-                    self.executor_tick(t, k, backend)?;
-                }
-            }
-        }
         if self.hold.is_none()
             && self.reasoner_plans()
             && !self.in_flight
             && k >= self.next_reason_tick
         {
             self.decide(t, k, backend, link)?;
+        }
+        if self.hold.is_none() && self.executor_drives() {
+            if let Some(next) = self.ctx.as_ref().map(|c| c.next_tick) {
+                if k >= next {
+                    self.executor_tick(t, k, backend)?;
+                }
+            }
         }
         let cmd = self.command(t);
         backend.send(&cmd)?;

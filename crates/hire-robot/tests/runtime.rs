@@ -323,3 +323,60 @@ fn invalid_rates_are_rejected_before_anything_starts() {
         .to_string();
     assert!(err.contains("bogus"), "{err}");
 }
+
+#[test]
+fn manifold_commands_are_projected_and_failures_counted() {
+    let limits = Limits::default();
+    let exec = ManifoldExecutor::new(5);
+    let mut p = policy(
+        ScriptReasoner::new(hover),
+        Some(executor_parts(exec)),
+        &limits,
+    );
+    let inner = scripted_backend(|t| if (0.5..1.5).contains(&t) { 4.0 } else { 0.0 });
+    let mut b = hire_robot::FaultyBackend::new(inner, vec![]);
+    let rec = run_episode(&mut p, &mut b, &cfg(2.0), 6).unwrap();
+    assert!(rec.holds.is_empty(), "{:?}", rec.holds);
+    let iv = &rec.telemetry.intervals[0];
+    let steps = iv.executor_steps;
+    assert!(steps > 40);
+    assert_eq!(
+        rec.telemetry.projection_failures,
+        steps / 5,
+        "every 5th raw command is NaN"
+    );
+    // In contact the embedded command is sent: force on task z (ZManifold task frame = world).
+    let k = (iv.start.as_secs_f64() * 1000.0) as usize + 30;
+    let c = &b.sent()[k];
+    assert!(
+        c.force_axes[2] && (c.wrench_target[2] - 2.0).abs() < 1e-12,
+        "{c:?}"
+    );
+    assert!(b.sent().iter().all(|c| limits.admits(c)));
+}
+
+#[test]
+fn an_always_active_executor_runs_from_the_start_with_the_latest_context() {
+    let limits = Limits::default();
+    let mut exec = ManifoldExecutor::new(0);
+    exec.activation = hire_core::Activation::Always;
+    exec.context = hire_core::ContextMode::Latest;
+    let elog = exec.log.clone();
+    let reasoner = ScriptReasoner::new(hover);
+    let calls = reasoner.calls.clone();
+    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let mut b = scripted_backend(|_| 0.0);
+    let rec = run_episode(&mut p, &mut b, &cfg(1.0), 7).unwrap();
+    assert!(rec.telemetry.intervals.is_empty());
+    let elog = elog.lock().unwrap();
+    assert_eq!(elog.begins.len(), 1);
+    assert_eq!(elog.begins[0].0.as_micros(), 0);
+    assert_eq!(elog.steps.len(), 50, "50 Hz for 1 s");
+    let calls = calls.lock().unwrap();
+    assert_eq!(calls.len(), 5, "the reasoner keeps planning at 5 Hz");
+    // Each step sees the newest decision at its time.
+    for (t, cce) in &elog.steps {
+        let newest = calls.iter().rfind(|c| c.t <= *t).unwrap();
+        assert_eq!(*cce, newest.cce, "at {t}");
+    }
+}

@@ -377,3 +377,71 @@ pub fn hover(_k: usize, obs: &Observation) -> Pose {
 pub fn in_window(t: f64, lo: f64, hi: f64) -> bool {
     t >= lo - 1e-9 && t < hi + 1e-9
 }
+
+/// Emits raw manifold commands (ρ = entry z − 1 mm, δ⊥ = 0, 2 N along task z); every
+/// `nan_every`-th command has a NaN ρ (the projector must fall back).
+pub struct ManifoldExecutor {
+    pub nan_every: usize,
+    pub activation: hire_core::Activation,
+    pub context: hire_core::ContextMode,
+    pub log: Arc<Mutex<ExecLog>>,
+    n: usize,
+    rho0: f64,
+}
+
+impl ManifoldExecutor {
+    pub fn new(nan_every: usize) -> Self {
+        ManifoldExecutor {
+            nan_every,
+            activation: hire_core::Activation::InContact,
+            context: hire_core::ContextMode::LatchedAtOnset,
+            log: Arc::new(Mutex::new(ExecLog::default())),
+            n: 0,
+            rho0: 0.0,
+        }
+    }
+}
+
+impl Executor for ManifoldExecutor {
+    fn activation(&self) -> hire_core::Activation {
+        self.activation
+    }
+    fn context_mode(&self) -> hire_core::ContextMode {
+        self.context
+    }
+    fn begin(&mut self, entry: &ContactEntry, cce: &Cce) -> hire_core::Result<()> {
+        self.log
+            .lock()
+            .unwrap()
+            .begins
+            .push((entry.t, cce.data.clone()));
+        self.rho0 = entry.tcp_pose.translation.z;
+        Ok(())
+    }
+    fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
+        self.log
+            .lock()
+            .unwrap()
+            .steps
+            .push((input.t, input.cce.data.clone()));
+        self.n += 1;
+        let rho = if self.nan_every > 0 && self.n.is_multiple_of(self.nan_every) {
+            f64::NAN
+        } else {
+            self.rho0 - 0.001
+        };
+        let mut w = Vector6::zeros();
+        w[2] = 2.0;
+        let mut s = [false; 6];
+        s[2] = true;
+        Ok(ExecutorOutput {
+            command: ExecutorCommand::Manifold(ImeCommand {
+                rho,
+                delta_perp: DVector::zeros(2),
+                w_ref: w,
+                s,
+            }),
+            request_release: false,
+        })
+    }
+}
