@@ -200,15 +200,34 @@ pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
     let mut out = Vec::new();
     for m in manifolds() {
         let raws = raw_stream(m.as_ref(), n + n / 10, 3);
-        let mut p = projector(m.as_ref(), qp);
-        let (med, p99) = percentiles(n, |i| {
-            black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
-        });
-        out.push(format!(
-            "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, failures {})",
-            m.name(),
-            p.failures()
-        ));
+        let start = chart_command(
+            m.as_ref(),
+            &m.embed(0.0, &DVector::zeros(m.transverse_dim())),
+        );
+        let line = if m.name() == "cartesian" {
+            let mut p = BoxProjector::new();
+            p.begin(&start);
+            let (med, p99) = percentiles(n, |i| {
+                black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
+            });
+            format!(
+                "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, box clamp)",
+                m.name()
+            )
+        } else {
+            let mut p = QpProjector::new(qp.clone());
+            p.begin(&start);
+            let (med, p99) = percentiles(n, |i| {
+                black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
+            });
+            format!(
+                "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, failures {}, mean {:.1} IPM iterations)",
+                m.name(),
+                p.failures(),
+                p.iterations() as f64 / p.solves().max(1) as f64
+            )
+        };
+        out.push(line);
     }
     out
 }

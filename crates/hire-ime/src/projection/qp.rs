@@ -91,6 +91,7 @@ pub struct QpProjector {
     last: Option<ImeCommand>,
     failures: u64,
     solves: u64,
+    iterations: u64,
     q: Vec<f64>,
     b: Vec<f64>,
 }
@@ -127,6 +128,7 @@ impl QpProjector {
             last: None,
             failures: 0,
             solves: 0,
+            iterations: 0,
             q: Vec::new(),
             b: Vec::new(),
         }
@@ -135,6 +137,11 @@ impl QpProjector {
     /// Solves attempted since construction.
     pub fn solves(&self) -> u64 {
         self.solves
+    }
+
+    /// Interior-point iterations summed over all solves (telemetry: mean = this / solves).
+    pub fn iterations(&self) -> u64 {
+        self.iterations
     }
 
     /// How many distinct QP structures have solvers set up.
@@ -350,6 +357,7 @@ impl QpProjector {
         }
         cached.solver.solve();
         let sol = &cached.solver.solution;
+        self.iterations += u64::from(sol.iterations);
         if !matches!(
             sol.status,
             SolverStatus::Solved | SolverStatus::AlmostSolved
