@@ -26,10 +26,14 @@ fn main() -> anyhow::Result<()> {
         ..Default::default()
     };
     let t0 = std::time::Instant::now();
+    let mut sim_cfg = SimConfig::default();
+    if let Ok(v) = std::env::var("UNSEEN") {
+        sim_cfg.variation = hire_sim::Variation::Unseen(v.parse()?);
+    }
     let ep = run_episode(
         task,
         seed,
-        &SimConfig::default(),
+        &sim_cfg,
         &ecfg,
         &rec,
         &mut HysteresisArbiter::default(),

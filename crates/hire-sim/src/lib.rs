@@ -42,6 +42,7 @@ pub mod camera;
 pub mod config;
 pub mod controller;
 pub mod convert;
+pub mod dataset;
 pub mod error;
 pub mod expert;
 pub mod sensor;
