@@ -22,6 +22,7 @@ pub mod error;
 pub mod faults;
 pub mod runtime;
 pub mod sim;
+pub mod spec;
 pub mod telemetry;
 
 #[cfg(all(feature = "flexiv", feature = "flexiv-test-double"))]
@@ -39,6 +40,7 @@ pub use config::{
 pub use error::{Error, Result};
 pub use faults::{Fault, FaultKind, FaultyBackend};
 pub use runtime::run_episode;
+pub use spec::BackendSpec;
 pub use telemetry::{
     write_json_atomic, AuthorityInterval, EndReason, EpisodeRecord, HoldRecord, LoopStats,
     Telemetry,

@@ -33,3 +33,24 @@ fn a_hovering_policy_runs_on_the_latch_task() {
     assert_eq!((obs_views.width, obs_views.height), (48, 48));
     assert!(b.name().contains("latch"));
 }
+
+#[test]
+fn backend_specs_open_hire_sim_tasks() {
+    let limits = hire_core::Limits::default();
+    for task in ["transparent", "connector", "latch"] {
+        let b = hire_robot::BackendSpec::parse(&format!("sim:{task}"))
+            .unwrap()
+            .open(1, &limits)
+            .unwrap();
+        assert_eq!(b.name(), format!("sim:{task}"));
+    }
+    let err = hire_robot::BackendSpec::parse("sim:juggling")
+        .unwrap()
+        .open(1, &limits)
+        .err()
+        .unwrap();
+    assert!(
+        err.to_string().contains("transparent, connector or latch"),
+        "{err}"
+    );
+}

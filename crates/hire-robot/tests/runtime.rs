@@ -380,3 +380,22 @@ fn an_always_active_executor_runs_from_the_start_with_the_latest_context() {
         assert_eq!(*cce, newest.cce, "at {t}");
     }
 }
+
+#[test]
+fn a_backend_spec_opens_a_backend_that_runs_an_episode() {
+    let spec = hire_robot::BackendSpec::parse("spring-wall").unwrap();
+    let limits = Limits::default();
+    let mut b = spec.open(1, &limits).unwrap();
+    let mut p = policy(ScriptReasoner::new(hover), None, &limits);
+    let rec = run_episode(&mut p, b.as_mut(), &cfg(0.1), 1).unwrap();
+    assert_eq!(rec.ticks, 100);
+    assert_eq!(rec.backend, "sim:spring-wall");
+    let err = hire_robot::BackendSpec::parse("flexiv:Rizon4s-1")
+        .unwrap()
+        .open(0, &limits)
+        .err()
+        .map(|e| e.to_string());
+    if cfg!(not(any(feature = "flexiv", feature = "flexiv-test-double"))) {
+        assert!(err.unwrap().contains("feature `flexiv`"));
+    }
+}
