@@ -11,8 +11,8 @@
 //!    own motion–force controller executes.
 //! 4. The [`arbiter`] decides from contact evidence who commands the robot.
 //!
-//! The learned IME network (wrist CNN + GRU + FiLM heads) is a separate module of this crate
-//! (`network`, its own issue); everything here is plain math with no model weights.
+//! The learned IME network (wrist CNN + GRU + FiLM heads, targets, training, the 50 Hz
+//! executor) is [`network`]; everything else here is plain math with no model weights.
 //!
 //! Registered plugins: manifolds `surface`, `insertion`, `rotation`, `cartesian`; controllers
 //! `selection-hybrid`, `impedance`; arbiters `contact-hysteresis`, `always-reasoner`,
@@ -66,6 +66,7 @@ pub mod error;
 pub mod fit;
 mod geometry;
 pub mod manifolds;
+pub mod network;
 pub mod projection;
 
 pub use arbiter::{AlwaysBoth, AlwaysReasoner, ContactHysteresis, HysteresisParams};

@@ -1,0 +1,192 @@
+//! Configuration of the IME network and its training: sizes (DESIGN.md §1 defaults), the
+//! physical scales that normalize inputs and targets, loss weights and ablation switches.
+
+use serde::{Deserialize, Serialize};
+
+/// Which visual encoder reads the wrist view.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum VisualEncoder {
+    /// Three stride-2 3×3 convolutions (`channels`), global average pool, linear to `visual_dim`.
+    SmallCnn,
+    /// No visual input (an ablation; the visual feature is zero).
+    None,
+}
+
+/// Sizes and scales of the IME network. All scales are SI: they map physical quantities to
+/// order-one network values (`x / scale`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImeNetConfig {
+    /// Wrist image side (pixels); images are square, `image_channels` deep.
+    pub image_size: usize,
+    /// Channels per wrist pixel (hire-sim: depth, intensity).
+    pub image_channels: usize,
+    /// Visual encoder kind.
+    pub visual: VisualEncoder,
+    /// Conv channels of the small CNN.
+    pub channels: [usize; 3],
+    /// Visual feature width.
+    pub visual_dim: usize,
+    /// GRU hidden width.
+    pub gru_hidden: usize,
+    /// Steps of the physical history `H^E` (0.5 s at 50 Hz = 25).
+    pub history_steps: usize,
+    /// Width of the CCE the fusion is conditioned on (the ISR backbone width).
+    pub cce_dim: usize,
+    /// Hidden width of the fused MLP and heads.
+    pub head_hidden: usize,
+    /// Transverse dimension of the manifold this network commands.
+    pub transverse_dim: usize,
+    /// Force scale (N) for wrench inputs and `W_ref` targets.
+    pub force_scale: f64,
+    /// Moment scale (N·m) for wrench inputs and `W_ref` targets.
+    pub moment_scale: f64,
+    /// Position scale (m) for relative motion inputs.
+    pub position_scale: f64,
+    /// Rotation scale (rad) for relative motion inputs.
+    pub rotation_scale: f64,
+    /// Scale of `ρ − ρ_entry` (m or rad, per manifold).
+    pub rho_scale: f64,
+    /// Scale of δ⊥ (m).
+    pub delta_perp_scale: f64,
+}
+
+impl Default for ImeNetConfig {
+    fn default() -> Self {
+        ImeNetConfig {
+            image_size: 48,
+            image_channels: 2,
+            visual: VisualEncoder::SmallCnn,
+            channels: [16, 32, 64],
+            visual_dim: 64,
+            gru_hidden: 64,
+            history_steps: 25,
+            cce_dim: 128,
+            head_hidden: 128,
+            transverse_dim: 2,
+            force_scale: 5.0,
+            moment_scale: 0.3,
+            position_scale: 0.01,
+            rotation_scale: 0.5,
+            rho_scale: 0.01,
+            delta_perp_scale: 0.003,
+        }
+    }
+}
+
+impl ImeNetConfig {
+    /// Check sizes and scales; the message says which field to fix.
+    pub fn validate(&self) -> Result<(), String> {
+        let sizes = [
+            ("image_size", self.image_size),
+            ("image_channels", self.image_channels),
+            ("visual_dim", self.visual_dim),
+            ("gru_hidden", self.gru_hidden),
+            ("history_steps", self.history_steps),
+            ("head_hidden", self.head_hidden),
+        ];
+        for (k, v) in sizes {
+            if v == 0 {
+                return Err(format!("`{k}` must be at least 1"));
+            }
+        }
+        if self.image_size < 8 {
+            return Err("`image_size` must be at least 8 pixels (three stride-2 convs)".into());
+        }
+        let scales = [
+            ("force_scale", self.force_scale),
+            ("moment_scale", self.moment_scale),
+            ("position_scale", self.position_scale),
+            ("rotation_scale", self.rotation_scale),
+            ("rho_scale", self.rho_scale),
+            ("delta_perp_scale", self.delta_perp_scale),
+        ];
+        for (k, v) in scales {
+            if !(v.is_finite() && v > 0.0) {
+                return Err(format!("`{k}` must be a finite positive number, got {v}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// Width of the raw output vector: ρ (1) + δ⊥ + W_ref (6) + S logits (6).
+    pub fn output_dim(&self) -> usize {
+        1 + self.transverse_dim + 12
+    }
+}
+
+/// Weights of `λρ SmoothL1(ρ) + λ⊥ SmoothL1(δ⊥) + λW MSE(W) + λS BCE(S)`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct LossWeights {
+    /// λρ.
+    pub rho: f64,
+    /// λ⊥.
+    pub delta_perp: f64,
+    /// λW.
+    pub wrench: f64,
+    /// λS.
+    pub selection: f64,
+}
+
+impl Default for LossWeights {
+    fn default() -> Self {
+        LossWeights {
+            rho: 1.0,
+            delta_perp: 1.0,
+            wrench: 0.5,
+            selection: 0.2,
+        }
+    }
+}
+
+/// Ablation switches of the executor (config, never code forks).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImeAblation {
+    /// `no-cce`: the latched CCE is replaced by zeros (train and run time).
+    pub no_cce: bool,
+    /// `no-wrench-regulation`: S is forced to all-motion, W_ref to zero.
+    pub no_wrench_regulation: bool,
+}
+
+/// Training hyper-parameters.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ImeTrainConfig {
+    /// Optimizer steps.
+    pub steps: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Peak AdamW learning rate (cosine decay to 10 % after a linear warm-up).
+    pub lr: f64,
+    /// Warm-up steps.
+    pub warmup: usize,
+    /// AdamW weight decay.
+    pub weight_decay: f64,
+    /// Global gradient-norm clip.
+    pub grad_clip: f64,
+    /// Seed for initialization and batch sampling.
+    pub seed: u64,
+    /// Write a checkpoint every this many steps (0 = only at the end).
+    pub checkpoint_every: usize,
+    /// Loss weights.
+    pub loss: LossWeights,
+}
+
+impl Default for ImeTrainConfig {
+    fn default() -> Self {
+        ImeTrainConfig {
+            steps: 2000,
+            batch_size: 32,
+            lr: 1e-3,
+            warmup: 100,
+            weight_decay: 1e-4,
+            grad_clip: 1.0,
+            seed: 0,
+            checkpoint_every: 500,
+            loss: LossWeights::default(),
+        }
+    }
+}

@@ -1,0 +1,226 @@
+//! IME training samples from demonstrations.
+//!
+//! Each executor sample of an episode becomes: the wrist image (`[C, S, S]`), the window of
+//! the last `history_steps` ticks of `H^E` ending at the sample (left-padded with zeros at the
+//! interval start, exactly as [`super::ImeExecutor::begin`] pre-rolls the GRU), the CCE of its
+//! interval, and normalized targets from [`super::targets::extract_target`].
+
+use super::config::ImeNetConfig;
+use super::features::{image_chw, phys_features};
+use super::loss::ImeTargetTensors;
+use super::model::PHYS_FEATURES;
+use super::targets::{extract_target, ImeTarget};
+use super::NetError;
+use candle_core::{Device, Tensor};
+use hire_core::dataset::{ContactInterval, Episode};
+use hire_core::InteractionManifold;
+
+/// Builds the manifold of a demonstrated contact interval (from privileged parameters or a fit).
+pub type IntervalManifold<'a> =
+    dyn Fn(&ContactInterval) -> hire_core::Result<Box<dyn InteractionManifold>> + 'a;
+
+/// Gives the CCE latched for interval `i` of an episode (from a trained reasoner, or zeros).
+pub type IntervalCce<'a> = dyn Fn(&Episode, usize) -> Vec<f32> + 'a;
+
+/// One prepared sample (normalized, f32).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ImeSample {
+    /// `C·S·S` image values.
+    pub image: Vec<f32>,
+    /// `T·12` history values, oldest first.
+    pub history: Vec<f32>,
+    /// CCE values.
+    pub cce: Vec<f32>,
+    /// `[ρ, δ⊥..., W (6), S (6)]` normalized targets.
+    pub target: Vec<f32>,
+}
+
+/// A set of prepared samples for one network config.
+#[derive(Debug, Clone)]
+pub struct ImeDataset {
+    cfg: ImeNetConfig,
+    samples: Vec<ImeSample>,
+}
+
+/// Normalize a physical target into the network's output layout.
+pub fn normalize_target(cfg: &ImeNetConfig, t: &ImeTarget) -> Vec<f32> {
+    let mut v = Vec::with_capacity(cfg.output_dim());
+    v.push((t.rho_rel / cfg.rho_scale) as f32);
+    for i in 0..cfg.transverse_dim {
+        v.push((t.delta_perp.get(i).copied().unwrap_or(0.0) / cfg.delta_perp_scale) as f32);
+    }
+    for i in 0..6 {
+        let s = if i < 3 {
+            cfg.force_scale
+        } else {
+            cfg.moment_scale
+        };
+        v.push((t.w_ref[i] / s) as f32);
+    }
+    v.extend(t.s.iter().map(|b| if *b { 1.0f32 } else { 0.0 }));
+    v
+}
+
+impl ImeDataset {
+    /// An empty dataset.
+    pub fn new(cfg: ImeNetConfig) -> Self {
+        ImeDataset {
+            cfg,
+            samples: Vec::new(),
+        }
+    }
+
+    /// Add every executor sample of `episodes`.
+    pub fn from_episodes(
+        cfg: &ImeNetConfig,
+        episodes: &[Episode],
+        manifold_for: &IntervalManifold<'_>,
+        cce_for: &IntervalCce<'_>,
+    ) -> Result<Self, NetError> {
+        let mut ds = ImeDataset::new(cfg.clone());
+        for ep in episodes {
+            ds.add_episode(ep, manifold_for, cce_for)?;
+        }
+        Ok(ds)
+    }
+
+    /// Add the executor samples of one episode.
+    pub fn add_episode(
+        &mut self,
+        ep: &Episode,
+        manifold_for: &IntervalManifold<'_>,
+        cce_for: &IntervalCce<'_>,
+    ) -> Result<(), NetError> {
+        let cfg = &self.cfg;
+        let t_len = cfg.history_steps;
+        for (j, interval) in ep.intervals.iter().enumerate() {
+            let manifold = manifold_for(interval)?;
+            if manifold.transverse_dim() != cfg.transverse_dim {
+                return Err(NetError::Config(format!(
+                    "manifold `{}` has transverse dimension {}, the network config says {}: \
+                     set `transverse_dim = {}`",
+                    manifold.name(),
+                    manifold.transverse_dim(),
+                    cfg.transverse_dim,
+                    manifold.transverse_dim()
+                )));
+            }
+            let entry = interval.entry.tcp_pose;
+            let rho_entry = manifold.chart(&entry).0;
+            let mut cce = cce_for(ep, j);
+            cce.resize(cfg.cce_dim, 0.0);
+            let feats: Vec<([f32; PHYS_FEATURES], usize)> = ep
+                .executor
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| s.interval == j)
+                .map(|(k, s)| {
+                    (
+                        phys_features(cfg, &s.state.tcp_pose, &entry, &s.state.wrench_tcp),
+                        k,
+                    )
+                })
+                .collect();
+            for (n, (_, k)) in feats.iter().enumerate() {
+                let s = &ep.executor[*k];
+                let mut history = vec![0f32; t_len * PHYS_FEATURES];
+                let first = (n + 1).saturating_sub(t_len);
+                let pad = t_len - (n + 1 - first);
+                for (row, (f, _)) in feats[first..=n].iter().enumerate() {
+                    let at = (pad + row) * PHYS_FEATURES;
+                    history[at..at + PHYS_FEATURES].copy_from_slice(f);
+                }
+                let target = extract_target(&s.expert, manifold.as_ref(), rho_entry);
+                self.samples.push(ImeSample {
+                    image: image_chw(cfg, s.wrist.as_ref())?,
+                    history,
+                    cce: cce.clone(),
+                    target: normalize_target(cfg, &target),
+                });
+            }
+        }
+        Ok(())
+    }
+
+    /// Add a prepared sample (checked against the config's sizes).
+    pub fn push(&mut self, s: ImeSample) -> Result<(), NetError> {
+        let c = &self.cfg;
+        let want = (
+            c.image_channels * c.image_size * c.image_size,
+            c.history_steps * PHYS_FEATURES,
+            c.cce_dim,
+            c.output_dim(),
+        );
+        let got = (s.image.len(), s.history.len(), s.cce.len(), s.target.len());
+        if want != got {
+            return Err(NetError::Input(format!(
+                "sample sizes (image, history, cce, target) = {got:?}, the config needs {want:?}"
+            )));
+        }
+        self.samples.push(s);
+        Ok(())
+    }
+
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.samples.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.samples.is_empty()
+    }
+
+    /// The samples.
+    pub fn samples(&self) -> &[ImeSample] {
+        &self.samples
+    }
+
+    /// The config the samples were prepared for.
+    pub fn config(&self) -> &ImeNetConfig {
+        &self.cfg
+    }
+
+    /// Stack the samples at `idx` into `(images, history, cce, targets)` tensors.
+    pub fn batch(
+        &self,
+        idx: &[usize],
+        device: &Device,
+    ) -> Result<(Tensor, Tensor, Tensor, ImeTargetTensors), NetError> {
+        let c = &self.cfg;
+        let b = idx.len();
+        let mut img = Vec::new();
+        let mut hist = Vec::new();
+        let mut cce = Vec::new();
+        let mut tgt = Vec::new();
+        for &i in idx {
+            let s = self.samples.get(i).ok_or_else(|| {
+                NetError::Input(format!("sample {i} out of range ({})", self.len()))
+            })?;
+            img.extend_from_slice(&s.image);
+            hist.extend_from_slice(&s.history);
+            cce.extend_from_slice(&s.cce);
+            tgt.extend_from_slice(&s.target);
+        }
+        let img = Tensor::from_vec(
+            img,
+            (b, c.image_channels, c.image_size, c.image_size),
+            device,
+        )?;
+        let hist = Tensor::from_vec(hist, (b, c.history_steps, PHYS_FEATURES), device)?;
+        let cce = Tensor::from_vec(cce, (b, c.cce_dim), device)?;
+        let tgt = Tensor::from_vec(tgt, (b, c.output_dim()), device)?;
+        let d = c.transverse_dim;
+        let targets = ImeTargetTensors {
+            rho: tgt.narrow(1, 0, 1)?,
+            delta_perp: if d > 0 {
+                Some(tgt.narrow(1, 1, d)?)
+            } else {
+                None
+            },
+            w_ref: tgt.narrow(1, 1 + d, 6)?,
+            s: tgt.narrow(1, 7 + d, 6)?,
+        };
+        Ok((img, hist, cce, targets))
+    }
+}

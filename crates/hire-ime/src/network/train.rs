@@ -1,0 +1,208 @@
+//! Training the IME network: AdamW, linear warm-up then cosine decay, global gradient-norm
+//! clipping, seeded initialization and batches, atomic checkpoints and resume.
+//!
+//! Reproducibility: the initial weights come from a seeded generator (candle's CPU generator
+//! cannot be seeded), and the batch of step `k` depends only on `(seed, k)`, so a resumed run
+//! sees the same batches as an uninterrupted one. AdamW moments are not checkpointed (candle
+//! does not expose them): a resumed run restarts them, which the warm-up-free tail tolerates.
+
+use super::checkpoint::{self, CheckpointMeta};
+use super::config::{ImeNetConfig, ImeTrainConfig};
+use super::dataset::ImeDataset;
+use super::loss::ime_loss;
+use super::model::ImeNet;
+use super::NetError;
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// A built network with its parameter store.
+pub struct ImeModel {
+    /// The network.
+    pub net: ImeNet,
+    /// Its parameters (what checkpoints hold).
+    pub varmap: VarMap,
+}
+
+/// Re-initialize every parameter from a seeded generator, in name order: weights uniform in
+/// `±1/√fan_in` (PyTorch's default bound), biases zero.
+pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), NetError> {
+    let data = varmap
+        .data()
+        .lock()
+        .map_err(|_| NetError::Config("parameter store lock poisoned".into()))?;
+    let mut names: Vec<&String> = data.keys().collect();
+    names.sort();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    for name in names {
+        let var = &data[name];
+        let dims = var.dims().to_vec();
+        let n: usize = dims.iter().product();
+        let values: Vec<f32> = if dims.len() < 2 || name.contains("bias") {
+            vec![0.0; n]
+        } else {
+            let fan_in: usize = dims[1..].iter().product();
+            let b = 1.0 / (fan_in.max(1) as f32).sqrt();
+            (0..n).map(|_| rng.random_range(-b..b)).collect()
+        };
+        let t = Tensor::from_vec(values, dims.as_slice(), var.device())?;
+        var.set(&t)?;
+    }
+    Ok(())
+}
+
+/// Build a network on a fresh parameter store, seeded.
+pub fn build(cfg: &ImeNetConfig, seed: u64, device: &Device) -> Result<ImeModel, NetError> {
+    cfg.validate().map_err(NetError::Config)?;
+    let varmap = VarMap::new();
+    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
+    let net = ImeNet::new(cfg, vb)?;
+    seeded_init(&varmap, seed)?;
+    Ok(ImeModel { net, varmap })
+}
+
+/// Load a trained network from a checkpoint directory (config read from the checkpoint, or
+/// checked against `expected`).
+pub fn load(
+    dir: &Path,
+    expected: Option<&ImeNetConfig>,
+    device: &Device,
+) -> Result<(ImeModel, CheckpointMeta), NetError> {
+    let meta = checkpoint::read_meta(dir)?;
+    let cfg = expected.unwrap_or(&meta.net);
+    let mut m = build(cfg, 0, device)?;
+    let meta = checkpoint::load(dir, &mut m.varmap, Some(cfg))?;
+    Ok((m, meta))
+}
+
+/// The learning rate at `step`: linear warm-up, then cosine decay to 10 % of `lr`.
+pub fn lr_at(cfg: &ImeTrainConfig, step: usize) -> f64 {
+    if step < cfg.warmup {
+        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
+    }
+    let span = cfg.steps.saturating_sub(cfg.warmup).max(1) as f64;
+    let u = ((step - cfg.warmup) as f64 / span).min(1.0);
+    cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * u).cos()))
+}
+
+/// What training returns.
+pub struct TrainOutcome {
+    /// The trained model.
+    pub model: ImeModel,
+    /// Total loss per step done in this run.
+    pub losses: Vec<f32>,
+    /// Steps done overall (including resumed ones).
+    pub step: usize,
+}
+
+/// Train on `ds`. With `ckpt_dir`, resumes from a checkpoint there (if its config matches)
+/// and writes one every `checkpoint_every` steps and at the end.
+pub fn train_ime(
+    ds: &ImeDataset,
+    tcfg: &ImeTrainConfig,
+    ckpt_dir: Option<&Path>,
+    progress: bool,
+) -> Result<TrainOutcome, NetError> {
+    let device = Device::Cpu;
+    let cfg = ds.config().clone();
+    if ds.is_empty() {
+        return Err(NetError::Input(
+            "the IME dataset is empty: the demonstrations have no executor samples".into(),
+        ));
+    }
+    if tcfg.batch_size == 0 {
+        return Err(NetError::Config("`batch_size` must be at least 1".into()));
+    }
+    let mut model = build(&cfg, tcfg.seed, &device)?;
+    let mut start = 0;
+    if let Some(dir) = ckpt_dir {
+        if dir.join(checkpoint::META).exists() {
+            let meta = checkpoint::load(dir, &mut model.varmap, Some(&cfg))?;
+            start = meta.step;
+        }
+    }
+    let mut opt = AdamW::new(
+        model.varmap.all_vars(),
+        ParamsAdamW {
+            lr: lr_at(tcfg, start),
+            weight_decay: tcfg.weight_decay,
+            ..Default::default()
+        },
+    )?;
+    let bar = if progress {
+        indicatif::ProgressBar::new(tcfg.steps as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("IME train {bar:30} {pos}/{len} {msg} ({eta})")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    bar.set_position(start as u64);
+    let vars = model.varmap.all_vars();
+    let mut losses = Vec::new();
+    for step in start..tcfg.steps {
+        let mut rng = ChaCha8Rng::seed_from_u64(
+            tcfg.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+        );
+        let idx: Vec<usize> = (0..tcfg.batch_size)
+            .map(|_| rng.random_range(0..ds.len()))
+            .collect();
+        let (img, hist, cce, tgt) = ds.batch(&idx, &device)?;
+        let out = model.net.forward(&img, &hist, &cce)?;
+        let loss = ime_loss(&out, &tgt, &tcfg.loss)?;
+        let mut grads = loss.total.backward()?;
+        if tcfg.grad_clip > 0.0 {
+            let mut sq = 0f64;
+            for v in &vars {
+                if let Some(g) = grads.get(v.as_tensor()) {
+                    sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+                }
+            }
+            let norm = sq.sqrt();
+            if norm > tcfg.grad_clip {
+                let k = tcfg.grad_clip / norm;
+                for v in &vars {
+                    if let Some(g) = grads.remove(v.as_tensor()) {
+                        grads.insert(v.as_tensor(), (g * k)?);
+                    }
+                }
+            }
+        }
+        opt.set_learning_rate(lr_at(tcfg, step));
+        opt.step(&grads)?;
+        let l = loss.total.to_scalar::<f32>()?;
+        if !l.is_finite() {
+            return Err(NetError::Input(format!(
+                "IME loss became {l} at step {step}: lower `lr` or check the targets' scales"
+            )));
+        }
+        losses.push(l);
+        bar.set_message(format!("loss {l:.4}"));
+        bar.inc(1);
+        let done = step + 1;
+        if let Some(dir) = ckpt_dir {
+            if (tcfg.checkpoint_every > 0 && done % tcfg.checkpoint_every == 0)
+                || done == tcfg.steps
+            {
+                checkpoint::save(
+                    dir,
+                    &model.varmap,
+                    &CheckpointMeta {
+                        format: 1,
+                        step: done,
+                        net: cfg.clone(),
+                    },
+                )?;
+            }
+        }
+    }
+    bar.finish_and_clear();
+    Ok(TrainOutcome {
+        model,
+        losses,
+        step: tcfg.steps.max(start),
+    })
+}

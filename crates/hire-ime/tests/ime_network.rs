@@ -1,0 +1,543 @@
+//! The learned IME: targets, loss, checkpoints, gradient coverage, run-time/training
+//! consistency and a short training run.
+
+use hire_ime::network as net;
+
+use candle_core::{DType, Device, Tensor};
+use hire_core::dataset::{ContactInterval, Episode, EpisodeMeta, ExecutorSample};
+use hire_core::{
+    Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, HybridCommand, Image, Instant,
+    InteractionManifold, ManifoldConstraints, Pose, RobotState, WrenchLog,
+};
+use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
+use net::config::{ImeAblation, ImeNetConfig, ImeTrainConfig, LossWeights};
+use net::dataset::ImeDataset;
+use net::loss::{bce_with_logits, ime_loss, smooth_l1, ImeTargetTensors};
+use net::targets::extract_target;
+use std::collections::BTreeMap;
+
+/// A plane through `origin` with normal `n = z`: ρ = height along z, δ⊥ = (x, y).
+struct Plane {
+    origin: Vector3<f64>,
+}
+impl InteractionManifold for Plane {
+    fn name(&self) -> &str {
+        "test-plane"
+    }
+    fn transverse_dim(&self) -> usize {
+        2
+    }
+    fn chart(&self, p: &Pose) -> (f64, DVector<f64>) {
+        let d = p.translation.vector - self.origin;
+        (d.z, DVector::from_vec(vec![d.x, d.y]))
+    }
+    fn embed(&self, rho: f64, dp: &DVector<f64>) -> Pose {
+        Isometry3::translation(
+            self.origin.x + dp[0],
+            self.origin.y + dp[1],
+            self.origin.z + rho,
+        )
+    }
+    fn task_frame(&self, _rho: f64) -> Isometry3<f64> {
+        // Task frame rotated 90° about z: task x = world y.
+        Isometry3::from_parts(
+            Translation3::from(self.origin),
+            UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::FRAC_PI_2),
+        )
+    }
+    fn constraints(&self) -> ManifoldConstraints {
+        ManifoldConstraints {
+            rho_min: -0.05,
+            rho_max: 0.05,
+            monotone: false,
+            max_rho_rate: 0.05,
+            max_delta_perp: 0.005,
+            friction: None,
+        }
+    }
+}
+
+fn tiny_cfg() -> ImeNetConfig {
+    ImeNetConfig {
+        image_size: 16,
+        channels: [4, 8, 8],
+        visual_dim: 8,
+        gru_hidden: 8,
+        history_steps: 5,
+        cce_dim: 6,
+        head_hidden: 16,
+        ..ImeNetConfig::default()
+    }
+}
+
+fn factory() -> hire_core::ManifoldFactory {
+    Box::new(|e: &ContactEntry| {
+        Ok(Box::new(Plane {
+            origin: e.tcp_pose.translation.vector,
+        }) as Box<dyn InteractionManifold>)
+    })
+}
+
+/// A synthetic episode: one contact interval in which the expert presses with a force that
+/// depends on the CCE class and moves sideways with the wrist image brightness.
+fn episode(seed: u64, cfg: &ImeNetConfig) -> Episode {
+    let entry_pose = Isometry3::translation(0.4, 0.1 * seed as f64, 0.2);
+    let entry = ContactEntry {
+        t: Instant::ZERO,
+        tcp_pose: entry_pose,
+        trace: vec![],
+    };
+    let s = cfg.image_size;
+    let brightness = (seed % 3) as f32 / 2.0;
+    let mut executor = Vec::new();
+    for k in 0..12u64 {
+        let t = Instant::from_micros(k * 20_000);
+        let z = -0.0005 * k as f64;
+        let pose = entry_pose * Isometry3::translation(0.0, 0.0, z);
+        let mut state = RobotState::at_rest(t, pose);
+        state.wrench_tcp.v[2] = -(k as f64) * 0.3;
+        let mut wrench = Vector6::zeros();
+        wrench[0] = 3.0 + brightness as f64; // task x (= world y) force
+        let target =
+            entry_pose.translation.vector + Vector3::new(0.001 * brightness as f64, 0.0, z - 0.001);
+        executor.push(ExecutorSample {
+            state,
+            wrist: Some(Image {
+                name: "wrist".into(),
+                width: s,
+                height: s,
+                channels: 2,
+                data: vec![brightness; s * s * 2],
+            }),
+            expert: HybridCommand {
+                pose_target: Isometry3::translation(target.x, target.y, target.z),
+                wrench_target: Vector6::new(0.0, -wrench[0], 0.0, 0.0, 0.0, 0.0),
+                force_axes: [false, true, false, false, false, false],
+                frame: Isometry3::identity(),
+                gripper: 0.0,
+            },
+            interval: 0,
+        });
+    }
+    Episode {
+        meta: EpisodeMeta {
+            task: "synthetic".into(),
+            seed,
+            instruction: String::new(),
+            stages: vec![],
+            metrics: BTreeMap::new(),
+            duration_s: 0.24,
+        },
+        wrench: vec![],
+        reasoner: vec![],
+        executor,
+        intervals: vec![ContactInterval {
+            start: Instant::ZERO,
+            end: Instant::from_micros(240_000),
+            entry,
+            manifold: "test-plane".into(),
+            manifold_params: BTreeMap::new(),
+        }],
+    }
+}
+
+fn dataset(cfg: &ImeNetConfig, n: u64) -> ImeDataset {
+    let eps: Vec<Episode> = (0..n).map(|s| episode(s, cfg)).collect();
+    ImeDataset::from_episodes(
+        cfg,
+        &eps,
+        &|iv: &ContactInterval| {
+            Ok(Box::new(Plane {
+                origin: iv.entry.tcp_pose.translation.vector,
+            }) as Box<dyn InteractionManifold>)
+        },
+        &|ep: &Episode, _| vec![(ep.meta.seed % 2) as f32; 6],
+    )
+    .unwrap()
+}
+
+#[test]
+fn target_extraction_round_trips_through_the_chart() {
+    let m = Plane {
+        origin: Vector3::new(0.4, 0.0, 0.2),
+    };
+    let rho_entry = 0.0;
+    for (rho, a, b) in [
+        (0.01, 0.002, -0.001),
+        (-0.02, 0.0, 0.004),
+        (0.0, -0.003, 0.0),
+    ] {
+        let dp = DVector::from_vec(vec![a, b]);
+        let mut cmd = HybridCommand::motion(m.embed(rho, &dp), 1.0);
+        // Expert regulates world y with -2 N: that is task x, -2 N (task x = world y).
+        cmd.force_axes[1] = true;
+        cmd.wrench_target[1] = -2.0;
+        let t = extract_target(&cmd, &m, rho_entry);
+        assert!((t.rho_rel - rho).abs() < 1e-12);
+        assert!((t.delta_perp.clone() - dp.clone()).norm() < 1e-12);
+        assert_eq!(t.s, [true, false, false, false, false, false]);
+        assert!((t.w_ref[0] + 2.0).abs() < 1e-9, "{:?}", t.w_ref);
+        let back = t.to_command(rho_entry);
+        let (r2, d2) = m.chart(&m.embed(back.rho, &back.delta_perp));
+        assert!((r2 - rho).abs() < 1e-12 && (d2 - dp).norm() < 1e-12);
+    }
+}
+
+#[test]
+fn wrench_target_is_rotated_into_the_task_frame() {
+    let m = Plane {
+        origin: Vector3::zeros(),
+    };
+    let mut cmd = HybridCommand::motion(Pose::identity(), 1.0);
+    cmd.force_axes[1] = true;
+    cmd.wrench_target[1] = -2.0; // world -y
+    let t = extract_target(&cmd, &m, 0.0);
+    // task x = world y, so world -y 2 N = task x -2 N; task y = world -x gets nothing.
+    assert!((t.w_ref[0] + 2.0).abs() < 1e-9, "{:?}", t.w_ref);
+    assert!(t.w_ref[1].abs() < 1e-9);
+}
+
+#[test]
+fn loss_terms_match_hand_computed_values() {
+    let d = Device::Cpu;
+    let p = Tensor::new(&[[0.5f32, 3.0]], &d).unwrap();
+    let t = Tensor::new(&[[0.0f32, 0.0]], &d).unwrap();
+    // SmoothL1: 0.5·0.25 = 0.125 and 3 − 0.5 = 2.5 → mean 1.3125.
+    let v = smooth_l1(&p, &t).unwrap().to_scalar::<f32>().unwrap();
+    assert!((v - 1.3125).abs() < 1e-6, "{v}");
+    // BCE with logits x = 0, y = 1 → ln 2; x = 2, y = 0 → 2 + ln(1 + e^-2).
+    let x = Tensor::new(&[[0.0f32, 2.0]], &d).unwrap();
+    let y = Tensor::new(&[[1.0f32, 0.0]], &d).unwrap();
+    let v = bce_with_logits(&x, &y).unwrap().to_scalar::<f32>().unwrap();
+    let want = (2f32.ln() + 2.0 + (1.0 + (-2f32).exp()).ln()) / 2.0;
+    assert!((v - want).abs() < 1e-6, "{v} vs {want}");
+    // Weighted total.
+    let z = |n: usize| Tensor::zeros((1, n), DType::F32, &d).unwrap();
+    let out = net::ImeOutputs {
+        rho: Tensor::new(&[[2.0f32]], &d).unwrap(),
+        delta_perp: Some(z(2)),
+        w_ref: Tensor::new(&[[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0]], &d).unwrap(),
+        s_logits: z(6),
+    };
+    let tgt = ImeTargetTensors {
+        rho: z(1),
+        delta_perp: Some(z(2)),
+        w_ref: z(6),
+        s: z(6),
+    };
+    let w = LossWeights {
+        rho: 2.0,
+        delta_perp: 1.0,
+        wrench: 3.0,
+        selection: 0.5,
+    };
+    let l = ime_loss(&out, &tgt, &w).unwrap();
+    // ρ: 2 − 0.5 = 1.5; W: 1/6; S: ln 2.
+    let want = 2.0 * 1.5 + 3.0 / 6.0 + 0.5 * 2f32.ln();
+    let got = l.total.to_scalar::<f32>().unwrap();
+    assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+}
+
+#[test]
+fn one_backward_pass_reaches_every_parameter() {
+    let cfg = tiny_cfg();
+    let ds = dataset(&cfg, 4);
+    let m = net::train::build(&cfg, 1, &Device::Cpu).unwrap();
+    let idx: Vec<usize> = (0..ds.len()).collect();
+    let (img, hist, cce, tgt) = ds.batch(&idx, &Device::Cpu).unwrap();
+    let out = m.net.forward(&img, &hist, &cce).unwrap();
+    let loss = ime_loss(&out, &tgt, &LossWeights::default()).unwrap();
+    let grads = loss.total.backward().unwrap();
+    let data = m.varmap.data().lock().unwrap();
+    let mut missing = vec![];
+    for (name, var) in data.iter() {
+        let g = grads.get(var.as_tensor());
+        let nz = g
+            .map(|g| {
+                g.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+                    > 0.0
+            })
+            .unwrap_or(false);
+        if !nz {
+            missing.push(name.clone());
+        }
+    }
+    assert!(
+        data.len() >= 20,
+        "expected the whole network, got {} tensors",
+        data.len()
+    );
+    assert!(missing.is_empty(), "no gradient for {missing:?}");
+}
+
+#[test]
+fn save_load_gives_identical_outputs_and_mismatch_is_explained() {
+    let cfg = tiny_cfg();
+    let ds = dataset(&cfg, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let tcfg = ImeTrainConfig {
+        steps: 3,
+        batch_size: 4,
+        checkpoint_every: 0,
+        ..ImeTrainConfig::default()
+    };
+    let trained = net::train::train_ime(&ds, &tcfg, Some(dir.path()), false).unwrap();
+    let (loaded, meta) = net::train::load(dir.path(), Some(&cfg), &Device::Cpu).unwrap();
+    assert_eq!(meta.step, 3);
+    let (img, hist, cce, _) = ds.batch(&[0, 1, 2], &Device::Cpu).unwrap();
+    let a = trained.model.net.forward(&img, &hist, &cce).unwrap();
+    let b = loaded.net.forward(&img, &hist, &cce).unwrap();
+    let va: Vec<f32> = a.w_ref.flatten_all().unwrap().to_vec1().unwrap();
+    let vb: Vec<f32> = b.w_ref.flatten_all().unwrap().to_vec1().unwrap();
+    assert_eq!(va, vb);
+    let other = ImeNetConfig {
+        gru_hidden: 12,
+        ..cfg.clone()
+    };
+    let err = net::train::load(dir.path(), Some(&other), &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("gru_hidden") && err.contains("ime.toml"),
+        "{err}"
+    );
+    std::fs::write(
+        dir.path().join("ime.safetensors"),
+        b"not a safetensors file",
+    )
+    .unwrap();
+    let err = net::train::load(dir.path(), Some(&cfg), &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(
+        err.contains("ime.safetensors") && err.contains("cannot load"),
+        "{err}"
+    );
+}
+
+#[test]
+fn incremental_executor_matches_the_training_forward() {
+    let cfg = tiny_cfg();
+    let ep = episode(2, &cfg);
+    let ds = dataset(&cfg, 3); // episode 2's samples are the last 12
+    let m = net::train::build(&cfg, 7, &Device::Cpu).unwrap();
+    // Batch forward on the prepared windows of episode 2.
+    let idx: Vec<usize> = (24..36).collect();
+    let (img, hist, cce, _) = ds.batch(&idx, &Device::Cpu).unwrap();
+    let batch_out: Vec<f32> = m
+        .net
+        .forward(&img, &hist, &cce)
+        .unwrap()
+        .rho
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    let mut ex = net::ImeExecutor::new(m, factory(), ImeAblation::default());
+    let entry = ep.intervals[0].entry.clone();
+    ex.begin(
+        &entry,
+        &Cce {
+            t: Instant::ZERO,
+            data: vec![0.0; 6],
+        },
+    )
+    .unwrap();
+    let log = WrenchLog::default();
+    for (k, s) in ep.executor.iter().enumerate().take(cfg.history_steps) {
+        let out = ex
+            .step(&ExecutorInput {
+                t: s.state.t,
+                wrist: s.wrist.as_ref(),
+                state: &s.state,
+                log: &log,
+                entry: &entry,
+                cce: &Cce::default(),
+                chunk: None,
+            })
+            .unwrap();
+        let ExecutorCommand::Manifold(cmd) = out.command else {
+            panic!("manifold command expected")
+        };
+        let rho_rel = (cmd.rho - 0.0) / cfg.rho_scale;
+        assert!(
+            (rho_rel as f32 - batch_out[k]).abs() < 1e-4,
+            "tick {k}: {rho_rel} vs {}",
+            batch_out[k]
+        );
+    }
+}
+
+#[test]
+fn training_reduces_the_loss_and_ablations_apply() {
+    let cfg = tiny_cfg();
+    let ds = dataset(&cfg, 6);
+    let tcfg = ImeTrainConfig {
+        steps: 150,
+        batch_size: 16,
+        lr: 3e-3,
+        warmup: 10,
+        checkpoint_every: 0,
+        ..ImeTrainConfig::default()
+    };
+    let out = net::train::train_ime(&ds, &tcfg, None, false).unwrap();
+    let first: f32 = out.losses[..10].iter().sum::<f32>() / 10.0;
+    let last: f32 = out.losses[out.losses.len() - 10..].iter().sum::<f32>() / 10.0;
+    assert!(last < 0.5 * first, "loss {first} -> {last}");
+
+    let mut ex = net::ImeExecutor::new(
+        out.model,
+        factory(),
+        ImeAblation {
+            no_cce: true,
+            no_wrench_regulation: true,
+        },
+    );
+    let ep = episode(1, &cfg);
+    let entry = ep.intervals[0].entry.clone();
+    // With no-cce, a CCE of the wrong size is ignored (replaced by zeros).
+    ex.begin(
+        &entry,
+        &Cce {
+            t: Instant::ZERO,
+            data: vec![1.0; 3],
+        },
+    )
+    .unwrap();
+    let s = &ep.executor[0];
+    let log = WrenchLog::default();
+    let o = ex
+        .step(&ExecutorInput {
+            t: s.state.t,
+            wrist: s.wrist.as_ref(),
+            state: &s.state,
+            log: &log,
+            entry: &entry,
+            cce: &Cce::default(),
+            chunk: None,
+        })
+        .unwrap();
+    let ExecutorCommand::Manifold(cmd) = o.command else {
+        panic!()
+    };
+    assert_eq!(cmd.s, [false; 6]);
+    assert_eq!(cmd.w_ref, Vector6::zeros());
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let cfg = tiny_cfg();
+    let m = net::train::build(&cfg, 0, &Device::Cpu).unwrap();
+    let mut ex = net::ImeExecutor::new(m, factory(), ImeAblation::default());
+    let entry = ContactEntry {
+        t: Instant::ZERO,
+        tcp_pose: Pose::identity(),
+        trace: vec![],
+    };
+    let err = ex
+        .begin(
+            &entry,
+            &Cce {
+                t: Instant::ZERO,
+                data: vec![0.0; 5],
+            },
+        )
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("cce_dim"), "{err}");
+    ex.begin(
+        &entry,
+        &Cce {
+            t: Instant::ZERO,
+            data: vec![0.0; 6],
+        },
+    )
+    .unwrap();
+    let state = RobotState::at_rest(Instant::ZERO, Pose::identity());
+    let img = Image::zeros("wrist", 48, 48, 2);
+    let log = WrenchLog::default();
+    let err = ex
+        .step(&ExecutorInput {
+            t: Instant::ZERO,
+            wrist: Some(&img),
+            state: &state,
+            log: &log,
+            entry: &entry,
+            cce: &Cce::default(),
+            chunk: None,
+        })
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("image_size"), "{err}");
+    let bad = ImeNetConfig {
+        force_scale: 0.0,
+        ..cfg
+    };
+    assert!(net::train::build(&bad, 0, &Device::Cpu).is_err());
+}
+
+mod limits_under_random_networks {
+    //! Whatever an untrained network outputs (random weights, wild inputs, NaN included), the
+    //! command that leaves the executor path — projection → embedding → 1 kHz controller —
+    //! stays inside `Limits`.
+    use super::*;
+    use hire_core::{ime_to_hybrid, HybridController, Limits, Projector, Wrench};
+    use hire_ime::manifolds::{Rotation, RotationParams, Turn};
+    use hire_ime::{QpConfig, QpProjector, SelectionHybrid, SelectionHybridParams};
+    use proptest::prelude::*;
+
+    fn wild() -> impl Strategy<Value = f64> {
+        prop_oneof![6 => -50.0f64..50.0, 1 => Just(f64::NAN), 1 => Just(f64::INFINITY), 1 => -1e9f64..1e9]
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 24, .. ProptestConfig::default() })]
+        #[test]
+        fn untrained_command_never_exceeds_limits(
+            seed in 0u64..1000,
+            wrenches in prop::collection::vec(prop::array::uniform6(wild()), 6),
+            pixel in -10.0f32..10.0,
+            cce in prop::collection::vec(-100.0f32..100.0, 6),
+        ) {
+            let cfg = ImeNetConfig { transverse_dim: 1, ..tiny_cfg() };
+            let model = net::train::build(&cfg, seed, &Device::Cpu).unwrap();
+            let entry_pose = Isometry3::new(Vector3::new(0.45, 0.0, 0.1), Vector3::new(std::f64::consts::PI, 0.0, 0.0));
+            let pivot = entry_pose.translation.vector + Vector3::new(-0.03, 0.0, 0.0);
+            let rot = move |e: &ContactEntry| -> hire_core::Result<Box<dyn InteractionManifold>> {
+                Rotation::new(pivot, Vector3::z(), Turn::Ccw, &e.tcp_pose, &RotationParams::default())
+                    .map(|m| Box::new(m) as Box<dyn InteractionManifold>)
+                    .map_err(|e| hire_core::Error::invalid("rotation", e.to_string()))
+            };
+            let manifold = rot(&ContactEntry { t: Instant::ZERO, tcp_pose: entry_pose, trace: vec![] }).unwrap();
+            let mut ex = net::ImeExecutor::new(model, Box::new(rot), ImeAblation::default());
+            let entry = ContactEntry { t: Instant::ZERO, tcp_pose: entry_pose, trace: vec![] };
+            ex.begin(&entry, &Cce { t: Instant::ZERO, data: cce }).unwrap();
+            let limits = Limits { max_rho_rate: 0.5, ..Limits::default() };
+            let mut proj = QpProjector::new(QpConfig::default());
+            proj.begin(&hire_core::chart_command(manifold.as_ref(), &entry_pose));
+            let mut ctrl = SelectionHybrid::new(SelectionHybridParams::default(), limits.clone()).unwrap();
+            let s = cfg.image_size;
+            let img = Image { name: "wrist".into(), width: s, height: s, channels: 2, data: vec![pixel; s * s * 2] };
+            let log = WrenchLog::default();
+            for (k, w) in wrenches.iter().enumerate() {
+                let mut state = RobotState::at_rest(Instant::from_micros(k as u64 * 20_000), entry_pose);
+                state.wrench_tcp = Wrench::from_vector(hire_core::Frame::Tcp, Vector6::from(*w));
+                let out = ex.step(&ExecutorInput { t: state.t, wrist: Some(&img), state: &state, log: &log, entry: &entry, cce: &Cce::default(), chunk: None }).unwrap();
+                let ExecutorCommand::Manifold(raw) = out.command else { panic!("manifold command expected") };
+                let p = proj.project(&raw, manifold.as_ref(), &limits, 0.02);
+                let hybrid = ime_to_hybrid(&p.command, manifold.as_ref(), 0.0);
+                for _ in 0..20 {
+                    let cmd = ctrl.step(&hybrid, &state, 1e-3);
+                    prop_assert!(limits.admits(&cmd), "{cmd:?}");
+                }
+            }
+        }
+    }
+}
