@@ -5,8 +5,9 @@
 //!    trivial policy parts; throughput in ticks, so criterion reports time per tick. The
 //!    `world_only_1s` bench steps the same world 1000 times: the difference is the runtime's
 //!    own overhead per 1 kHz tick.
-//! 2. Wall-clock jitter: a 3 s real-time episode on this machine; prints the wake-up lateness
-//!    (median, p99, max) and control-tick latency of the fixed-period loop.
+//! 2. Wall-clock jitter: a 3 s real-time episode on this machine, once with default scheduling
+//!    and once under SCHED_FIFO pinned to CPU 1; prints the wake-up lateness (median, p99,
+//!    max) and control-tick latency of the fixed-period loop.
 
 #[path = "../tests/common/mod.rs"]
 mod common;
@@ -62,12 +63,14 @@ fn bench_sim(c: &mut Criterion) {
     g.finish();
 }
 
-fn wall_clock_jitter() {
+fn wall_clock_jitter(fifo: Option<i32>, cpu: Option<usize>) {
     let limits = Limits::default();
     let mut cfg = RuntimeConfig::default();
     cfg.episode.max_duration_s = 3.0;
     cfg.episode.clock = ClockMode::Wall;
     cfg.safety.deadline_misses_to_hold = u32::MAX; // measure, do not stop
+    cfg.realtime.fifo_priority = fifo;
+    cfg.realtime.cpu = cpu;
     let world_cfg = SpringWallConfig {
         start: [0.0, 0.0, 0.01],
         ..Default::default()
@@ -94,12 +97,17 @@ fn wall_clock_jitter() {
         "  deadline misses: {} of {} ticks",
         rec.telemetry.deadline_misses, rec.ticks
     );
+    for line in &rec.telemetry.scheduling {
+        println!("  scheduling: {line}");
+    }
 }
 
 criterion_group!(benches, bench_sim);
 
 fn main() {
     benches();
-    wall_clock_jitter();
+    wall_clock_jitter(None, None);
+    // The same under SCHED_FIFO, pinned (where the machine allows it; the record says).
+    wall_clock_jitter(Some(80), Some(1));
     Criterion::default().configure_from_args().final_summary();
 }

@@ -176,6 +176,11 @@ pub struct RealtimeConfig {
     pub spin_us: u64,
     /// Capacity of the queue of wrench samples and requests to the reasoner thread.
     pub reasoner_queue: usize,
+    /// Run the control loop under `SCHED_FIFO` at this priority (1–99, Linux; needs
+    /// `CAP_SYS_NICE` or an rtprio limit). The outcome is recorded in the telemetry.
+    pub fifo_priority: Option<i32>,
+    /// Pin the control loop to this CPU (Linux).
+    pub cpu: Option<usize>,
 }
 
 impl Default for RealtimeConfig {
@@ -183,6 +188,8 @@ impl Default for RealtimeConfig {
         RealtimeConfig {
             spin_us: 100,
             reasoner_queue: 8192,
+            fifo_priority: None,
+            cpu: None,
         }
     }
 }

@@ -138,6 +138,9 @@ pub struct Telemetry {
     pub wrench_misses: u64,
     /// Largest commanded-pose step outside holds (m), for the seam guarantee.
     pub max_pose_step_m: f64,
+    /// How the wall-clock loop was scheduled (`SCHED_FIFO 80, cpu 3`, or why that failed).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub scheduling: Vec<String>,
 }
 
 /// How an episode ended.

@@ -206,9 +206,18 @@ fn missed_wall_clock_deadlines_trigger_a_hold() {
     let mut c = cfg();
     c.episode.clock = ClockMode::Wall;
     c.episode.max_duration_s = 1.0;
+    c.realtime.fifo_priority = Some(10);
+    c.realtime.cpu = Some(0);
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
     assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
     assert_eq!(rec.holds[0].cause, HoldCause::DeadlineMiss);
+    // Whether or not this machine grants SCHED_FIFO, the attempt is recorded.
+    assert_eq!(
+        rec.telemetry.scheduling.len(),
+        2,
+        "{:?}",
+        rec.telemetry.scheduling
+    );
     // After tick 200 every tick overruns (a loaded machine may miss a few earlier).
     assert!(rec.holds[0].t.as_secs_f64() <= 0.25, "{:?}", rec.holds[0]);
     assert!(rec.telemetry.deadline_misses >= 3);
