@@ -116,6 +116,10 @@ struct Runtime<'a> {
     next_reason_tick: u64,
     next_wrench_tick: u64,
     in_flight: bool,
+    /// When the in-flight decision was requested.
+    requested_at: Instant,
+    /// The last authority change or hold: decisions requested before it are stale.
+    last_transition: Instant,
     consecutive_misses: u32,
     end: Option<EndReason>,
     lat: [LatencyRecorder; 5],
@@ -184,6 +188,8 @@ impl<'a> Runtime<'a> {
             next_reason_tick: 0,
             next_wrench_tick: 0,
             in_flight: false,
+            requested_at: Instant::ZERO,
+            last_transition: Instant::ZERO,
             consecutive_misses: 0,
             end: None,
             lat,
@@ -218,6 +224,7 @@ impl<'a> Runtime<'a> {
         } else {
             self.limiter.last().copied().unwrap_or_else(Pose::identity)
         };
+        self.last_transition = t;
         self.holds.push(HoldRecord {
             t,
             cause,
@@ -479,6 +486,7 @@ impl<'a> Runtime<'a> {
         }
         let k = t.as_micros() / self.periods.control_us;
         self.authority = new;
+        self.last_transition = t;
         match new {
             Authority::Executor => {
                 let window = Duration::from_secs_f64(self.cfg.episode.onset_trace_s);
@@ -661,7 +669,10 @@ impl<'a> Runtime<'a> {
             }
             ReasonerLink::Thread { tx, .. } => match tx.try_send(ToReasoner::Decide(Box::new(obs)))
             {
-                Ok(()) => self.in_flight = true,
+                Ok(()) => {
+                    self.in_flight = true;
+                    self.requested_at = t;
+                }
                 Err(TrySendError::Full(_)) => {}
                 Err(TrySendError::Disconnected(_)) => {
                     return Err(Error::Thread("reasoner thread hung up".into()))
@@ -677,7 +688,13 @@ impl<'a> Runtime<'a> {
                 Ok(r) => {
                     self.in_flight = false;
                     self.lat[Loop::Reasoner as usize].record(r.latency_us);
-                    self.accept(t, r.result);
+                    if self.requested_at < self.last_transition {
+                        // Planned before the last onset/release/hold: it has not seen the
+                        // contact trace (or the hold); re-plan instead.
+                        self.tel.reasoner_results_discarded += 1;
+                    } else {
+                        self.accept(t, r.result);
+                    }
                 }
                 Err(TryRecvError::Empty) => {}
                 Err(TryRecvError::Disconnected) => {

@@ -119,7 +119,10 @@ fn cce_is_latched_exactly_once_per_interval() {
 fn reasoner_sees_the_contact_trace_after_release() {
     for clock in [ClockMode::Simulated, ClockMode::Wall] {
         let limits = Limits::default();
-        let reasoner = ScriptReasoner::new(hover);
+        let mut reasoner = ScriptReasoner::new(hover);
+        if clock == ClockMode::Wall {
+            reasoner.latency = std::time::Duration::from_millis(30); // a slow reasoner thread
+        }
         let calls = reasoner.calls.clone();
         let mut p = policy(reasoner, Some(executor_parts(RecExecutor::new())), &limits);
         let (on, off) = (0.3, 0.6);
@@ -134,6 +137,13 @@ fn reasoner_sees_the_contact_trace_after_release() {
         assert_eq!(iv.len(), 1, "{clock:?}: {iv:?}");
         let release = iv[0].end.unwrap();
         let calls = calls.lock().unwrap();
+        // Every decision was either used or, if planned before a transition, discarded.
+        let t = &rec.telemetry;
+        let handled = t.reasoner_decisions + t.reasoner_results_discarded;
+        assert!(
+            handled <= calls.len() as u64 && handled + 1 >= calls.len() as u64,
+            "{clock:?}"
+        );
         let after = calls
             .iter()
             .find(|c| c.t >= release)
