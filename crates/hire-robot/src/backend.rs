@@ -12,8 +12,10 @@
 //! convention (Flexiv) negates it. Times are episode time ([`Instant`], µs since `reset`).
 
 use crate::Result;
+use hire_core::dataset::DecisionPoint;
 use hire_core::{BackendCommand, Image, Instant, RobotState, WrenchSample};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 
 /// Which clock a backend runs on by nature.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -50,6 +52,9 @@ pub struct TaskStatus {
     pub done: bool,
     /// Overall success, if the task has decided.
     pub success: Option<bool>,
+    /// Task metrics so far (e.g. latch precision), SI units or % as named.
+    #[serde(default)]
+    pub metrics: BTreeMap<String, f64>,
 }
 
 /// The hook through which stage outcomes reach the episode record: a simulated task implements
@@ -96,6 +101,11 @@ pub trait RobotBackend: Send {
     fn task_status(&mut self) -> TaskStatus {
         TaskStatus::default()
     }
+    /// If the robot is now at one of the task's visually aliased decision states, its ground
+    /// truth (simulators only; the runtime records the policy's decoded choice there).
+    fn decision_point(&self) -> Option<DecisionPoint> {
+        None
+    }
 }
 
 impl<B: RobotBackend + ?Sized> RobotBackend for Box<B> {
@@ -134,5 +144,8 @@ impl<B: RobotBackend + ?Sized> RobotBackend for Box<B> {
     }
     fn task_status(&mut self) -> TaskStatus {
         (**self).task_status()
+    }
+    fn decision_point(&self) -> Option<DecisionPoint> {
+        (**self).decision_point()
     }
 }

@@ -151,4 +151,7 @@ impl<B: RobotBackend> RobotBackend for FaultyBackend<B> {
     fn task_status(&mut self) -> TaskStatus {
         self.inner.task_status()
     }
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        self.inner.decision_point()
+    }
 }

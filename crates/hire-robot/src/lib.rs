@@ -42,6 +42,6 @@ pub use faults::{Fault, FaultKind, FaultyBackend};
 pub use runtime::run_episode;
 pub use spec::BackendSpec;
 pub use telemetry::{
-    write_json_atomic, AuthorityInterval, EndReason, EpisodeRecord, HoldRecord, LoopStats,
-    Telemetry,
+    write_json_atomic, AuthorityInterval, DecisionRecord, EndReason, EpisodeRecord, HoldRecord,
+    LoopStats, Telemetry,
 };

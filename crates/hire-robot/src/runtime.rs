@@ -31,7 +31,8 @@ use crate::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
 use crate::blend::{ChunkBlender, StepLimiter};
 use crate::config::{ClockMode, Periods};
 use crate::telemetry::{
-    AuthorityInterval, EndReason, EpisodeRecord, HoldRecord, LatencyRecorder, Telemetry,
+    AuthorityInterval, DecisionRecord, EndReason, EpisodeRecord, HoldRecord, LatencyRecorder,
+    Telemetry,
 };
 use crate::{Error, Result, RuntimeConfig};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
@@ -116,6 +117,9 @@ struct Runtime<'a> {
     next_reason_tick: u64,
     next_wrench_tick: u64,
     in_flight: bool,
+    /// The decision state (time, observed pose, ground truth) of the pending decision.
+    pending_point: Option<(Instant, Pose, hire_core::dataset::DecisionPoint)>,
+    decisions: Vec<DecisionRecord>,
     /// When the in-flight decision was requested.
     requested_at: Instant,
     /// The last authority change or hold: decisions requested before it are stale.
@@ -188,6 +192,8 @@ impl<'a> Runtime<'a> {
             next_reason_tick: 0,
             next_wrench_tick: 0,
             in_flight: false,
+            pending_point: None,
+            decisions: Vec::new(),
             requested_at: Instant::ZERO,
             last_transition: Instant::ZERO,
             consecutive_misses: 0,
@@ -659,6 +665,7 @@ impl<'a> Runtime<'a> {
         link: &mut ReasonerLink<'_>,
     ) -> Result<()> {
         let obs = self.observation(t, backend)?;
+        self.pending_point = backend.decision_point().map(|p| (t, obs.tcp_pose, p));
         self.next_reason_tick = k + self.periods.reasoner;
         match link {
             ReasonerLink::Inline(r) => {
@@ -692,6 +699,7 @@ impl<'a> Runtime<'a> {
                         // Planned before the last onset/release/hold: it has not seen the
                         // contact trace (or the hold); re-plan instead.
                         self.tel.reasoner_results_discarded += 1;
+                        self.pending_point = None;
                     } else {
                         self.accept(t, r.result);
                     }
@@ -727,6 +735,14 @@ impl<'a> Runtime<'a> {
                 "reasoner returned an empty or non-finite action chunk",
             );
             return;
+        }
+        if let Some((t_obs, from, point)) = self.pending_point.take() {
+            let predicted = point.decode(&from, &out.chunk);
+            self.decisions.push(DecisionRecord {
+                t: t_obs,
+                point,
+                predicted,
+            });
         }
         if self.reasoner_plans() && self.hold.is_none() {
             self.blender.push(out.chunk.clone(), t);
@@ -802,6 +818,8 @@ impl<'a> Runtime<'a> {
             end,
             stages: self.task.stages.clone(),
             success: self.task.success,
+            metrics: std::mem::take(&mut self.task.metrics),
+            decisions: self.decisions,
             holds: self.holds,
             telemetry: self.tel,
             config: self.cfg.clone(),

@@ -4,6 +4,7 @@
 
 use crate::backend::{ClockKind, StageOutcome};
 use crate::{Error, Result, RuntimeConfig};
+use hire_core::dataset::DecisionPoint;
 use hire_core::{Authority, HoldCause, Instant, Pose};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -143,6 +144,18 @@ pub struct Telemetry {
     pub scheduling: Vec<String>,
 }
 
+/// The policy's choice at one of the task's aliased decision states.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DecisionRecord {
+    /// Observation time of the decision.
+    pub t: Instant,
+    /// The ground truth (name, label, classes, prototypes).
+    pub point: DecisionPoint,
+    /// The class the reasoner's chunk decodes to (`DecisionPoint::decode` from the observed
+    /// TCP pose); `None` if it does not decode.
+    pub predicted: Option<usize>,
+}
+
 /// How an episode ended.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(tag = "kind", rename_all = "kebab-case")]
@@ -184,6 +197,12 @@ pub struct EpisodeRecord {
     pub stages: Vec<StageOutcome>,
     /// Overall success as the task judged it.
     pub success: Option<bool>,
+    /// Task metrics at the end (e.g. latch precision).
+    #[serde(default)]
+    pub metrics: BTreeMap<String, f64>,
+    /// The policy's choices at aliased decision states (simulated tasks).
+    #[serde(default)]
+    pub decisions: Vec<DecisionRecord>,
     /// Every safe hold.
     pub holds: Vec<HoldRecord>,
     /// Loop telemetry.

@@ -277,6 +277,17 @@ fn run_episode_reports_stages_and_writes_an_atomic_record() {
     let mut b = SimBackend::new(SpringWall::new(SpringWallConfig::default()), limits);
     let rec = run_episode(&mut p, &mut b, &cfg(5.0), 5).unwrap();
     assert_eq!(rec.end, EndReason::TaskDone, "{rec:#?}");
+    // The aliased hover state was met before and after contact, and this history-aware
+    // scripted policy chose right both times.
+    let labels: Vec<usize> = rec.decisions.iter().map(|d| d.point.label).collect();
+    assert!(labels.contains(&0) && labels.contains(&1), "{labels:?}");
+    assert!(
+        rec.decisions
+            .iter()
+            .all(|d| d.predicted == Some(d.point.label)),
+        "{:?}",
+        rec.decisions
+    );
     assert_eq!(rec.success, Some(true));
     assert_eq!(rec.stages.len(), 2);
     assert!(

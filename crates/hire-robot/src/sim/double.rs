@@ -296,6 +296,23 @@ impl SimWorld for SpringWall {
         "touch the wall, then retreat".into()
     }
 
+    /// Hovering 0–15 mm above the wall out of contact is an aliased state: the views look the
+    /// same before the first contact (keep probing: go down) and after it (retreat: go up).
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        let h = self.pose.translation.z - self.wall_z;
+        let touching = self.sensed_tcp.fixed_rows::<3>(0).norm() > 0.5;
+        if self.script.is_some() || touching || !(0.0..0.015).contains(&h) {
+            return None;
+        }
+        Some(hire_core::dataset::DecisionPoint {
+            name: "spring-wall.hover-before-vs-after-contact".into(),
+            label: usize::from(self.contact_t.is_some()),
+            classes: vec!["keep-probing".into(), "retreat".into()],
+            prototypes: vec![[0.0, 0.0, -0.01, 1.0], [0.0, 0.0, 0.02, 1.0]],
+            scale: [0.01, 0.01, 0.01, 1.0],
+        })
+    }
+
     fn task_status(&self) -> TaskStatus {
         if self.script.is_some() {
             // A scripted wrench trace is not a task.
@@ -314,6 +331,7 @@ impl SimWorld for SpringWall {
             ],
             done,
             success: done.then_some(true),
+            metrics: Default::default(),
         }
     }
 }

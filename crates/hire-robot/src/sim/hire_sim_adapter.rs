@@ -63,7 +63,11 @@ impl SimWorld for Sim {
             stages,
             done,
             success,
+            metrics: self.metrics(),
         }
+    }
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        Sim::decision_point(self)
     }
 }
 

@@ -42,6 +42,10 @@ pub trait SimWorld: Send {
     fn task_status(&self) -> TaskStatus {
         TaskStatus::default()
     }
+    /// Ground truth of the aliased decision state the robot is in, if any.
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        None
+    }
 }
 
 /// A [`RobotBackend`] over a [`SimWorld`]: the last command is executed for every physics step
@@ -159,5 +163,8 @@ impl<W: SimWorld> RobotBackend for SimBackend<W> {
     }
     fn task_status(&mut self) -> TaskStatus {
         self.world.task_status()
+    }
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        self.world.decision_point()
     }
 }
