@@ -15,6 +15,25 @@
 //! a spring-wall test double always); `flexiv::FlexivBackend` over the Flexiv RDK v2.x through a
 //! C-ABI shim (feature `flexiv`, or `flexiv-test-double` for a C model of the same ABI).
 
+//! # Public API
+//! - [`run_episode`]`(&mut Policy, &mut dyn RobotBackend, &RuntimeConfig, seed) -> EpisodeRecord`
+//! - [`RuntimeConfig`] (`[runtime]` TOML: [`Rates`], [`Blending`], [`SafetyConfig`], `Limits`,
+//!   [`EpisodeConfig`], [`RealtimeConfig`]) with [`RuntimeConfig::from_doc`] and `validate`.
+//! - [`RobotBackend`] (state, poll_wrench, send, set_mode, stop, render, advance, task_status,
+//!   decision_point), [`TaskMonitor`] for stage outcomes on hardware, [`BackendSpec`] to open a
+//!   backend from `sim:<task>` / `spring-wall` / `flexiv:<serial>`.
+//! - [`sim::SimWorld`] + [`sim::SimBackend`]; `sim::hire_sim_adapter::hire_sim_backend`
+//!   (feature `sim`); [`sim::double::SpringWall`].
+//! - [`FaultyBackend`] (dropout, stale, NaN, spike, NaN state) for robustness runs.
+//! - [`EpisodeRecord`] (stages, success, metrics, decisions, holds, [`Telemetry`]),
+//!   [`EpisodeRecord::write_json`] (atomic), [`EpisodeRecord::stage_summary`].
+//!
+//! # Limits of this version
+//! On the wall clock the executor runs inline on the control thread: an executor step longer
+//! than the control period overruns that tick (counted as a deadline miss, and held after
+//! `deadline_misses_to_hold` consecutive misses). Camera views are rendered on the control
+//! thread at reasoner decisions.
+
 pub mod backend;
 pub mod blend;
 pub mod config;

@@ -15,10 +15,10 @@
 //!    manifold); the reasoner decides every 200 ms while it has authority, its chunk merged into
 //!    the running one by the [`ChunkBlender`];
 //! 6. the [`HybridController`] turns the current hybrid command into a [`BackendCommand`]; the
-//!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; [`Limits::clamp`] bounds the
+//!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; [`hire_core::Limits::clamp`] bounds the
 //!    rest (non-finite → safe hold); the backend gets it and advances one period.
 //!
-//! A safe hold sends [`Limits::hold`] at the measured pose (zero twist, zero wrench, no force
+//! A safe hold sends [`hire_core::Limits::hold`] at the measured pose (zero twist, zero wrench, no force
 //! axes) for `hold_s`, then stops the robot (or resumes, by config). Every hold is recorded with
 //! its cause.
 //!

@@ -27,7 +27,11 @@ fn a_hovering_policy_runs_on_the_latch_task() {
         rec.telemetry.wrench_samples
     );
     assert!(!rec.stages.is_empty(), "the task reports its stages");
-    assert!(rec.metrics.contains_key("nonfinite_commands"), "{:?}", rec.metrics);
+    assert!(
+        rec.metrics.contains_key("nonfinite_commands"),
+        "{:?}",
+        rec.metrics
+    );
     assert!(b.sent().iter().all(|c| limits.admits(c)));
     assert_eq!(calls.lock().unwrap().len(), 2); // decisions at 0.0 and 0.2 s
     let obs_views = b.render("wrist").unwrap().unwrap();
