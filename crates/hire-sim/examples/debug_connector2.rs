@@ -35,7 +35,12 @@ fn main() {
             .clamp(&ctl.step(&hyb, &st, 0.001))
             .unwrap();
         sim.step(&bc);
-        if k % 250 == 0 && k > 2500 {
+        if k == 4500 {
+            for (i, mn, mx) in sim.collider_aabbs() {
+                println!("aabb {i}: {mn:.5?} .. {mx:.5?}");
+            }
+        }
+        if k % 500 == 0 && k > 3500 && k < 7000 {
             let p = sim.tcp_pose();
             println!("t {ts:.2} {auth:?} p {:.4} {:.4} {:.4} rot {:?} contacts {:?} fingers? gripper {:.3}", p.translation.x, p.translation.y, p.translation.z, p.rotation.euler_angles(), sim.gripper_contacts(), st.gripper);
         }

@@ -142,7 +142,9 @@ pub struct PhysicsConfig {
     pub contact_frequency_hz: f64,
     /// Contact constraint damping ratio.
     pub contact_damping_ratio: f64,
-    /// Normalized speculative contact distance (≤ 0.005 so tight clearances do not jam).
+    /// Normalized speculative contact distance (× length_unit 1 m). Must stay well below the
+    /// connector clearance (0.5 mm): a speculative contact across the gap picks the plug's
+    /// bottom-face normal at the wall's top edge and jams the plug.
     pub prediction_distance: f64,
     /// Solver iterations.
     pub solver_iterations: usize,
@@ -154,7 +156,7 @@ impl Default for PhysicsConfig {
             dt: 0.001,
             contact_frequency_hz: 500.0,
             contact_damping_ratio: 10.0,
-            prediction_distance: 0.001,
+            prediction_distance: 0.0002,
             solver_iterations: 4,
         }
     }
@@ -198,7 +200,7 @@ impl Default for ControllerConfig {
             stiffness_lin: 2000.0,
             stiffness_rot: 30.0,
             damping_ratio: 1.0,
-            force_damping: 100.0,
+            force_damping: 200.0,
             force_ki: 4.0,
             moment_damping: 0.4,
             reference_tau: 0.05,

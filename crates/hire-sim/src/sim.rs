@@ -536,6 +536,19 @@ impl Sim {
         out
     }
 
+    /// World AABBs `(raw index, min, max)` of every collider (for debugging scenes).
+    pub fn collider_aabbs(&self) -> Vec<(u32, [f64; 3], [f64; 3])> {
+        self.world
+            .colliders
+            .iter()
+            .map(|(h, c)| {
+                let a = c.compute_aabb();
+                let (mn, mx) = (v_from_g(a.mins), v_from_g(a.maxs));
+                (h.into_raw_parts().0, [mn.x, mn.y, mn.z], [mx.x, mx.y, mx.z])
+            })
+            .collect()
+    }
+
     /// Number of physics steps taken.
     pub fn steps(&self) -> u64 {
         self.steps

@@ -37,6 +37,9 @@ pub struct ConnectorExpert {
     extract_z: f64,
     pert: Option<Fault>,
     attempts: u32,
+    best_depth: f64,
+    t_progress: f64,
+    wiggle_until: f64,
     truth: ConnectorTruth,
     noise: f64,
     rng: ChaCha8Rng,
@@ -68,6 +71,9 @@ impl ConnectorExpert {
             extract_z: 0.0,
             pert,
             attempts: 0,
+            best_depth: -1.0,
+            t_progress: 0.0,
+            wiggle_until: 0.0,
             truth: t.clone(),
             noise: cfg.noise,
             rng: rand::SeedableRng::seed_from_u64(rng.random()),
@@ -138,6 +144,8 @@ impl Script for ConnectorExpert {
                 if auth == Authority::Executor {
                     let p = sim.tcp_pose().translation.vector;
                     self.target_xy = [p.x, p.y];
+                    self.best_depth = self.truth.depth;
+                    self.t_progress = self.now;
                     self.set(Ph::Insert);
                 }
             }
@@ -152,9 +160,21 @@ impl Script for ConnectorExpert {
                     }
                     self.yaw_est += (t.socket_yaw - self.yaw_est).clamp(-0.05 * dt, 0.05 * dt);
                 }
+                // Stall (e.g. the plug edge caught on the wall's top edge): unload briefly and
+                // push laterally toward the axis ("wiggle"), then resume.
+                if t.depth > self.best_depth + 0.0003 {
+                    self.best_depth = t.depth;
+                    self.t_progress = self.now;
+                } else if !failing && t.depth > 0.0005 && self.now - self.t_progress > 0.4 {
+                    self.wiggle_until = self.now + 0.25;
+                    self.t_progress = self.now + 0.25;
+                }
                 if t.depth >= SEATED_DEPTH && t.clicked {
                     self.set(Ph::Seat);
-                } else if self.now - self.t_ph > 0.8 && t.depth < 0.002 {
+                } else if (self.now - self.t_ph > 0.8 && t.depth < 0.002)
+                    || (self.now - self.t_ph > 2.5 && t.depth < SEATED_DEPTH - 0.004)
+                {
+                    // No entry, or jammed at the chamfer's lower edge: back off and retry.
                     self.attempts += 1;
                     self.set(Ph::Backoff);
                 } else if auth == Authority::Reasoner && self.now - self.t_ph > 0.3 && t.depth < 0.0
@@ -247,6 +267,14 @@ impl Script for ConnectorExpert {
                     self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition);
                 if !failing {
                     c.force_axes = [true, true, true, false, false, false];
+                    if self.now < self.wiggle_until {
+                        let p = sim.tcp_pose().translation.vector;
+                        for i in 0..2 {
+                            c.wrench_target[i] =
+                                (3000.0 * (self.truth.socket_xy[i] - p[i])).clamp(-1.5, 1.5);
+                        }
+                        c.wrench_target[2] = -1.2;
+                    }
                 }
                 c
             }
