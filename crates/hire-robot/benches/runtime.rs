@@ -4,7 +4,7 @@
 //!    decisions, executor ticks in contact) of the runtime on the spring-wall world with
 //!    trivial policy parts; throughput in ticks, so criterion reports time per tick. The
 //!    `world_only_1s` bench steps the same world 1000 times: the difference is the runtime's
-//!    own overhead per 1 kHz tick.
+//!    own overhead per 1 kHz tick; `sim_episode_10s` amortizes the per-episode setup.
 //! 2. Wall-clock jitter: a 3 s real-time episode on this machine, once with default scheduling
 //!    and once under SCHED_FIFO pinned to CPU 1; prints the wake-up lateness (median, p99,
 //!    max) and control-tick latency of the fixed-period loop.
@@ -48,6 +48,23 @@ fn bench_sim(c: &mut Criterion) {
             black_box(rec.ticks)
         })
     });
+    g.finish();
+    // Ten simulated seconds amortize the per-episode setup (allocation of logs and recorders).
+    let mut cfg10 = cfg.clone();
+    cfg10.episode.max_duration_s = 10.0;
+    let mut g = c.benchmark_group("runtime");
+    g.throughput(Throughput::Elements(10_000));
+    g.bench_function("sim_episode_10s", |b| {
+        b.iter(|| {
+            let mut p = contact_policy(&limits);
+            let mut backend = SimBackend::new(SpringWall::new(world_cfg.clone()), limits.clone());
+            let rec = run_episode(&mut p, &mut backend, &cfg10, 1).unwrap();
+            black_box(rec.ticks)
+        })
+    });
+    g.finish();
+    let mut g = c.benchmark_group("runtime");
+    g.throughput(Throughput::Elements(1000));
     g.bench_function("world_only_1s", |b| {
         b.iter(|| {
             let mut w = SpringWall::new(world_cfg.clone());
