@@ -2,7 +2,8 @@
 //! encoder + backbone + 10 flow steps) with one thread, and training throughput (batch 32,
 //! forward + backward + AdamW) with the threads given.
 //!
-//! `RAYON_NUM_THREADS=1 cargo run --release -p hire-isr --example isr_perf -- [decisions] [train_steps] [train_threads]`
+//! `cargo run --release -p hire-isr --example isr_perf -- [decisions] [train_steps] [train_threads]`
+//! (`RAYON_NUM_THREADS` is set by the example: 1 for decisions, `train_threads` for training.)
 
 use candle_core::Device;
 use hire_core::{Instant, Reasoner};
@@ -22,6 +23,12 @@ fn main() -> anyhow::Result<()> {
     let decisions = args.first().copied().unwrap_or(300);
     let steps = args.get(1).copied().unwrap_or(20);
     let threads = args.get(2).copied().unwrap_or(2);
+    // candle's elementwise barrier pool spins at its barriers: on a shared 2-core machine that
+    // halves training throughput (measured 1.9 s vs 0.87 s per step), so elementwise ops run on
+    // the calling thread and only matmuls use `threads` (set CANDLE_NUM_THREADS to override).
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     let cfg = IsrConfig::default();
     let data = perf::default_size_dataset(12);
     let norm = data.stats(&cfg);

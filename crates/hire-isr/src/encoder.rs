@@ -80,12 +80,8 @@ impl CausalConv {
 
 impl Module for CausalConv {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let t = x.dim(1)?;
-        let xp = x.pad_with_zeros(1, self.kernel - 1, 0)?;
-        let taps: Vec<Tensor> = (0..self.kernel)
-            .map(|j| xp.narrow(1, j, t))
-            .collect::<Result<_>>()?;
-        self.proj.forward(&Tensor::cat(&taps, D::Minus1)?)
+        self.proj
+            .forward(&crate::fused::causal_taps(x, self.kernel)?)
     }
 }
 

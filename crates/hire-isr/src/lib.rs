@@ -26,6 +26,7 @@ pub mod data;
 pub mod encoder;
 pub mod error;
 pub mod expert;
+pub mod fused;
 pub mod model;
 pub mod nn;
 pub mod perf;

@@ -56,7 +56,8 @@ pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
     })
 }
 
-/// Layer normalization over the last dim, from primitive ops (has a backward pass).
+/// Layer normalization over the last dim with a backward pass (fused core
+/// [`crate::fused::layer_norm_core`], then `γ ⊙ · + β`; candle's fused `LayerNorm` has none).
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
     gamma: Tensor,
@@ -77,11 +78,9 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mean = x.mean_keepdim(D::Minus1)?;
-        let xc = x.broadcast_sub(&mean)?;
-        let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
-        let xn = xc.broadcast_div(&(var + self.eps)?.sqrt()?)?;
-        xn.broadcast_mul(&self.gamma)?.broadcast_add(&self.beta)
+        crate::fused::layer_norm_core(x, self.eps)?
+            .broadcast_mul(&self.gamma)?
+            .broadcast_add(&self.beta)
     }
 }
 
@@ -108,21 +107,16 @@ impl Module for Mlp {
     }
 }
 
-/// GELU, sigmoid approximation `x · σ(1.702 x)`. On candle's CPU backend `σ` is several
-/// times faster than the `tanh`/`erf` GELUs and than `exp`, and it has a backward pass.
+/// GELU, sigmoid approximation `x · σ(1.702 x)` (fused kernel with backward,
+/// [`crate::fused::gelu`]).
 pub fn gelu(x: &Tensor) -> Result<Tensor> {
-    x * candle_nn::ops::sigmoid(&(x * 1.702)?)?
+    crate::fused::gelu(x)
 }
 
-/// Softmax over the last dim from primitive ops (has a backward pass, unlike
-/// `softmax_last_dim`). `exp(z)` for `z = x − max ≤ 0` is computed as `σ(z) / (1 − σ(z))`,
-/// which is exact in real arithmetic, accurate in f32 for `z ≤ 0`, and several times faster
-/// than candle's CPU `exp`; `z = −1e9` (masked) gives exactly 0.
+/// Softmax over the last dim (fused kernel with backward, [`crate::fused::softmax`]; candle's
+/// `softmax_last_dim` has no backward).
 pub fn softmax(x: &Tensor) -> Result<Tensor> {
-    let z = x.broadcast_sub(&x.max_keepdim(D::Minus1)?)?;
-    let s = candle_nn::ops::sigmoid(&z)?;
-    let e = (&s / (1.0 - &s)?)?;
-    e.broadcast_div(&e.sum_keepdim(D::Minus1)?)
+    crate::fused::softmax(x)
 }
 
 /// Split `[B, N, D]` into heads `[B, H, N, D/H]` (contiguous).
