@@ -86,12 +86,18 @@ fn main() -> anyhow::Result<()> {
         let vm = candle_nn::VarMap::new();
         let vb = candle_nn::VarBuilder::from_varmap(&vm, candle_core::DType::F32, &Device::Cpu);
         let fp = hire_isr::ForcePerceiver::new(&Default::default(), vb, 128)?;
-        time("train: perceiver features b32", 3, || fp.features(&batch.history).unwrap());
+        time("train: perceiver features b32", 3, || {
+            fp.features(&batch.history).unwrap()
+        });
         let t = batch.history.t_rel.clone();
-        time("train: sinusoidal b32", 3, || hire_isr::nn::sinusoidal(&t, 8, 0.2, 40.0).unwrap());
+        time("train: sinusoidal b32", 3, || {
+            hire_isr::nn::sinusoidal(&t, 8, 0.2, 40.0).unwrap()
+        });
         let x = Tensor::randn(0f32, 1.0, (32, 500, 320), &Device::Cpu)?;
         let w = Tensor::randn(0f32, 1.0, (320, 64), &Device::Cpu)?;
-        time("train: matmul 16000x320x64", 3, || x.reshape((16000, 320)).unwrap().matmul(&w).unwrap());
+        time("train: matmul 16000x320x64", 3, || {
+            x.reshape((16000, 320)).unwrap().matmul(&w).unwrap()
+        });
         let y = Tensor::randn(0f32, 1.0, (32, 500, 64), &Device::Cpu)?;
         time("train: pad+cat taps 64", 3, || {
             let xp = y.pad_with_zeros(1, 4, 0).unwrap();
@@ -101,12 +107,18 @@ fn main() -> anyhow::Result<()> {
         time("train: gelu 1M", 3, || hire_isr::nn::gelu(&y).unwrap());
         let m = batch.history.mask.unsqueeze(2)?;
         time("train: mask mul 1M", 3, || y.broadcast_mul(&m).unwrap());
-        time("train: split_heads_t 1M", 3, || hire_isr::nn::split_heads_t(&y, 4).unwrap());
+        time("train: split_heads_t 1M", 3, || {
+            hire_isr::nn::split_heads_t(&y, 4).unwrap()
+        });
         let grads = l.total.backward()?;
         let vars = hire_isr::nn::named_vars(tr.model().varmap());
-        time("train: grad norm", 3, || hire_isr::train::grad_norm(&grads, &vars).unwrap());
+        time("train: grad norm", 3, || {
+            hire_isr::train::grad_norm(&grads, &vars).unwrap()
+        });
         let mut opt = hire_isr::train::AdamW::new(vars.clone(), 0.01)?;
-        time("train: adamw step", 3, || opt.step(&grads, 1e-4, 1.0).unwrap());
+        time("train: adamw step", 3, || {
+            opt.step(&grads, 1e-4, 1.0).unwrap()
+        });
     }
     Ok(())
 }

@@ -49,7 +49,9 @@ impl CustomOp1 for LnCore {
     fn bwd(&self, arg: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
         // x̂ = res; dx = r (g − mean(g) − x̂ · mean(g x̂)), r = 1/√(var + ε)
         let xc = arg.broadcast_sub(&arg.mean_keepdim(D::Minus1)?)?;
-        let r = (xc.sqr()?.mean_keepdim(D::Minus1)? + self.eps as f64)?.sqrt()?.recip()?;
+        let r = (xc.sqr()?.mean_keepdim(D::Minus1)? + self.eps as f64)?
+            .sqrt()?
+            .recip()?;
         let gm = g.mean_keepdim(D::Minus1)?;
         let gx = (g * res)?.mean_keepdim(D::Minus1)?;
         let inner = (g.broadcast_sub(&gm)? - res.broadcast_mul(&gx)?)?;
@@ -83,7 +85,10 @@ impl CustomOp1 for Gelu {
         Ok((CpuStorage::F32(out), l.shape().clone()))
     }
     fn bwd(&self, arg: &Tensor, _res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(arg.contiguous()?.apply_op2_no_bwd(&g.contiguous()?, &GeluBwd)?))
+        Ok(Some(
+            arg.contiguous()?
+                .apply_op2_no_bwd(&g.contiguous()?, &GeluBwd)?,
+        ))
     }
 }
 
@@ -93,7 +98,13 @@ impl CustomOp2 for GeluBwd {
     fn name(&self) -> &'static str {
         "hire-gelu-bwd"
     }
-    fn cpu_fwd(&self, s1: &CpuStorage, l1: &Layout, s2: &CpuStorage, l2: &Layout) -> Result<(CpuStorage, Shape)> {
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
         let x = f32_slice(s1, l1)?;
         let g = f32_slice(s2, l2)?;
         if x.len() != g.len() {
@@ -191,7 +202,10 @@ impl CustomOp1 for CausalTaps {
         Ok((CpuStorage::F32(out), Shape::from((b, t, k * c))))
     }
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(g.contiguous()?.apply_op1_no_bwd(&CausalTapsBwd { k: self.k })?))
+        Ok(Some(
+            g.contiguous()?
+                .apply_op1_no_bwd(&CausalTapsBwd { k: self.k })?,
+        ))
     }
 }
 

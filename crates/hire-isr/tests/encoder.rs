@@ -268,22 +268,47 @@ fn fused_kernels_match_primitive_ops_with_gradients() {
     let w = Tensor::randn(0f32, 1.0, (3, 5, 16), &d).unwrap();
     type F = fn(&Tensor) -> candle_core::Result<Tensor>;
     let pairs: [(&str, F, F); 3] = [
-        ("ln", |x| hire_isr::fused::layer_norm_core(x, 1e-5), |x| {
-            let xc = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
-            xc.broadcast_div(&(xc.sqr()?.mean_keepdim(D::Minus1)? + 1e-5)?.sqrt()?)
+        (
+            "ln",
+            |x| hire_isr::fused::layer_norm_core(x, 1e-5),
+            |x| {
+                let xc = x.broadcast_sub(&x.mean_keepdim(D::Minus1)?)?;
+                xc.broadcast_div(&(xc.sqr()?.mean_keepdim(D::Minus1)? + 1e-5)?.sqrt()?)
+            },
+        ),
+        ("gelu", hire_isr::fused::gelu, |x| {
+            x * candle_nn::ops::sigmoid(&(x * 1.702)?)?
         }),
-        ("gelu", hire_isr::fused::gelu, |x| x * candle_nn::ops::sigmoid(&(x * 1.702)?)?),
-        ("softmax", hire_isr::fused::softmax, |x| candle_nn::ops::softmax(x, D::Minus1)),
+        ("softmax", hire_isr::fused::softmax, |x| {
+            candle_nn::ops::softmax(x, D::Minus1)
+        }),
     ];
     for (name, fused, prim) in pairs {
         let a = fused(x.as_tensor()).unwrap();
         let b = prim(x.as_tensor()).unwrap();
-        let e = (&a - &b).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let e = (&a - &b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(e < 1e-5, "{name} forward differs by {e}");
         let ga = (a * &w).unwrap().sum_all().unwrap().backward().unwrap();
         let gb = (b * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        let (ga, gb) = (ga.get(x.as_tensor()).unwrap(), gb.get(x.as_tensor()).unwrap());
-        let e = (ga - gb).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+        let (ga, gb) = (
+            ga.get(x.as_tensor()).unwrap(),
+            gb.get(x.as_tensor()).unwrap(),
+        );
+        let e = (ga - gb)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap();
         assert!(e < 1e-4, "{name} gradient differs by {e}");
     }
 }
@@ -298,10 +323,27 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
     let taps: Vec<Tensor> = (0..4).map(|j| xp.narrow(1, j, 7).unwrap()).collect();
     let prim = Tensor::cat(&taps, D::Minus1).unwrap();
     assert_eq!(fused.dims(), &[2, 7, 12]);
-    assert_eq!((&fused - &prim).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap(), 0.0);
+    assert_eq!(
+        (&fused - &prim)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap(),
+        0.0
+    );
     let w = Tensor::randn(0f32, 1.0, (2, 7, 12), &d).unwrap();
     let ga = (fused * &w).unwrap().sum_all().unwrap().backward().unwrap();
     let gb = (prim * &w).unwrap().sum_all().unwrap().backward().unwrap();
-    let e = (ga.get(x.as_tensor()).unwrap() - gb.get(x.as_tensor()).unwrap()).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    let e = (ga.get(x.as_tensor()).unwrap() - gb.get(x.as_tensor()).unwrap())
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
     assert!(e < 1e-6, "gradient differs by {e}");
 }
