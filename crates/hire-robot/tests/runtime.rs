@@ -420,3 +420,26 @@ fn a_backend_spec_opens_a_backend_that_runs_an_episode() {
         assert!(err.unwrap().contains("feature `flexiv`"));
     }
 }
+
+#[test]
+fn seams_stay_bounded_with_a_threaded_reasoner_on_the_wall_clock() {
+    let limits = Limits::default();
+    let mut reasoner = ScriptReasoner::new(zigzag);
+    reasoner.latency = std::time::Duration::from_millis(40); // chunks arrive late, mid-motion
+    let mut p = policy(reasoner, None, &limits);
+    let world = SpringWall::new(SpringWallConfig::default());
+    let mut b = hire_robot::FaultyBackend::new(SimBackend::new(world, limits.clone()), vec![]);
+    let mut c = cfg(1.0);
+    c.episode.clock = ClockMode::Wall;
+    c.safety.deadline_misses_to_hold = u32::MAX;
+    let rec = run_episode(&mut p, &mut b, &c, 4).unwrap();
+    assert!(rec.telemetry.reasoner_decisions >= 3, "{:?}", rec.telemetry);
+    assert!(rec.telemetry.loops["reasoner"].median_us >= 40_000.0);
+    for w in b.sent().windows(2) {
+        let d = w[1].pose_target.translation.vector - w[0].pose_target.translation.vector;
+        // One tick's bound (a skipped tick on a loaded machine still sends one step per tick).
+        for i in 0..3 {
+            assert!(d[i].abs() <= limits.max_twist[i] * 1e-3 + 1e-12, "{}", d[i]);
+        }
+    }
+}
