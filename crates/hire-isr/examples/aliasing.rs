@@ -3,7 +3,7 @@
 //! episodes, then report balanced accuracy on held-out seeds, decoded from the predicted
 //! chunks with `DecisionPoint::decode`.
 //!
-//! `cargo run -p hire-isr --example aliasing -- [steps] [train_episodes] [test_episodes]`
+//! `cargo run --release -p hire-isr --example aliasing -- [steps] [train_episodes] [test_episodes] [seed]`
 
 use candle_core::Device;
 use hire_isr::data::IsrDataset;
@@ -19,6 +19,7 @@ fn main() -> anyhow::Result<()> {
     let steps = args.first().copied().unwrap_or(400);
     let n_train = args.get(1).copied().unwrap_or(120);
     let n_test = args.get(2).copied().unwrap_or(60);
+    let seed = args.get(3).copied().unwrap_or(1) as u64;
     let train = IsrDataset::new(synthetic::episodes(n_train, 0));
     let test = IsrDataset::new(synthetic::episodes(n_test, 1_000_000));
     println!("train {} samples ({n_train} episodes), test {} samples ({n_test} held-out episodes), {steps} steps", train.len(), test.len());
@@ -34,6 +35,7 @@ fn main() -> anyhow::Result<()> {
     println!("|---|---|---|---|---|");
     for (name, enc, resampler) in variants {
         let mut cfg = IsrConfig::tiny();
+        cfg.seed = seed;
         if enc != "force-perceiver" {
             cfg = cfg.with_encoder(enc);
         }
@@ -48,7 +50,7 @@ fn main() -> anyhow::Result<()> {
             lr: 1e-3,
             warmup_steps: 20,
             progress: false,
-            seed: 1,
+            seed,
             ..TrainConfig::default()
         };
         let t0 = std::time::Instant::now();

@@ -210,6 +210,8 @@ pub struct StepLog {
     pub forecast: f32,
     /// Gradient norm before clipping.
     pub grad_norm: f64,
+    /// Factor the gradients were multiplied by (1 = not clipped).
+    pub clip_scale: f64,
     /// Learning rate.
     pub lr: f64,
 }
@@ -358,6 +360,7 @@ impl Trainer {
             flow: losses.flow,
             forecast: losses.forecast,
             grad_norm: gn,
+            clip_scale: scale,
             lr,
         };
         self.step += 1;

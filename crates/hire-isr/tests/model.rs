@@ -266,3 +266,50 @@ fn default_size_model_shapes() {
         .to_string();
     assert!(err.contains("48"), "{err}");
 }
+
+#[test]
+fn lr_schedule_warms_up_then_decays_to_the_floor() {
+    let c = TrainConfig {
+        steps: 110,
+        warmup_steps: 10,
+        lr: 1e-3,
+        min_lr_ratio: 0.1,
+        ..TrainConfig::default()
+    };
+    assert!((c.lr_at(0) - 1e-4).abs() < 1e-12);
+    assert!((c.lr_at(9) - 1e-3).abs() < 1e-12);
+    assert!((c.lr_at(10) - 1e-3).abs() < 1e-12);
+    assert!((c.lr_at(60) - 0.55e-3).abs() < 1e-9, "{}", c.lr_at(60));
+    assert!((c.lr_at(110) - 1e-4).abs() < 1e-12);
+    assert!((1..110).all(|s| c.lr_at(s) > 0.0));
+}
+
+#[test]
+fn gradient_clipping_bounds_the_update() {
+    let ds = data(3, 5);
+    let cfg = IsrConfig::tiny();
+    let norm = ds.stats(&cfg);
+    let mut t = Trainer::new(
+        IsrModel::new(&cfg, &norm, &Device::Cpu).unwrap(),
+        TrainConfig {
+            grad_clip: 1e-3,
+            ..tiny_train(1)
+        },
+    )
+    .unwrap();
+    let l = t.train_step(&ds).unwrap();
+    assert!(l.grad_norm > 1e-3);
+    assert!(
+        (l.clip_scale - 1e-3 / l.grad_norm).abs() < 1e-12,
+        "clipped to norm 1e-3"
+    );
+    let mut t = Trainer::new(
+        IsrModel::new(&cfg, &norm, &Device::Cpu).unwrap(),
+        TrainConfig {
+            grad_clip: 1e9,
+            ..tiny_train(1)
+        },
+    )
+    .unwrap();
+    assert_eq!(t.train_step(&ds).unwrap().clip_scale, 1.0);
+}
