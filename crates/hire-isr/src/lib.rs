@@ -17,8 +17,33 @@
 //! 5. [`model`]: the loss `L_flow + λ_F L_forecast` with the future-wrench forecast head;
 //!    [`train`]: AdamW, schedule, clipping, checkpoints ([`checkpoint`]) with resume;
 //!    [`reasoner`]: the [`hire_core::Reasoner`] implementation and decision evaluation.
+//! 6. [`synthetic`]: small aliased episodes for tests; [`perf`]: benchmark fixtures.
 //!
 //! Units: N, N·m (TCP frame) for wrenches; m and rad (world frame) for actions; s for time.
+//! A chunk starts at `t0 = obs.t` with actions `expert.chunk_dt_s` apart, the convention of
+//! the `hire-sim` expert data (action `k` is the target for `t0 + (k + 1)·dt`).
+//!
+//! # Quick start
+//! ```no_run
+//! use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner, TrainConfig, Trainer};
+//! # fn episodes() -> Vec<hire_core::dataset::Episode> { vec![] }
+//! let data = IsrDataset::new(episodes());            // hire_core::dataset::Episode
+//! let cfg = IsrConfig::default();                     // DESIGN.md §1 sizes
+//! let model = IsrModel::new(&cfg, &data.stats(&cfg), &candle_core::Device::Cpu)?;
+//! let mut trainer = Trainer::new(model, TrainConfig::default())?;
+//! trainer.train(&data, Some(std::path::Path::new("runs/isr")))?;   // checkpoints + resume
+//! let mut reasoner = IsrReasoner::load("runs/isr".as_ref(), Some(&cfg), &candle_core::Device::Cpu, 0)?;
+//! let report = hire_isr::evaluate_decisions(&mut reasoner, &data)?; // balanced accuracy
+//! # Ok::<(), hire_isr::Error>(())
+//! ```
+//!
+//! # Performance notes (candle 0.11 CPU)
+//! Our layers avoid candle's slow paths: weights stored `[in, out]` (a transposed-weight
+//! matmul is 2–4× slower at these sizes), and LayerNorm, GELU, softmax and the causal-conv
+//! im2col are fused kernels with backward passes ([`fused`]). On a shared 2-core machine set
+//! `CANDLE_NUM_THREADS=1` (candle's elementwise barrier pool spins and halved training
+//! throughput) and `RAYON_NUM_THREADS=1` for batch-1 decisions; the benchmark
+//! (`examples/isr_perf.rs`, `bench/reference/compare.sh`) does this.
 
 pub mod backbone;
 pub mod checkpoint;
