@@ -121,6 +121,9 @@ pub struct MethodConfig {
     pub manifolds: BTreeMap<String, PartConfig>,
     /// `[policy.limits]`, validated.
     pub limits: Limits,
+    /// `[policy.task_limits.<task>]`: per-task limits (the base limits with some keys
+    /// replaced, e.g. a rotation task's `max_rho_rate` in rad/s).
+    pub task_limits: BTreeMap<String, Limits>,
     /// `[train]`.
     pub train: TrainBudget,
 }
@@ -135,7 +138,7 @@ impl MethodConfig {
             None => None,
         };
         let mut allowed: Vec<&str> = POLICY_PARTS.iter().map(|(k, _)| *k).collect();
-        allowed.extend(["manifold", "limits"]);
+        allowed.extend(["manifold", "limits", "task_limits"]);
         check_keys(&doc, "policy", &allowed)?;
         let mut parts = BTreeMap::new();
         for (key, required) in POLICY_PARTS {
@@ -176,6 +179,43 @@ impl MethodConfig {
         limits
             .validate()
             .map_err(|e| doc.site("policy.limits").error(e.to_string()))?;
+        let mut task_limits = BTreeMap::new();
+        if let Some(v) = doc.get_value("policy.task_limits") {
+            let t = v.as_table().ok_or_else(|| {
+                doc.site("policy.task_limits")
+                    .error("expected a table of `[policy.task_limits.<task>]` overrides")
+            })?;
+            for (task, over) in t {
+                let key = format!("policy.task_limits.{task}");
+                if !TASKS.contains(&task.as_str()) {
+                    return Err(doc
+                        .site(&key)
+                        .error(format!(
+                            "unknown task `{task}`; tasks: {}",
+                            TASKS.join(", ")
+                        ))
+                        .into());
+                }
+                let over = over.as_table().ok_or_else(|| {
+                    doc.site(&key)
+                        .error("expected a table of `hire_core::Limits` keys")
+                })?;
+                // The task's limits are the base limits with the override's keys replaced.
+                let mut merged = match doc.get_value("policy.limits") {
+                    Some(toml::Value::Table(b)) => b.clone(),
+                    _ => toml::Table::new(),
+                };
+                for (k, v) in over {
+                    merged.insert(k.clone(), v.clone());
+                }
+                let l: Limits = toml::Value::Table(merged)
+                    .try_into()
+                    .map_err(|e: toml::de::Error| doc.site(&key).error(e.message().to_string()))?;
+                l.validate()
+                    .map_err(|e| doc.site(&key).error(e.to_string()))?;
+                task_limits.insert(task.clone(), l);
+            }
+        }
         let train: TrainBudget = doc.get("train")?;
         if train.batch_size == 0
             || train.learning_rate.is_nan()
@@ -194,8 +234,14 @@ impl MethodConfig {
             parts,
             manifolds,
             limits,
+            task_limits,
             train,
         })
+    }
+
+    /// The limits on `task`: `[policy.limits]` with `[policy.task_limits.<task>]` laid over it.
+    pub fn limits_for(&self, task: &str) -> &Limits {
+        self.task_limits.get(task).unwrap_or(&self.limits)
     }
 
     /// The part at `policy.<key>`, if the method has one.

@@ -42,6 +42,14 @@ pub enum Error {
         part: &'static str,
         detail: String,
     },
+    /// A pipeline step (demos, training, evaluation) failed in one of the library crates.
+    #[error("{step}: {message}")]
+    Step {
+        /// Which step (`demos`, `train ISR`, `train IME`, `eval`).
+        step: &'static str,
+        /// What failed, from the crate that failed.
+        message: String,
+    },
     /// A cell's runner returned an error.
     #[error("cell {cell}: {message}")]
     Cell { cell: String, message: String },

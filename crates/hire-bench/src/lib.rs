@@ -36,6 +36,7 @@ pub mod metrics;
 pub mod pipeline;
 pub mod provenance;
 pub mod report;
+pub mod sim_pipeline;
 pub mod stats;
 pub mod synthetic;
 

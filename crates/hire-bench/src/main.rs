@@ -72,9 +72,10 @@ enum Command {
     },
     /// List every registered plugin, grouped by trait.
     Plugins,
-    /// The quickstart: demos → train HIRE and one baseline → eval → report.
+    /// The quickstart: demos → train → eval → report for HIRE (with the profile's ablations)
+    /// and the baselines the sim pipeline trains.
     Run {
-        /// Methods to run [default: hire,vision-only].
+        /// Methods to run [default: hire,vision-only,naive-force].
         #[arg(long, value_delimiter = ',')]
         methods: Vec<String>,
     },
@@ -249,20 +250,40 @@ fn run(cli: Cli) -> Result<()> {
             }
         }
         Command::Run { methods } => {
-            let p = load_profile(g, &exp)?;
+            // The quickstart: the profile's matrix for the methods the sim pipeline trains,
+            // then the report.
             let methods = if methods.is_empty() {
-                vec!["hire".into(), "vision-only".into()]
+                vec!["hire".into(), "vision-only".into(), "naive-force".into()]
             } else {
                 methods.clone()
             };
-            for m in &methods {
-                exp.method(m, None)?;
+            let m = MatrixArgs {
+                methods,
+                tasks: vec![],
+                ablations: vec![],
+                seeds: vec![],
+                shard: None,
+                shard_count: None,
+                runner: RunnerKind::Pipeline,
+                dry_run: false,
+            };
+            let matrix_result = run_matrix(g, &exp, &m);
+            let p = load_profile(g, &exp)?;
+            let results = out_dir(g, &p);
+            let dir = results.join("report");
+            let (report, files) = hire_bench::report::write_report(&results, &dir, Some(&exp))?;
+            for f in &files {
+                println!("wrote {}", f.display());
             }
-            let _runner = pipeline::default_runner(
-                exp.clone(),
-                p.profile.clone(),
-                out_dir(g, &p).join("work"),
-            )?;
+            println!(
+                "quickstart report: {} cells, {} Table I entries, {} Fig. 3 bars, {} Table II rows in {}",
+                report.meta.cells,
+                report.table1.len(),
+                report.fig3.len(),
+                report.table2.len(),
+                dir.display()
+            );
+            matrix_result?;
         }
     }
     Ok(())

@@ -29,6 +29,13 @@ pub trait DemoSource: Sync {
 
 /// Trains a method's policy.
 pub trait Trainer: Sync {
+    /// Whether this trainer can train `method` at all (checked before demos are generated, so
+    /// an unsupported method fails at once with the reason).
+    fn check(&self, method: &MethodConfig) -> Result<()> {
+        let _ = method;
+        Ok(())
+    }
+
     /// Train `method` for `task` on the demos in `demos` with `steps` optimizer steps and the
     /// method's [`crate::config::TrainBudget`]; write the checkpoint into `dir` (created).
     fn train(
@@ -217,6 +224,7 @@ impl PipelineRunner {
 
     /// Train (or reuse) the cell's checkpoint; returns its dir.
     pub fn run_train(&self, cell: &Cell, method: &MethodConfig) -> Result<PathBuf> {
+        self.trainer.check(method)?;
         let demos = self.run_demos(&cell.task, cell.seed)?;
         let dir = self.checkpoint_dir(cell);
         self.cached(&dir, |d| {
@@ -247,20 +255,25 @@ impl CellRunner for PipelineRunner {
     }
 }
 
-/// The pipeline this build provides, or [`Error::Missing`] naming the first part that is not
-/// available yet. **This is where the real parts plug in**: construct
-/// [`PipelineRunner::new`] with hire-sim's [`DemoSource`], the trainers' [`Trainer`] and
-/// hire-robot's [`Evaluator`] once they exist.
+/// The pipeline this build provides: hire-sim's experts write the demos, hire-isr and hire-ime
+/// train (methods whose reasoner is `isr`), and hire-robot's runtime rolls out on the simulated
+/// arm ([`crate::sim_pipeline`]). Methods the sim pipeline cannot train yet fail their cells
+/// with an error naming the missing part.
 pub fn default_runner(
     experiment: Experiment,
     profile: Profile,
     work: impl Into<PathBuf>,
 ) -> Result<PipelineRunner> {
-    let _ = (experiment, profile, work.into());
-    Err(Error::Missing {
-        step: "the pipeline",
-        part: "hire-sim's experts (demos), the trainers of hire-isr/hire-ime/hire-baselines and \
-               hire-robot's simulated runtime (eval)",
-        detail: "they plug in at `hire_bench::pipeline::default_runner`".into(),
-    })
+    use crate::sim_pipeline::{SimDemos, SimEvaluator, SimTrainer};
+    Ok(PipelineRunner::new(
+        experiment,
+        profile,
+        work,
+        Box::new(SimDemos {
+            threads: None,
+            progress: false,
+        }),
+        Box::new(SimTrainer { progress: false }),
+        Box::new(SimEvaluator { progress: false }),
+    ))
 }

@@ -135,18 +135,23 @@ fn the_unavailable_pipeline_names_the_missing_parts() {
         e.contains("`demos` needs") && e.contains("hire-sim") && e.contains("DemoSource"),
         "{e}"
     );
-    let e = hire_bench::pipeline::default_runner(
-        Experiment::new("configs"),
+    // The build's own pipeline exists and refuses methods it cannot train, before any demos.
+    let tmp2 = tempfile::tempdir().unwrap();
+    let real = hire_bench::pipeline::default_runner(
+        Experiment::new(common::configs_dir()),
         common::tiny_profile(),
-        tmp.path(),
+        tmp2.path(),
     )
-    .err()
-    .unwrap()
-    .to_string();
+    .unwrap();
+    let e = real
+        .run(&Cell::new("rdp", None, "latch", 0))
+        .unwrap_err()
+        .to_string();
     assert!(
-        e.contains("does not provide yet") && e.contains("hire-robot"),
+        e.contains("rdp-slow") && e.contains("not built by the sim pipeline yet"),
         "{e}"
     );
+    assert!(!real.demo_dir("latch", 0).exists());
     // A failed step leaves no "done" cache behind.
     assert!(!r.demo_dir("latch", 0).join(".done").exists());
 }

@@ -1,0 +1,624 @@
+//! The real pipeline on the simulator: hire-sim's scripted experts write the demos, hire-isr
+//! and hire-ime train the reasoner and the executor, and hire-robot's cross-rate runtime rolls
+//! the trained policy out on the simulated arm.
+//!
+//! # How it works
+//! 1. [`SimDemos`]: `count` expert episodes of a task (hire-sim experts driven by hire-ime's
+//!    `contact-hysteresis` arbiter and `selection-hybrid` controller), safetensors + JSON.
+//! 2. [`SimTrainer`] for methods whose reasoner is `type = "isr"`:
+//!    - the ISR ([`isr_config`] maps `[policy.reasoner]`, `[policy.resampler]` and
+//!      `[policy.encoder]` onto `hire_isr::IsrConfig`) trains for `(1 − executor_share)` of the
+//!      profile's steps, checkpointed under `<ckpt>/isr`;
+//!    - with an executor (`[policy.executor] type = "ime"`), the CCE of every demonstrated
+//!      contact interval is computed by the trained ISR at its last decision before onset
+//!      (`cce = "zero"` for the `no-cce` ablation), the task's manifold is built from each
+//!      interval's contact entry, the expert's commands become targets through its chart, and
+//!      the IME trains for the rest of the steps under `<ckpt>/ime`.
+//! 3. [`SimEvaluator`]: builds the [`Policy`] (ISR reasoner, IME executor with the task's
+//!    manifold and projector, controller, arbiter) and runs `rollouts_per_task` episodes on
+//!    held-out seeds (plus the unseen objects for `transparent`) with
+//!    [`hire_robot::run_episode`]; aliased decision states are scored offline on held-out expert
+//!    episodes (the same states for every method, decoded from the predicted chunk).
+//!
+//! Seeds: demos use the cell seed; evaluation rollouts use `seed + 1_000_000 + i`, which the
+//! experts never saw.
+
+use crate::cell::{Cell, CellResult, DecisionPrediction, EpisodeResult, Split};
+use crate::config::{MethodConfig, Profile};
+use crate::pipeline::{DemoSource, Evaluator, Trainer};
+use crate::{Error, Result};
+use candle_core::Device;
+use hire_core::config::PartConfig;
+use hire_core::dataset::{ContactInterval, Episode};
+use hire_core::registry::{ArbiterPlugin, ControllerPlugin, ManifoldPlugin};
+use hire_core::{
+    AuthorityArbiter, ContactEntry, ExecutorParts, HybridController, ManifoldFactory, Policy,
+    Reasoner,
+};
+use hire_ime::network::{self as ime, ImeAblation, ImeNetConfig, ImeTrainConfig};
+use hire_ime::{BoxProjector, QpConfig, QpProjector};
+use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner};
+use hire_sim::dataset::{self as simdata, DatasetConfig};
+use hire_sim::{SimConfig, TaskKind, Variation};
+use serde::Deserialize;
+use std::path::Path;
+
+/// Seed offset of evaluation rollouts and held-out decision episodes.
+pub const EVAL_SEED_OFFSET: u64 = 1_000_000;
+
+fn step_err(step: &'static str) -> impl Fn(String) -> Error {
+    move |message| Error::Step { step, message }
+}
+
+fn task_kind(task: &str) -> Result<TaskKind> {
+    task.parse::<TaskKind>().map_err(|e| Error::Step {
+        step: "task",
+        message: format!("{e}"),
+    })
+}
+
+/// The expert's arbiter and controller: hire-ime's defaults, against the task's limits.
+fn expert_parts(
+    limits: &hire_core::Limits,
+) -> Result<(Box<dyn AuthorityArbiter>, Box<dyn HybridController>)> {
+    let arb = ArbiterPlugin::build(&PartConfig::inline(
+        "contact-hysteresis",
+        toml::Table::new(),
+    ))?;
+    let ctl = ControllerPlugin::build(
+        &PartConfig::inline("selection-hybrid", toml::Table::new()),
+        limits,
+    )?;
+    Ok((arb, ctl))
+}
+
+fn task_limits(task: TaskKind) -> Result<hire_core::Limits> {
+    hire_sim::Sim::new(task, 0, SimConfig::default())
+        .map(|s| s.limits())
+        .map_err(|e| Error::Step {
+            step: "demos",
+            message: e.to_string(),
+        })
+}
+
+/// Demonstrations from hire-sim's scripted experts.
+#[derive(Debug, Clone, Default)]
+pub struct SimDemos {
+    /// Worker threads for episode generation (`None`: rayon's default).
+    pub threads: Option<usize>,
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+impl DemoSource for SimDemos {
+    fn demos(&self, task: &str, seed: u64, count: usize, dir: &Path) -> Result<()> {
+        let kind = task_kind(task)?;
+        let limits = task_limits(kind)?;
+        let cfg = DatasetConfig {
+            episodes: count,
+            seed,
+            threads: self.threads,
+            progress: self.progress,
+            ..DatasetConfig::default()
+        };
+        // Check the parts once up front so a config error is reported, not hidden in a worker.
+        expert_parts(&limits)?;
+        let parts = move || expert_parts(&limits).expect("checked above");
+        simdata::write_dataset(dir, kind, &cfg, &parts)
+            .map(|_| ())
+            .map_err(|e| step_err("demos")(e.to_string()))
+    }
+}
+
+/// `[policy.reasoner]` of a method whose reasoner is the ISR or an ISR-backbone baseline.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct IsrParams {
+    #[serde(default = "default_window")]
+    window_s: f64,
+    width: usize,
+    layers: usize,
+    heads: usize,
+    image_size: usize,
+    patch: usize,
+    max_words: usize,
+    vocab: usize,
+    chunk: usize,
+    flow_steps: usize,
+    expert_layers: usize,
+    #[serde(default = "default_forecast_horizon")]
+    forecast_horizon: usize,
+    #[serde(default = "default_forecast_hidden")]
+    forecast_hidden: usize,
+    #[serde(default)]
+    forecast_weight: f64,
+}
+
+fn default_window() -> f64 {
+    20.0
+}
+fn default_forecast_horizon() -> usize {
+    10
+}
+fn default_forecast_hidden() -> usize {
+    256
+}
+
+/// Reasoner types the sim pipeline trains: HIRE's ISR and the baselines that are the same
+/// backbone with a different force input (DESIGN.md §7).
+pub const ISR_REASONERS: [&str; 3] = ["isr", "vision-only", "naive-force"];
+
+/// `[policy.executor]` of a method whose executor is the IME.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ImeParams {
+    cce: String,
+    projection: String,
+    visual: String,
+    cnn_channels: [usize; 3],
+    gru_hidden: usize,
+    history_steps: usize,
+    loss_rho: f64,
+    loss_perp: f64,
+    loss_wrench: f64,
+    loss_selection: f64,
+}
+
+fn table_of(part: &PartConfig) -> toml::Table {
+    let mut t = part.params.clone();
+    t.insert("type".into(), toml::Value::String(part.type_name.clone()));
+    t
+}
+
+fn table(text: &str) -> toml::Table {
+    text.parse().unwrap_or_default()
+}
+
+/// The `hire_isr::IsrConfig` a method config describes.
+pub fn isr_config(method: &MethodConfig, seed: u64) -> Result<IsrConfig> {
+    let part = method.parts.get("reasoner").ok_or_else(|| Error::Config {
+        file: method.doc.name().to_string(),
+        message: "`[policy.reasoner]` is missing".into(),
+    })?;
+    if !ISR_REASONERS.contains(&part.type_name.as_str()) {
+        return Err(Error::Missing {
+            step: "train",
+            part: "a trainer for this reasoner type",
+            detail: format!(
+                "`{}` (from {}) is not built by the sim pipeline yet; it trains {}",
+                part.type_name,
+                part.site.file,
+                ISR_REASONERS.map(|r| format!("`{r}`")).join(", ")
+            ),
+        });
+    }
+    let p: IsrParams = part.params()?;
+    let mut cfg = IsrConfig {
+        window_s: p.window_s,
+        seed,
+        ..IsrConfig::default()
+    };
+    if let Some(r) = method.parts.get("resampler") {
+        cfg.resampler = table_of(r);
+    }
+    if let Some(e) = method.parts.get("encoder") {
+        cfg.encoder = table_of(e);
+    }
+    cfg.backbone = table(&format!(
+        "type = \"small-transformer\"\nwidth = {}\nlayers = {}\nheads = {}",
+        p.width, p.layers, p.heads
+    ));
+    cfg.obs.image_size = p.image_size;
+    cfg.obs.patch = p.patch;
+    cfg.obs.max_words = p.max_words;
+    cfg.obs.vocab = p.vocab;
+    match part.type_name.as_str() {
+        // π0.5-style vision–language–state only: no force tokens, no forecast.
+        "vision-only" => {
+            cfg.encoder = table("type = \"none\"");
+        }
+        // The current 6-D wrench concatenated to the state input.
+        "naive-force" => {
+            cfg.encoder = table("type = \"none\"");
+            cfg.obs.state_wrench = true;
+        }
+        _ => {}
+    }
+    cfg.expert.horizon = p.chunk;
+    cfg.expert.flow_steps = p.flow_steps;
+    cfg.expert.layers = p.expert_layers;
+    cfg.forecast.horizon = p.forecast_horizon;
+    cfg.forecast.hidden = p.forecast_hidden;
+    cfg.forecast.lambda = if part.type_name == "isr" {
+        p.forecast_weight
+    } else {
+        0.0
+    };
+    cfg.validate().map_err(|e| Error::Config {
+        file: part.site.file.clone(),
+        message: format!("`[policy.reasoner]` gives an invalid ISR: {e}"),
+    })?;
+    Ok(cfg)
+}
+
+fn ime_params(method: &MethodConfig) -> Result<Option<ImeParams>> {
+    match method.parts.get("executor") {
+        None => Ok(None),
+        Some(p) if p.type_name == "ime" => Ok(Some(p.params()?)),
+        Some(p) => Err(Error::Missing {
+            step: "train",
+            part: "a trainer for this executor type",
+            detail: format!("`{}` from {}", p.type_name, p.site.file),
+        }),
+    }
+}
+
+fn manifold_part(method: &MethodConfig, task: &str) -> Result<PartConfig> {
+    method
+        .manifolds
+        .get(task)
+        .cloned()
+        .ok_or_else(|| Error::Config {
+            file: method.doc.name().to_string(),
+            message: format!("`[policy.manifold.{task}]` is missing: which manifold the executor uses on this task"),
+        })
+}
+
+fn manifold_factory(part: PartConfig) -> ManifoldFactory {
+    Box::new(move |e: &ContactEntry| ManifoldPlugin::build(&part, e))
+}
+
+fn net_config(p: &ImeParams, transverse_dim: usize, cce_dim: usize) -> Result<ImeNetConfig> {
+    let visual = match p.visual.as_str() {
+        "small-cnn" => ime::VisualEncoder::SmallCnn,
+        "none" => ime::VisualEncoder::None,
+        other => {
+            return Err(Error::Step {
+                step: "train IME",
+                message: format!(
+                    "`[policy.executor] visual = \"{other}\"`: expected \"small-cnn\" or \"none\""
+                ),
+            })
+        }
+    };
+    Ok(ImeNetConfig {
+        visual,
+        channels: p.cnn_channels,
+        gru_hidden: p.gru_hidden,
+        history_steps: p.history_steps,
+        cce_dim,
+        transverse_dim,
+        ..ImeNetConfig::default()
+    })
+}
+
+fn ablation(p: &ImeParams) -> Result<ImeAblation> {
+    let no_cce = match p.cce.as_str() {
+        "latched" => false,
+        "zero" => true,
+        other => {
+            return Err(Error::Step {
+                step: "IME",
+                message: format!(
+                    "`[policy.executor] cce = \"{other}\"`: expected \"latched\" or \"zero\""
+                ),
+            })
+        }
+    };
+    match p.projection.as_str() {
+        "manifold-qp" | "box-clamp" => {}
+        other => {
+            return Err(Error::Step {
+                step: "IME",
+                message: format!(
+                    "`[policy.executor] projection = \"{other}\"`: expected \"manifold-qp\" or \"box-clamp\""
+                ),
+            })
+        }
+    }
+    Ok(ImeAblation {
+        no_cce,
+        no_wrench_regulation: false,
+    })
+}
+
+/// The CCE the runtime would latch for `interval`: the ISR's output at the last reasoner
+/// sample before onset.
+fn interval_cce(reasoner: &mut IsrReasoner, ep: &Episode, interval: &ContactInterval) -> Vec<f32> {
+    let log = ep.wrench_log();
+    let Some(sample) = ep.reasoner.iter().rev().find(|s| s.obs.t <= interval.start) else {
+        return Vec::new();
+    };
+    reasoner.reset();
+    reasoner
+        .reason(&sample.obs, &log)
+        .map(|o| o.cce.data)
+        .unwrap_or_default()
+}
+
+/// Trains `isr` reasoners and `ime` executors on sim demos.
+#[derive(Debug, Clone, Default)]
+pub struct SimTrainer {
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+impl Trainer for SimTrainer {
+    fn check(&self, method: &MethodConfig) -> Result<()> {
+        isr_config(method, 0)?;
+        if let Some(p) = ime_params(method)? {
+            ablation(&p)?;
+        }
+        Ok(())
+    }
+
+    fn train(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        steps: u64,
+        demos: &Path,
+        dir: &Path,
+    ) -> Result<()> {
+        let isr_cfg = isr_config(method, seed)?;
+        let ime_p = ime_params(method)?;
+        let (_, episodes) =
+            simdata::read_dataset(demos).map_err(|e| step_err("train")(e.to_string()))?;
+        let b = &method.train;
+        let share = if ime_p.is_some() {
+            b.executor_share.clamp(0.0, 0.9)
+        } else {
+            0.0
+        };
+        let isr_steps = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
+        let ime_steps = (steps as usize).saturating_sub(isr_steps).max(1);
+        let device = Device::Cpu;
+        let data = IsrDataset::new(episodes.clone());
+        let norm = data.stats(&isr_cfg);
+        let model = IsrModel::new(&isr_cfg, &norm, &device)
+            .map_err(|e| step_err("train ISR")(e.to_string()))?;
+        let tcfg = hire_isr::TrainConfig {
+            steps: isr_steps,
+            batch_size: b.batch_size,
+            lr: b.learning_rate,
+            weight_decay: b.weight_decay,
+            warmup_steps: b.warmup_steps as usize,
+            grad_clip: b.grad_clip,
+            seed,
+            checkpoint_every: (isr_steps / 4).max(1),
+            progress: self.progress,
+            ..hire_isr::TrainConfig::default()
+        };
+        let isr_dir = dir.join("isr");
+        let mut trainer = hire_isr::Trainer::new(model, tcfg)
+            .map_err(|e| step_err("train ISR")(e.to_string()))?;
+        trainer
+            .train(&data, Some(&isr_dir))
+            .map_err(|e| step_err("train ISR")(e.to_string()))?;
+        let Some(p) = ime_p else {
+            return Ok(());
+        };
+        let model = trainer.into_model();
+        let cce_dim = model.cce_dim();
+        let mut reasoner =
+            IsrReasoner::new(model, seed).map_err(|e| step_err("train IME")(e.to_string()))?;
+        let abl = ablation(&p)?;
+        let mpart = manifold_part(method, task)?;
+        let probe = episodes
+            .iter()
+            .flat_map(|e| e.intervals.iter())
+            .next()
+            .ok_or_else(|| Error::Step {
+                step: "train IME",
+                message: format!(
+                    "the {task} demos in {} have no contact interval",
+                    demos.display()
+                ),
+            })?;
+        let dim = ManifoldPlugin::build(&mpart, &probe.entry)?.transverse_dim();
+        let net_cfg = net_config(&p, dim, cce_dim)?;
+        let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(&mpart, &iv.entry);
+        let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone());
+        for ep in &episodes {
+            let cces: Vec<Vec<f32>> = ep
+                .intervals
+                .iter()
+                .map(|iv| {
+                    if abl.no_cce {
+                        vec![0.0; cce_dim]
+                    } else {
+                        interval_cce(&mut reasoner, ep, iv)
+                    }
+                })
+                .collect();
+            ds.add_episode(ep, &manifold_for, &|_, j| cces[j].clone())
+                .map_err(|e| step_err("train IME")(e.to_string()))?;
+        }
+        let itcfg = ImeTrainConfig {
+            steps: ime_steps,
+            batch_size: b.batch_size,
+            lr: 1e-3,
+            warmup: (ime_steps / 10).max(1),
+            weight_decay: b.weight_decay,
+            grad_clip: b.grad_clip,
+            seed,
+            checkpoint_every: (ime_steps / 4).max(1),
+            loss: ime::LossWeights {
+                rho: p.loss_rho,
+                delta_perp: p.loss_perp,
+                wrench: p.loss_wrench,
+                selection: p.loss_selection,
+            },
+        };
+        ime::train::train_ime(&ds, &itcfg, Some(&dir.join("ime")), self.progress)
+            .map_err(|e| step_err("train IME")(e.to_string()))?;
+        Ok(())
+    }
+}
+
+/// Rolls trained policies out on the simulator.
+#[derive(Debug, Clone, Default)]
+pub struct SimEvaluator {
+    /// Show progress bars.
+    pub progress: bool,
+}
+
+/// Build the trained policy of `method` for `task` from a checkpoint dir.
+pub fn load_policy(
+    method: &MethodConfig,
+    task: &str,
+    seed: u64,
+    checkpoint: &Path,
+) -> Result<Policy> {
+    let device = Device::Cpu;
+    let isr_cfg = isr_config(method, seed)?;
+    let reasoner = IsrReasoner::load(&checkpoint.join("isr"), Some(&isr_cfg), &device, seed)
+        .map_err(|e| step_err("eval")(e.to_string()))?;
+    let limits = method.limits_for(task).clone();
+    let controller = ControllerPlugin::build(
+        method
+            .parts
+            .get("controller")
+            .ok_or_else(|| Error::Config {
+                file: method.doc.name().to_string(),
+                message: "`[policy.controller]` is missing".into(),
+            })?,
+        &limits,
+    )?;
+    let arbiter = match method.parts.get("arbiter") {
+        Some(p) => ArbiterPlugin::build(p)?,
+        None => ArbiterPlugin::build(&PartConfig::inline("always-reasoner", toml::Table::new()))?,
+    };
+    let executor = match ime_params(method)? {
+        None => None,
+        Some(p) => {
+            let mpart = manifold_part(method, task)?;
+            let (model, _) = ime::train::load(&checkpoint.join("ime"), None, &device)
+                .map_err(|e| step_err("eval")(e.to_string()))?;
+            let ex = ime::ImeExecutor::new(model, manifold_factory(mpart.clone()), ablation(&p)?);
+            let projector: Box<dyn hire_core::Projector> =
+                if p.projection == "box-clamp" || mpart.type_name == "cartesian" {
+                    Box::new(BoxProjector::new())
+                } else {
+                    Box::new(QpProjector::new(QpConfig::default()))
+                };
+            Some(ExecutorParts {
+                executor: Box::new(ex),
+                manifold: manifold_factory(mpart),
+                projector,
+            })
+        }
+    };
+    Ok(Policy {
+        name: method.meta.name.clone(),
+        reasoner: Box::new(reasoner),
+        executor,
+        controller,
+        arbiter,
+    })
+}
+
+fn rollout(
+    policy: &mut Policy,
+    kind: TaskKind,
+    seed: u64,
+    variation: Variation,
+    profile: &Profile,
+    limits: &hire_core::Limits,
+) -> Result<hire_robot::EpisodeRecord> {
+    let sim_cfg = SimConfig {
+        variation,
+        ..SimConfig::default()
+    };
+    let mut backend = hire_robot::sim::hire_sim_adapter::hire_sim_backend(kind, seed, sim_cfg)
+        .map_err(|e| step_err("eval")(e.to_string()))?;
+    let mut rt = hire_robot::RuntimeConfig {
+        limits: limits.clone(),
+        ..hire_robot::RuntimeConfig::default()
+    };
+    rt.episode.max_duration_s = profile.max_episode_s;
+    hire_robot::run_episode(policy, &mut backend, &rt, seed)
+        .map_err(|e| step_err("eval")(e.to_string()))
+}
+
+impl Evaluator for SimEvaluator {
+    fn eval(
+        &self,
+        cell: &Cell,
+        method: &MethodConfig,
+        profile: &Profile,
+        checkpoint: &Path,
+    ) -> Result<CellResult> {
+        let kind = task_kind(&cell.task)?;
+        let mut policy = load_policy(method, &cell.task, cell.seed, checkpoint)?;
+        let limits = method.limits_for(&cell.task).clone();
+        let mut result = CellResult::empty(cell);
+        let mut runs: Vec<(u64, Variation, Split, Option<String>)> = (0..profile.rollouts_per_task)
+            .map(|i| {
+                (
+                    cell.seed + EVAL_SEED_OFFSET + i as u64,
+                    Variation::Train,
+                    Split::Seen,
+                    None,
+                )
+            })
+            .collect();
+        if kind == TaskKind::Transparent {
+            for o in 0..profile.unseen_objects.min(4) {
+                for r in 0..profile.unseen_rollouts_per_object {
+                    runs.push((
+                        cell.seed + 2 * EVAL_SEED_OFFSET + (o * 100 + r) as u64,
+                        Variation::Unseen(o as u8),
+                        Split::Unseen,
+                        Some(format!("unseen-{o}")),
+                    ));
+                }
+            }
+        }
+        for (seed, variation, split, object) in runs {
+            let rec = rollout(&mut policy, kind, seed, variation, profile, &limits)?;
+            result.episodes.push(EpisodeResult {
+                seed,
+                split,
+                object,
+                stages: rec.stages.clone(),
+                metrics: rec.metrics.clone(),
+                duration_s: rec.duration_s,
+            });
+        }
+        // Aliased decision states, offline on held-out expert episodes.
+        let held = simdata::generate(
+            kind,
+            &DatasetConfig {
+                episodes: profile.rollouts_per_task.max(1),
+                seed: cell.seed + EVAL_SEED_OFFSET,
+                progress: false,
+                ..DatasetConfig::default()
+            },
+            &{
+                let l = task_limits(kind)?;
+                move || expert_parts(&l).expect("default expert parts build")
+            },
+        )
+        .map_err(|e| step_err("eval")(e.to_string()))?;
+        let data = IsrDataset::new(held);
+        for i in 0..data.len() {
+            let Some((s, log)) = data.sample(i) else {
+                continue;
+            };
+            let Some(dp) = &s.decision else { continue };
+            policy.reasoner.reset();
+            let out = policy
+                .reasoner
+                .reason(&s.obs, log)
+                .map_err(|e| step_err("eval")(e.to_string()))?;
+            result.decisions.push(DecisionPrediction {
+                decision: dp.name.clone(),
+                label: dp.label,
+                predicted: dp.decode(&s.obs.tcp_pose, &out.chunk),
+            });
+        }
+        Ok(result)
+    }
+}
