@@ -36,8 +36,29 @@
 //!
 //! Units SI; world frame z up with the work surface at z = 0; poses world ← tcp with the tool
 //! z axis pointing at the work; wrenches from the sensor are what the environment exerts on
-//! the tool, in the TCP frame, about the TCP (see [`sensor`]).
+//! the tool, in the TCP frame, about the TCP (see [`sensor`]) — the Flexiv RDK convention —
+//! while `BackendCommand::wrench_target` is what the tool exerts on the environment
+//! (hire-core convention): a steady `wrench_target` of −3 N along world z (pressing down) reads
+//! +3 N world-up at the sensor.
+//!
+//! # Modules
+//! - [`sim`]: [`Sim`], the stepping API; [`tasks`]: the three scenes (stages, success,
+//!   horizon, metrics, aliased decision points, unseen variations); [`controller`]: the
+//!   emulated arm; [`sensor`]: the F/T sensor; [`camera`]: ray-cast rendering.
+//! - [`expert`]: scripted experts driven through a caller-supplied
+//!   [`hire_core::AuthorityArbiter`] and [`hire_core::HybridController`] ([`testing`] has
+//!   minimal ones); [`expert::run_episode`] records a [`hire_core::dataset::Episode`].
+//! - [`dataset`]: parallel, deterministic generation and safetensors + JSON storage
+//!   ([`dataset::write_dataset`], [`dataset::read_dataset`], [`dataset::read_episode`]).
+//! - [`signatures`]: latch wrench decomposition (paper Fig. 5); [`aliasing`]: pixel
+//!   differences of aliased vs same-action pairs.
+//!
+//! # Timings and sizes (release, this 2-core machine, shared)
+//! Physics only, 1 simulated s: transparent 9.9 ms, connector 3.9 ms, latch 15.3 ms (one
+//! core). Full expert episodes with the 5 Hz views and 10 Hz executor wrist images on one core:
+//! transparent 46×, connector 97×, latch 34× real time (`cargo bench -p hire-sim`).
 
+pub mod aliasing;
 pub mod camera;
 pub mod config;
 pub mod controller;

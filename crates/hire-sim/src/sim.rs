@@ -280,8 +280,14 @@ impl Sim {
                 .latest()
                 .map(|s| s.wrench)
                 .unwrap_or(Wrench::zero(Frame::Tcp)),
-            gripper: self.arm.gripper,
+            gripper: self.gripper_opening(),
         }
+    }
+
+    /// Gripper opening in [0, 1] as the fingers are (a held object stops them).
+    pub fn gripper_opening(&self) -> f64 {
+        let stop = self.scene.finger_stop().map(|g| g / MAX_GAP).unwrap_or(0.0);
+        self.arm.gripper.max(stop).min(1.0)
     }
 
     /// The new 100 Hz F/T sample produced by the last step, if any (once).
@@ -393,9 +399,13 @@ impl Sim {
         }
     }
 
-    /// Render one view (48×48×2 by default: depth (m), intensity).
-    pub fn render(&self, view: View) -> Image {
-        let (pose, exclude) = match view {
+    /// The pose of a camera, world ← camera (OpenCV axes: z forward, x right, y down).
+    pub fn camera_pose(&self, view: View) -> Pose {
+        self.camera_setup(view).0
+    }
+
+    fn camera_setup(&self, view: View) -> (Pose, Vec<ColliderHandle>) {
+        match view {
             View::Global => (self.scene.global_camera(), vec![]),
             View::Wrist => {
                 let tcp = self.tcp_pose();
@@ -405,7 +415,12 @@ impl Sim {
                 let cam_in_tcp = look_at(&eye, &target, &Vector3::new(0.0, -1.0, 0.0));
                 (tcp * cam_in_tcp, vec![self.palm])
             }
-        };
+        }
+    }
+
+    /// Render one view (48×48×2 by default: depth (m), intensity).
+    pub fn render(&self, view: View) -> Image {
+        let (pose, exclude) = self.camera_setup(view);
         let key = match view {
             View::Global => 0x0061_06a1,
             View::Wrist => 0x0003_2157,

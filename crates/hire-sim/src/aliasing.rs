@@ -1,0 +1,123 @@
+//! How aliased the marked decision states really are: pixel differences between paired
+//! decision states that need **different** actions (label 0 vs label 1 of one decision) next to
+//! pairs that need the **same** action (two label-0 states) and, for scale, a state 1 s later.
+//!
+//! Differences are mean absolute differences per pixel, averaged over the task's views:
+//! intensity in [0, 1] and depth in m.
+
+use hire_core::dataset::{Episode, ReasonerSample};
+use serde::{Deserialize, Serialize};
+
+/// Mean absolute image differences of one pair kind.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, Default)]
+pub struct PixelDiff {
+    /// Intensity channel (0..1).
+    pub intensity: f64,
+    /// Depth channel (m).
+    pub depth_m: f64,
+    /// Number of pairs averaged.
+    pub pairs: usize,
+}
+
+/// One decision of one task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct AliasRow {
+    /// Decision name.
+    pub decision: String,
+    /// Label-0 vs label-1 states (different correct actions).
+    pub aliased: PixelDiff,
+    /// Two label-0 states (same correct action).
+    pub same_action: PixelDiff,
+    /// A label-0 state vs the state 1 s later (a visibly different state, for scale).
+    pub one_second_later: PixelDiff,
+}
+
+fn diff(a: &ReasonerSample, b: &ReasonerSample) -> Option<(f64, f64)> {
+    let mut di = 0.0;
+    let mut dd = 0.0;
+    let mut n = 0.0;
+    for va in &a.obs.views {
+        let vb = b.obs.view(&va.name)?;
+        dd += va.mean_abs_diff(vb, 0)?;
+        di += va.mean_abs_diff(vb, 1)?;
+        n += 1.0;
+    }
+    (n > 0.0).then(|| (di / n, dd / n))
+}
+
+fn acc(d: &mut PixelDiff, x: Option<(f64, f64)>) {
+    if let Some((i, dep)) = x {
+        let k = d.pairs as f64;
+        d.intensity = (d.intensity * k + i) / (k + 1.0);
+        d.depth_m = (d.depth_m * k + dep) / (k + 1.0);
+        d.pairs += 1;
+    }
+}
+
+/// Pixel differences over episodes recorded with images.
+pub fn aliasing_report(episodes: &[Episode]) -> Vec<AliasRow> {
+    let mut rows: Vec<AliasRow> = vec![];
+    for ep in episodes {
+        // One decision family = task prefix + class list (the connector names its label-0
+        // states by situation: pre-insertion / failed-acquisition).
+        let key = |d: &hire_core::dataset::DecisionPoint| {
+            let prefix = d.name.split('.').next().unwrap_or("");
+            if prefix == "connector" {
+                format!("{prefix}.{}", d.classes.join("-vs-"))
+            } else {
+                d.name.clone()
+            }
+        };
+        let mut names: Vec<String> = ep
+            .reasoner
+            .iter()
+            .filter_map(|r| r.decision.as_ref().map(key))
+            .collect();
+        names.sort();
+        names.dedup();
+        for name in names {
+            let of = |label: usize| -> Vec<usize> {
+                ep.reasoner
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, r)| {
+                        r.decision
+                            .as_ref()
+                            .is_some_and(|d| key(d) == name && d.label == label)
+                    })
+                    .map(|(i, _)| i)
+                    .collect()
+            };
+            let (l0, l1) = (of(0), of(1));
+            let idx = match rows.iter().position(|r| r.decision == name) {
+                Some(i) => i,
+                None => {
+                    rows.push(AliasRow {
+                        decision: name.clone(),
+                        aliased: PixelDiff::default(),
+                        same_action: PixelDiff::default(),
+                        one_second_later: PixelDiff::default(),
+                    });
+                    rows.len() - 1
+                }
+            };
+            let row = &mut rows[idx];
+            // The last state before the decision and the first after it are the hardest pair.
+            if let (Some(&a), Some(&b)) = (l0.last(), l1.first()) {
+                acc(&mut row.aliased, diff(&ep.reasoner[a], &ep.reasoner[b]));
+            }
+            if l0.len() >= 2 {
+                acc(
+                    &mut row.same_action,
+                    diff(&ep.reasoner[l0[0]], &ep.reasoner[l0[l0.len() - 1]]),
+                );
+            }
+            if let Some(&a) = l0.last() {
+                if let Some(later) = ep.reasoner.get(a + 5) {
+                    acc(&mut row.one_second_later, diff(&ep.reasoner[a], later));
+                }
+            }
+        }
+    }
+    rows
+}

@@ -1,0 +1,51 @@
+//! Aliased decision pairs render (near-)identically: their pixel difference is within a small
+//! tolerance and far below that of a state one second later.
+
+use hire_core::{AuthorityArbiter, HybridController};
+use hire_sim::aliasing::aliasing_report;
+use hire_sim::dataset::{generate, DatasetConfig};
+use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::TaskKind;
+
+fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
+    (
+        Box::new(HysteresisArbiter::default()),
+        Box::new(PassThroughController::default()),
+    )
+}
+
+#[test]
+fn aliased_pairs_render_alike_in_every_task() {
+    for task in TaskKind::ALL {
+        let cfg = DatasetConfig {
+            episodes: 1,
+            seed: 77,
+            progress: false,
+            threads: Some(1),
+            ..Default::default()
+        };
+        let eps = generate(task, &cfg, &parts).unwrap();
+        let rows = aliasing_report(&eps);
+        assert!(!rows.is_empty(), "{task}: no decision points");
+        for r in rows.iter().filter(|r| r.aliased.pairs > 0) {
+            // Tolerance: mean |Δintensity| < 0.012 and mean |Δdepth| < 5 mm per pixel.
+            assert!(
+                r.aliased.intensity < 0.012 && r.aliased.depth_m < 0.005,
+                "{task} {}: {:?}",
+                r.decision,
+                r.aliased
+            );
+            assert!(
+                r.one_second_later.intensity > 1.5 * r.aliased.intensity,
+                "{task} {}: aliased {:?} vs +1 s {:?}",
+                r.decision,
+                r.aliased,
+                r.one_second_later
+            );
+        }
+        assert!(
+            rows.iter().any(|r| r.aliased.pairs > 0),
+            "{task}: no aliased pair {rows:?}"
+        );
+    }
+}
