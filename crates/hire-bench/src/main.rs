@@ -72,6 +72,25 @@ enum Command {
     },
     /// List every registered plugin, grouped by trait.
     Plugins,
+    /// One episode of a trained method on a backend (`sim:<task>`, `spring-wall`,
+    /// `flexiv:<serial>`); prints its stage outcomes and writes the episode record.
+    Episode {
+        /// Backend: `sim:transparent|connector|latch`, `spring-wall` or `flexiv:<serial>`.
+        #[arg(long, default_value = "sim:latch")]
+        backend: String,
+        /// Method (`hire` or a baseline).
+        #[arg(long, default_value = "hire")]
+        method: String,
+        /// Ablation overlay of the method.
+        #[arg(long)]
+        ablation: Option<String>,
+        /// Task whose manifold the executor uses [default: the sim backend's task].
+        #[arg(long)]
+        task: Option<String>,
+        /// Checkpoint dir [default: the cell's, under <out>/work/checkpoints, from `train`].
+        #[arg(long)]
+        checkpoint: Option<std::path::PathBuf>,
+    },
     /// The quickstart: demos → train → eval → report for HIRE (with the profile's ablations)
     /// and the baselines the sim pipeline trains.
     Run {
@@ -248,6 +267,67 @@ fn run(cli: Cli) -> Result<()> {
             if report.synthetic() {
                 eprintln!("note: results come from the synthetic runner; the numbers mean nothing");
             }
+        }
+        Command::Episode {
+            backend,
+            method,
+            ablation,
+            task,
+            checkpoint,
+        } => {
+            let p = load_profile(g, &exp)?;
+            let spec = hire_robot::BackendSpec::parse(backend)?;
+            let task = match (task, backend.strip_prefix("sim:")) {
+                (Some(t), _) => t.clone(),
+                (None, Some(t)) => t.to_string(),
+                (None, None) => bail!("--task is needed with backend `{backend}`: which task's manifold the executor uses"),
+            };
+            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
+            let cell = Cell::new(method, ablation.as_deref(), &task, seed);
+            let cfg = exp.method(method, ablation.as_deref())?;
+            let ckpt = checkpoint.clone().unwrap_or_else(|| {
+                out_dir(g, &p)
+                    .join("work")
+                    .join("checkpoints")
+                    .join(cell.id())
+            });
+            if !ckpt.join(".done").exists() && checkpoint.is_none() {
+                bail!(
+                    "no trained checkpoint at {}: run `hire-bench train --method {method} --task {task}` first, or pass --checkpoint",
+                    ckpt.display()
+                );
+            }
+            let mut policy = hire_bench::sim_pipeline::load_policy(&cfg, &task, seed, &ckpt)?;
+            let limits = cfg.limits_for(&task).clone();
+            let mut be = spec.open(seed + hire_bench::sim_pipeline::EVAL_SEED_OFFSET, &limits)?;
+            let mut rt = hire_robot::RuntimeConfig {
+                limits,
+                ..hire_robot::RuntimeConfig::default()
+            };
+            rt.episode.max_duration_s = p.profile.max_episode_s;
+            let rec = hire_robot::run_episode(&mut policy, be.as_mut(), &rt, seed)?;
+            println!(
+                "{} on {}: {:?} after {:.2} s",
+                rec.policy, rec.backend, rec.end, rec.duration_s
+            );
+            for s in &rec.stages {
+                println!(
+                    "  stage {:<12} {}",
+                    s.name,
+                    if s.success { "done" } else { "not reached" }
+                );
+            }
+            for (k, v) in &rec.metrics {
+                println!("  {k} = {v:.3}");
+            }
+            for h in &rec.holds {
+                println!("  hold at {}: {:?} ({})", h.t, h.cause, h.detail);
+            }
+            let dir = out_dir(g, &p).join("episodes");
+            std::fs::create_dir_all(&dir)?;
+            let path = dir.join(format!("{}.json", cell.id()));
+            hire_robot::write_json_atomic(&path, &rec)?;
+            println!("episode record: {}", path.display());
         }
         Command::Run { methods } => {
             // The quickstart: the profile's matrix for the methods the sim pipeline trains,
