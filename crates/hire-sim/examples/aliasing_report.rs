@@ -3,7 +3,7 @@
 //! `cargo run -p hire-sim --release --example aliasing_report -- [episodes]`
 
 use hire_core::{AuthorityArbiter, HybridController};
-use hire_sim::aliasing::aliasing_report;
+use hire_sim::aliasing::{aliasing_report, expert_decode_accuracy};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::testing::{HysteresisArbiter, PassThroughController};
 use hire_sim::TaskKind;
@@ -32,6 +32,9 @@ fn main() -> anyhow::Result<()> {
             ..Default::default()
         };
         let eps = generate(task, &cfg, &parts)?;
+        for (name, k, m) in expert_decode_accuracy(&eps) {
+            eprintln!("expert chunk decodes to the label: {name} {k}/{m}");
+        }
         for r in aliasing_report(&eps) {
             println!(
                 "| {task} | {} | {:.4} | {:.2} | {:.4} | {:.2} | {:.4} | {:.2} | {}/{}/{} |",

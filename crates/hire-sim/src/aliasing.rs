@@ -54,6 +54,25 @@ fn acc(d: &mut PixelDiff, x: Option<(f64, f64)>) {
     }
 }
 
+/// Fraction of decision-point samples whose recorded expert chunk decodes (nearest prototype,
+/// [`hire_core::dataset::DecisionPoint::decode`]) to the ground-truth label, per decision name:
+/// a check that the prototypes describe what the expert actually does.
+pub fn expert_decode_accuracy(episodes: &[Episode]) -> Vec<(String, usize, usize)> {
+    let mut m: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
+    for ep in episodes {
+        for r in &ep.reasoner {
+            if let Some(d) = &r.decision {
+                let e = m.entry(d.name.clone()).or_default();
+                e.1 += 1;
+                if d.decode(&r.obs.tcp_pose, &r.target) == Some(d.label) {
+                    e.0 += 1;
+                }
+            }
+        }
+    }
+    m.into_iter().map(|(k, (a, n))| (k, a, n)).collect()
+}
+
 /// Pixel differences over episodes recorded with images.
 pub fn aliasing_report(episodes: &[Episode]) -> Vec<AliasRow> {
     let mut rows: Vec<AliasRow> = vec![];

@@ -49,3 +49,9 @@ fn aliased_pairs_render_alike_in_every_task() {
         );
     }
 }
+
+#[test]
+fn sim_is_send_for_the_runtime() {
+    fn is_send<T: Send>() {}
+    is_send::<hire_sim::Sim>();
+}

@@ -117,7 +117,7 @@ impl ConnectorExpert {
         Path::start(t0, from, GRIP)
             .then_at(above, GRIP, 0.08, 0.05)
             .then_at(hover, GRIP, 0.08, 0.3)
-            .wait(if first { 0.6 } else { 0.4 })
+            .wait(0.4)
             .then_at(low, GRIP, 0.015, 0.2)
             .wait(10.0)
     }
@@ -206,7 +206,7 @@ impl Script for ConnectorExpert {
                         );
                         self.path = Path::start(self.now, sim.tcp_pose(), GRIP)
                             .then_at(hover, GRIP, 0.04, 0.3)
-                            .wait(0.7)
+                            .wait(0.4)
                             .then_at(sim.home(), GRIP, 0.1, 0.5)
                             .wait(0.5);
                         self.set(Ph::Return);

@@ -112,7 +112,7 @@ impl LatchExpert {
         Path::start(t0, from, 0.0)
             .then_at(above, 0.0, 0.08, 0.05)
             .then_at(hover, 0.0, 0.08, 0.3)
-            .wait(if first { 0.6 } else { 0.2 })
+            .wait(if first { 0.4 } else { 0.2 })
             .then_at(low, 0.0, 0.02, 0.2)
             .wait(10.0)
     }
@@ -236,7 +236,7 @@ impl Script for LatchExpert {
                         self.path = Path::start(self.now, sim.tcp_pose(), 0.0)
                             .then_at(up, 0.0, 0.05, 0.2)
                             .then_at(hover, 0.0, 0.06, 0.3)
-                            .wait(0.7)
+                            .wait(0.4)
                             .then_at(sim.home(), 0.0, 0.1, 0.5)
                             .wait(0.5);
                         self.set(Ph::Return);

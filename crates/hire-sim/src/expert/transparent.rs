@@ -217,9 +217,9 @@ impl Script for TransparentExpert {
                     up.translation.vector.z += 0.08;
                     self.path = Path::start(self.now, here, 0.0)
                         .then_at(hover, 0.0, 0.03, 0.2)
-                        .wait(0.5)
-                        .then_at(rel, 0.0, 0.02, 0.3)
-                        .then(rel, 1.0, 0.6)
+                        .wait(0.4)
+                        .then_at(rel, 0.0, 0.04, 0.3)
+                        .then(rel, 1.0, 0.4)
                         .wait(0.2)
                         .then_at(up, 1.0, 0.05, 0.3)
                         .then_at(sim.home(), 1.0, 0.1, 0.5)

@@ -354,12 +354,13 @@ impl TaskScene for ConnectorScene {
         } else {
             "connector.pre-insertion"
         };
-        let h = (home().translation.vector - hover.translation.vector) * 0.5;
+        // Prototypes: mean TCP displacement over a 1 s chunk that starts in the hover dwell.
+        let h = (home().translation.vector - hover.translation.vector).normalize() * 0.02;
         Some(DecisionPoint {
             name: name.into(),
             label: usize::from(cycle_done),
             classes: vec!["insert".into(), "return-home".into()],
-            prototypes: vec![[0.0, 0.0, -0.012, 0.125], [h.x, h.y, h.z, 0.125]],
+            prototypes: vec![[0.0, 0.0, -0.004, 0.125], [h.x, h.y, h.z, 0.125]],
             scale: [0.01, 0.01, 0.01, 1.0],
         })
     }

@@ -405,13 +405,14 @@ impl TaskScene for LatchScene {
         if d > 0.004 || ctx.v.norm() > 0.02 {
             return None;
         }
+        // Prototypes: mean TCP displacement over a 1 s chunk that starts in the hover dwell.
         let to_home = self.home().translation.vector - hover.translation.vector;
-        let h = to_home * 0.5;
+        let h = to_home.normalize() * 0.02;
         Some(DecisionPoint {
             name: "latch.start-vs-end-stop".into(),
             label: usize::from(self.stages.is_done(1)),
             classes: vec!["press-and-turn".into(), "return-home".into()],
-            prototypes: vec![[0.0, 0.0, -0.015, 0.0], [h.x, h.y, h.z, 0.0]],
+            prototypes: vec![[0.0, 0.0, -0.004, 0.0], [h.x, h.y, h.z, 0.0]],
             scale: [0.01, 0.01, 0.01, 1.0],
         })
     }

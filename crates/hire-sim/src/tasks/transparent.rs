@@ -414,7 +414,7 @@ impl TaskScene for TransparentScene {
                     name: "transparent.place-hover-before-vs-after-contact".into(),
                     label: usize::from(self.place_probed),
                     classes: vec!["keep-probing".into(), "release".into()],
-                    prototypes: vec![[0.0, 0.0, -0.01, 0.0], [0.0, 0.0, -0.005, 1.0]],
+                    prototypes: vec![[0.0, 0.0, -0.003, 0.0], [0.0, 0.0, -0.008, 1.0]],
                     scale: [0.01, 0.01, 0.01, 0.5],
                 });
             }
