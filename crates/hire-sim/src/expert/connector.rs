@@ -117,7 +117,7 @@ impl ConnectorExpert {
         Path::start(t0, from, GRIP)
             .then_at(above, GRIP, 0.08, 0.05)
             .then_at(hover, GRIP, 0.08, 0.3)
-            .wait(0.4)
+            .wait(if first { 0.4 } else { 0.3 })
             .then_at(low, GRIP, 0.015, 0.2)
             .wait(10.0)
     }
