@@ -10,7 +10,9 @@
 //! ([`ActionExpert::prefix_kv`]) and reused by all Euler steps; only the expert runs per step.
 
 use crate::backbone::Prefix;
-use crate::nn::{linear, sinusoidal, KeyMask, LayerNorm, Linear, Mlp, MultiHeadAttention};
+use crate::nn::{
+    linear, sinusoidal, KeyMask, LayerNorm, Linear, Mlp, MultiHeadAttention, SelfAttention,
+};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
@@ -61,7 +63,7 @@ pub const ACTION_DIM: usize = 7;
 #[derive(Debug, Clone)]
 struct ExpertLayer {
     ln1: LayerNorm,
-    self_attn: MultiHeadAttention,
+    self_attn: SelfAttention,
     ln2: LayerNorm,
     cross: MultiHeadAttention,
     ln3: LayerNorm,
@@ -105,7 +107,7 @@ impl ActionExpert {
                 let v = vb.pp(format!("layer{i}"));
                 Ok(ExpertLayer {
                     ln1: LayerNorm::new(width, v.pp("ln1"))?,
-                    self_attn: MultiHeadAttention::new(width, cfg.heads, v.pp("self_attn"))?,
+                    self_attn: SelfAttention::new(width, cfg.heads, v.pp("self_attn"))?,
                     ln2: LayerNorm::new(width, v.pp("ln2"))?,
                     cross: MultiHeadAttention::new(width, cfg.heads, v.pp("cross"))?,
                     ln3: LayerNorm::new(width, v.pp("ln3"))?,
@@ -168,7 +170,7 @@ impl ActionExpert {
             .broadcast_add(te)?;
         for (l, kvl) in self.layers.iter().zip(&kv.kv) {
             let a = l.ln1.forward(&h)?;
-            h = (&h + l.self_attn.forward(&a, &a, None)?)?;
+            h = (&h + l.self_attn.forward(&a, None)?)?;
             h = (&h
                 + l.cross
                     .forward_kv(&l.ln2.forward(&h)?, kvl, Some(&kv.mask))?)?;

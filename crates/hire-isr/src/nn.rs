@@ -233,11 +233,44 @@ impl MultiHeadAttention {
     }
 }
 
+/// Multi-head self-attention with one fused `qkv` projection (`[D, 3D]`) and an output
+/// projection: one matmul instead of three for queries, keys and values.
+#[derive(Debug, Clone)]
+pub struct SelfAttention {
+    qkv: Linear,
+    o: Linear,
+    heads: usize,
+}
+
+impl SelfAttention {
+    /// Width `dim` (divisible by `heads`).
+    pub fn new(dim: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
+        Ok(SelfAttention {
+            qkv: linear(dim, 3 * dim, vb.pp("qkv"))?,
+            o: linear(dim, dim, vb.pp("o"))?,
+            heads,
+        })
+    }
+
+    /// Self-attention over `x [B, N, D]` with an optional key mask.
+    pub fn forward(&self, x: &Tensor, mask: Option<&KeyMask>) -> Result<Tensor> {
+        let (b, n, d) = x.dims3()?;
+        let (h, dh) = (self.heads, d / self.heads);
+        let y = self.qkv.forward(x)?.reshape((b, n, 3, h, dh))?;
+        let part = |i: usize| y.narrow(2, i, 1)?.squeeze(2); // [B, N, H, Dh]
+        let q = part(0)?.transpose(1, 2)?.contiguous()?;
+        let kt = part(1)?.permute((0, 2, 3, 1))?.contiguous()?;
+        let v = part(2)?.transpose(1, 2)?.contiguous()?;
+        let (o, _) = attention(&q, &kt, &v, mask)?;
+        self.o.forward(&merge_heads(&o)?)
+    }
+}
+
 /// A pre-LN transformer block: `x + Attn(LN x)`, then `x + FFN(LN x)`.
 #[derive(Debug, Clone)]
 pub struct Block {
     ln1: LayerNorm,
-    attn: MultiHeadAttention,
+    attn: SelfAttention,
     ln2: LayerNorm,
     ffn: Mlp,
 }
@@ -247,7 +280,7 @@ impl Block {
     pub fn new(dim: usize, heads: usize, ffn_mult: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Block {
             ln1: LayerNorm::new(dim, vb.pp("ln1"))?,
-            attn: MultiHeadAttention::new(dim, heads, vb.pp("attn"))?,
+            attn: SelfAttention::new(dim, heads, vb.pp("attn"))?,
             ln2: LayerNorm::new(dim, vb.pp("ln2"))?,
             ffn: Mlp::new(dim, dim * ffn_mult, dim, vb.pp("ffn"))?,
         })
@@ -256,7 +289,7 @@ impl Block {
     /// Self-attention over `x [B, N, D]` with a key mask.
     pub fn forward(&self, x: &Tensor, mask: Option<&KeyMask>) -> Result<Tensor> {
         let h = self.ln1.forward(x)?;
-        let x = (x + self.attn.forward(&h, &h, mask)?)?;
+        let x = (x + self.attn.forward(&h, mask)?)?;
         &x + self.ffn.forward(&self.ln2.forward(&x)?)?
     }
 }
