@@ -89,9 +89,11 @@ impl IsrReasoner {
                 o
             })
             .collect();
+        // Action k is the target for `obs.t + (k + 1)·dt` (as in the demonstrations), so the
+        // chunk's first action is at `t0 = obs.t + dt` in `ActionChunk` terms.
         let chunk = actions_to_chunk(
             &obs.tcp_pose,
-            obs.t,
+            obs.t + std::time::Duration::from_secs_f64(cfg.expert.chunk_dt_s.max(0.0)),
             cfg.expert.chunk_dt_s,
             &acts,
             obs.gripper,

@@ -233,7 +233,11 @@ fn reasoner_is_causal_and_outputs_are_finite() {
         .actions
         .iter()
         .all(|x| (0.0..=1.0).contains(&x.gripper)));
-    assert_eq!(a.chunk.t0, s.obs.t);
+    // The first action is the target one chunk step after the decision.
+    assert_eq!(
+        a.chunk.t0,
+        s.obs.t + std::time::Duration::from_secs_f64(a.chunk.dt)
+    );
 }
 
 #[test]
