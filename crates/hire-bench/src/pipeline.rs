@@ -247,11 +247,26 @@ impl CellRunner for PipelineRunner {
     }
 
     fn run(&self, cell: &Cell) -> Result<CellResult> {
-        let method = self
-            .experiment
-            .method(&cell.method, cell.ablation.as_deref())?;
-        let ckpt = self.run_train(cell, &method)?;
-        self.evaluator.eval(cell, &method, &self.profile, &ckpt)
+        // Run the cell on a plain thread, not on the matrix's rayon worker: the libraries use
+        // rayon pools of their own (episode generation, candle kernels), and a rayon worker
+        // that waits on another pool steals queued cells meanwhile, so it could start a second
+        // cell of the same task that then waits on the demo cache this thread holds.
+        std::thread::scope(|s| {
+            s.spawn(|| {
+                let method = self
+                    .experiment
+                    .method(&cell.method, cell.ablation.as_deref())?;
+                let ckpt = self.run_train(cell, &method)?;
+                self.evaluator.eval(cell, &method, &self.profile, &ckpt)
+            })
+            .join()
+            .unwrap_or_else(|_| {
+                Err(Error::Cell {
+                    cell: cell.id(),
+                    message: "the cell's thread panicked".into(),
+                })
+            })
+        })
     }
 }
 
