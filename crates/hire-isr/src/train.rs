@@ -121,7 +121,10 @@ impl AdamW {
             let Some(g) = grads.get(var.as_tensor()) else {
                 continue;
             };
-            let g = (g * grad_scale)?;
+            // Detach: gradients computed by backward carry the op graph of the step's forward
+            // pass; moments built from them would keep every step's graph alive (memory grows
+            // by the activations of each step).
+            let g = (g.detach() * grad_scale)?;
             let m = ((&self.m[i] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
             let v = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
             let upd = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + self.eps)?)?;
@@ -131,9 +134,9 @@ impl AdamW {
                 1.0
             };
             let next = ((var.as_tensor() * decay)? - (upd * lr)?)?;
-            var.set(&next)?;
-            self.m[i] = m;
-            self.v[i] = v;
+            var.set(&next.detach())?;
+            self.m[i] = m.detach();
+            self.v[i] = v.detach();
         }
         Ok(())
     }
