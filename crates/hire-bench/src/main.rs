@@ -169,6 +169,12 @@ fn out_dir(g: &Global, profile: &ProfileConfig) -> PathBuf {
 }
 
 fn main() -> std::process::ExitCode {
+    // candle's elementwise pool spins at barriers: with cells running in parallel, one candle
+    // thread per cell is faster (measured: a default-size ISR step 0.87 s vs 1.9 s). A value the
+    // user set is kept.
+    if std::env::var_os("CANDLE_NUM_THREADS").is_none() {
+        std::env::set_var("CANDLE_NUM_THREADS", "1");
+    }
     match run(Cli::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
