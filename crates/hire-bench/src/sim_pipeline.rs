@@ -593,7 +593,7 @@ impl Evaluator for SimEvaluator {
             &DatasetConfig {
                 episodes: profile.rollouts_per_task.max(1),
                 seed: cell.seed + EVAL_SEED_OFFSET,
-                progress: false,
+                progress: self.progress,
                 ..DatasetConfig::default()
             },
             &{

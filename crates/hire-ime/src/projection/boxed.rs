@@ -1,6 +1,6 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
-use super::{initial_command, polish, sanitize, TickBounds};
+use super::{polish, previous_or_initial, sanitize, TickBounds};
 use hire_core::{ImeCommand, InteractionManifold, Limits, Projection, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
@@ -30,10 +30,7 @@ impl Projector for BoxProjector {
     ) -> Projection {
         let c = manifold.constraints();
         let dim = manifold.transverse_dim();
-        let prev = match &self.last {
-            Some(p) if p.delta_perp.len() == dim => p.clone(),
-            _ => initial_command(&c, dim),
-        };
+        let prev = previous_or_initial(self.last.as_ref(), &c, dim);
         let mut x = sanitize(raw, &prev, dim);
         let mut bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
         // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:

@@ -217,6 +217,19 @@ pub fn projector_for(manifold: &dyn InteractionManifold, config: &QpConfig) -> B
     }
 }
 
+/// The previous command of a projector if it fits this manifold's transverse dimension, else
+/// [`initial_command`].
+pub(crate) fn previous_or_initial(
+    last: Option<&ImeCommand>,
+    c: &ManifoldConstraints,
+    dim: usize,
+) -> ImeCommand {
+    match last {
+        Some(p) if p.delta_perp.len() == dim => p.clone(),
+        _ => initial_command(c, dim),
+    }
+}
+
 /// The command to fall back to before any interval started: ρ at the nearest bound to 0,
 /// no correction, no wrench.
 pub(crate) fn initial_command(c: &ManifoldConstraints, dim: usize) -> ImeCommand {

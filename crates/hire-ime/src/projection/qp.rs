@@ -1,6 +1,6 @@
 //! The Clarabel projection QP.
 
-use super::{initial_command, polish, sanitize, TickBounds};
+use super::{polish, previous_or_initial, sanitize, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use hire_core::{
@@ -434,10 +434,7 @@ impl Projector for QpProjector {
     ) -> Projection {
         let c = manifold.constraints();
         let dim = manifold.transverse_dim();
-        let prev = match &self.last {
-            Some(p) if p.delta_perp.len() == dim => p.clone(),
-            _ => initial_command(&c, dim),
-        };
+        let prev = previous_or_initial(self.last.as_ref(), &c, dim);
         let x = sanitize(raw, &prev, dim);
         let bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
         self.solves += 1;
