@@ -28,6 +28,7 @@
 //! assert_eq!((again.ran, again.skipped), (0, 2));
 //! ```
 
+pub mod baselines;
 pub mod cell;
 pub mod config;
 pub mod error;

@@ -345,6 +345,9 @@ pub struct SimTrainer {
 
 impl Trainer for SimTrainer {
     fn check(&self, method: &MethodConfig) -> Result<()> {
+        if crate::baselines::is_baseline(method) {
+            return crate::baselines::check(method);
+        }
         isr_config(method, 0)?;
         if let Some(p) = ime_params(method)? {
             ablation(&p)?;
@@ -361,6 +364,19 @@ impl Trainer for SimTrainer {
         demos: &Path,
         dir: &Path,
     ) -> Result<()> {
+        if crate::baselines::is_baseline(method) {
+            let (_, episodes) =
+                simdata::read_dataset(demos).map_err(|e| step_err("train")(e.to_string()))?;
+            return crate::baselines::train(
+                method,
+                task,
+                seed,
+                steps,
+                episodes,
+                dir,
+                self.progress,
+            );
+        }
         let isr_cfg = isr_config(method, seed)?;
         let ime_p = ime_params(method)?;
         let (_, episodes) =
@@ -471,6 +487,9 @@ pub fn load_policy(
     seed: u64,
     checkpoint: &Path,
 ) -> Result<Policy> {
+    if crate::baselines::is_baseline(method) {
+        return crate::baselines::load_policy(method, task, seed, checkpoint);
+    }
     let device = Device::Cpu;
     let isr_cfg = isr_config(method, seed)?;
     let reasoner = IsrReasoner::load(&checkpoint.join("isr"), Some(&isr_cfg), &device, seed)
