@@ -163,6 +163,19 @@ impl ActionExpert {
 
     /// Velocity with a precomputed time embedding `te [B or 1, 1, D]`.
     pub fn velocity_te(&self, x: &Tensor, te: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
+        self.velocity_te_late(x, te, kv, None)
+    }
+
+    /// Velocity with a late-fusion term: `late [B, 1 or H, D]` is added to the expert's final
+    /// hidden states before the output LayerNorm and projection (ForceVLA-style late fusion,
+    /// used by `hire-baselines`); `None` is [`ActionExpert::velocity_te`].
+    pub fn velocity_te_late(
+        &self,
+        x: &Tensor,
+        te: &Tensor,
+        kv: &PrefixKv,
+        late: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let mut h = self
             .in_proj
             .forward(x)?
@@ -176,18 +189,31 @@ impl ActionExpert {
                     .forward_kv(&l.ln2.forward(&h)?, kvl, Some(&kv.mask))?)?;
             h = (&h + l.ffn.forward(&l.ln3.forward(&h)?)?)?;
         }
+        if let Some(late) = late {
+            h = h.broadcast_add(late)?;
+        }
         self.out.forward(&self.ln_out.forward(&h)?)
     }
 
     /// Integrate from noise `eps [B, H, 7]` at τ = 1 to τ = 0 in `flow_steps` Euler steps.
     pub fn sample(&self, eps: &Tensor, kv: &PrefixKv) -> Result<Tensor> {
+        self.sample_late(eps, kv, None)
+    }
+
+    /// [`ActionExpert::sample`] with a late-fusion term (see [`ActionExpert::velocity_te_late`]).
+    pub fn sample_late(
+        &self,
+        eps: &Tensor,
+        kv: &PrefixKv,
+        late: Option<&Tensor>,
+    ) -> Result<Tensor> {
         let n = self.cfg.flow_steps;
         let dt = 1.0 / n as f64;
         let taus: Vec<f32> = (0..n).map(|s| (1.0 - s as f64 * dt) as f32).collect();
         let te = self.time_embedding(&Tensor::from_vec(taus, n, eps.device())?)?; // [n, 1, D]
         let mut x = eps.clone();
         for s in 0..n {
-            let v = self.velocity_te(&x, &te.narrow(0, s, 1)?, kv)?;
+            let v = self.velocity_te_late(&x, &te.narrow(0, s, 1)?, kv, late)?;
             x = (x - (v * dt)?)?;
         }
         Ok(x)
