@@ -1,8 +1,25 @@
 //! `hire-baselines`: the comparison policies of the HIRE paper, each a registered
 //! [`method::BaselineMethod`] assembled from the shared parts of `hire-isr` and `hire-ime`.
+//!
+//! | method | module | force input | fusion point |
+//! |---|---|---|---|
+//! | `vision-only` | [`isr_family`] | none | — |
+//! | `naive-force` | [`isr_family`] | current wrench | state token |
+//! | `ta-vla` | [`isr_family`] | 10 frames over 2 s | prefix tokens |
+//! | `forcevla` | [`forcevla`] | current wrench | MoE after the prefix, added to the expert |
+//! | `fm-vla` | [`fm_vla`] | 20 s through a pretrained VAE + state history | action-expert tokens |
+//!
+//! Every method trains on the same demos with the same [`Budget`] and the same backbone and
+//! action-expert sizes as HIRE's ISR ([`common`]); the crate README has the full table.
 
+pub mod common;
+pub mod error;
+pub mod fm_vla;
+pub mod forcevla;
+pub mod isr_family;
 pub mod method;
 
+pub use error::{Error, Result};
 pub use method::{BaselineMethod, Budget, LoadRequest, LoadedPolicy, MethodPlugin, TrainRequest};
 
 #[doc(hidden)]

@@ -144,9 +144,10 @@ fn default_forecast_hidden() -> usize {
     256
 }
 
-/// Reasoner types the sim pipeline trains: HIRE's ISR and the baselines that are the same
-/// backbone with a different force input (DESIGN.md §7).
-pub const ISR_REASONERS: [&str; 3] = ["isr", "vision-only", "naive-force"];
+/// Reasoner types the sim pipeline trains itself: HIRE's ISR. Every other type (the
+/// baselines of DESIGN.md §7, `vision-only` and `naive-force` included) is trained by its
+/// `hire-baselines` method plugin.
+pub const ISR_REASONERS: [&str; 1] = ["isr"];
 
 /// `[policy.executor]` of a method whose executor is the IME.
 #[derive(Debug, Clone, Deserialize)]
@@ -212,18 +213,6 @@ pub fn isr_config(method: &MethodConfig, seed: u64) -> Result<IsrConfig> {
     cfg.obs.patch = p.patch;
     cfg.obs.max_words = p.max_words;
     cfg.obs.vocab = p.vocab;
-    match part.type_name.as_str() {
-        // π0.5-style vision–language–state only: no force tokens, no forecast.
-        "vision-only" => {
-            cfg.encoder = table("type = \"none\"");
-        }
-        // The current 6-D wrench concatenated to the state input.
-        "naive-force" => {
-            cfg.encoder = table("type = \"none\"");
-            cfg.obs.state_wrench = true;
-        }
-        _ => {}
-    }
     cfg.expert.horizon = p.chunk;
     cfg.expert.flow_steps = p.flow_steps;
     cfg.expert.layers = p.expert_layers;

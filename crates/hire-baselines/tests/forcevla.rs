@@ -1,0 +1,249 @@
+//! ForceVLA: MoE routing, shapes, gradient coverage, checkpoints and resume.
+
+use candle_core::{DType, Device, Tensor, D};
+use candle_nn::{VarBuilder, VarMap};
+use hire_baselines::common::flow_noise;
+use hire_baselines::forcevla::{
+    load_balance_loss, train_forcevla, ForceVlaConfig, ForceVlaModel, ForceVlaReasoner, MoeFfn,
+};
+use hire_core::Reasoner;
+use hire_isr::{synthetic, IsrDataset, TrainConfig};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+fn tiny_train(steps: usize) -> TrainConfig {
+    TrainConfig {
+        steps,
+        batch_size: 4,
+        warmup_steps: 1,
+        checkpoint_every: 1,
+        progress: false,
+        lr: 1e-3,
+        ..TrainConfig::default()
+    }
+}
+
+fn batch(
+    model: &ForceVlaModel,
+    data: &IsrDataset,
+    n: usize,
+) -> (hire_isr::model::Batch, hire_isr::model::FlowNoise) {
+    let cfg = &model.config().isr;
+    let r = cfg.build_resampler().unwrap();
+    let idx: Vec<usize> = (0..n).map(|i| i % data.len()).collect();
+    let b = data
+        .batch(&idx, cfg, r.as_ref(), model.norm(), &Device::Cpu)
+        .unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let noise = flow_noise(&mut rng, n, &cfg.expert, &Device::Cpu).unwrap();
+    (b, noise)
+}
+
+#[test]
+fn moe_routing_probabilities_and_weights() {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+    let z = Tensor::randn(0f32, 1.0, (2, 5, 16), &Device::Cpu).unwrap();
+    for (k, sums_to_one) in [(1usize, false), (2, true), (4, true)] {
+        let moe = MoeFfn::new(16, 32, 4, k, vb.pp(format!("k{k}"))).unwrap();
+        let (out, r) = moe.forward(&z).unwrap();
+        assert_eq!(out.dims(), &[2, 5, 16]);
+        assert_eq!(r.probs.dims(), &[2, 5, 4]);
+        let psum: Vec<f32> = r
+            .probs
+            .sum(D::Minus1)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!(psum.iter().all(|s| (s - 1.0).abs() < 1e-5), "{psum:?}");
+        let nsel: Vec<f32> = r
+            .selected
+            .sum(D::Minus1)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        assert!(nsel.iter().all(|n| *n == k as f32), "{nsel:?}");
+        let wsum: Vec<f32> = r
+            .weights
+            .sum(D::Minus1)
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .to_vec1()
+            .unwrap();
+        if sums_to_one {
+            assert!(
+                wsum.iter().all(|s| (s - 1.0).abs() < 1e-5),
+                "k = {k}: {wsum:?}"
+            );
+        } else {
+            // Top-1 (Switch): the weight is the router probability of the chosen expert.
+            let pmax: Vec<f32> = r
+                .probs
+                .max(D::Minus1)
+                .unwrap()
+                .flatten_all()
+                .unwrap()
+                .to_vec1()
+                .unwrap();
+            for (w, p) in wsum.iter().zip(&pmax) {
+                assert!((w - p).abs() < 1e-6 && *w < 1.0);
+            }
+        }
+        // Weights vanish off the selected experts.
+        let off: f32 = ((&r.weights * (1.0 - &r.selected).unwrap()).unwrap())
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar()
+            .unwrap();
+        assert_eq!(off, 0.0);
+        let mask = Tensor::ones((2, 5), DType::F32, &Device::Cpu).unwrap();
+        let lb: f32 = load_balance_loss(&r, &mask).unwrap().to_scalar().unwrap();
+        assert!((1.0 - 1e-4..=4.0 + 1e-4).contains(&lb), "{lb}");
+    }
+}
+
+#[test]
+fn load_balance_loss_is_one_when_balanced_and_e_when_collapsed() {
+    use hire_baselines::forcevla::Routing;
+    let d = Device::Cpu;
+    // 4 tokens, 4 experts, uniform probabilities, one token per expert: balanced.
+    let probs = Tensor::full(0.25f32, (1, 4, 4), &d).unwrap();
+    let eye = Tensor::eye(4, DType::F32, &d)
+        .unwrap()
+        .unsqueeze(0)
+        .unwrap();
+    let mask = Tensor::ones((1, 4), DType::F32, &d).unwrap();
+    let r = Routing {
+        probs: probs.clone(),
+        selected: eye.clone(),
+        weights: eye,
+        top_k: 1,
+    };
+    let l: f32 = load_balance_loss(&r, &mask).unwrap().to_scalar().unwrap();
+    assert!((l - 1.0).abs() < 1e-4, "{l}");
+    // Every token to expert 0 with probability 1: collapsed, loss = E.
+    let one = Tensor::new(&[[[1f32, 0.0, 0.0, 0.0]; 4]], &d).unwrap();
+    let r = Routing {
+        probs: one.clone(),
+        selected: one.clone(),
+        weights: one,
+        top_k: 1,
+    };
+    let l: f32 = load_balance_loss(&r, &mask).unwrap().to_scalar().unwrap();
+    assert!((l - 4.0).abs() < 1e-3, "{l}");
+}
+
+#[test]
+fn every_parameter_gets_a_gradient() {
+    let data = IsrDataset::new(synthetic::episodes(6, 0));
+    let cfg = ForceVlaConfig::tiny();
+    let model = ForceVlaModel::new(&cfg, &data.stats(&cfg.isr), &Device::Cpu).unwrap();
+    let (mut b, noise) = batch(&model, &data, 12);
+    // Distinct images per sample, so the top-1 router sends tokens to every expert.
+    b.inputs.patches = (&b.inputs.patches
+        + Tensor::randn(0f32, 1.0, b.inputs.patches.dims(), &Device::Cpu).unwrap())
+    .unwrap();
+    let l = model.loss(&b, &noise).unwrap();
+    assert!(l.flow.is_finite() && l.balance >= 0.99);
+    let grads = l.total.backward().unwrap();
+    let vars = model.trainable_vars();
+    assert_eq!(
+        vars.len() + 1,
+        hire_isr::nn::named_vars(model.varmap()).len()
+    );
+    assert!(vars.iter().any(|(n, _)| n.contains("fusion.moe.expert3")));
+    let mut missing = Vec::new();
+    for (name, v) in &vars {
+        let ok = grads.get(v.as_tensor()).is_some_and(|g| {
+            g.abs()
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap()
+                > 0.0
+        });
+        if !ok {
+            missing.push(name.clone());
+        }
+    }
+    assert!(
+        missing.is_empty(),
+        "{} of {} without gradient: {missing:?}",
+        missing.len(),
+        vars.len()
+    );
+}
+
+#[test]
+fn act_shapes_save_load_identical_and_config_mismatch() {
+    let data = IsrDataset::new(synthetic::episodes(3, 1));
+    let cfg = ForceVlaConfig::tiny();
+    let model = ForceVlaModel::new(&cfg, &data.stats(&cfg.isr), &Device::Cpu).unwrap();
+    let (b, _) = batch(&model, &data, 2);
+    let eps = Tensor::randn(0f32, 1.0, (2, cfg.isr.expert.horizon, 7), &Device::Cpu).unwrap();
+    let (a, cce) = model.act(&b.history, &b.inputs, &eps).unwrap();
+    assert_eq!(a.dims(), &[2, cfg.isr.expert.horizon, 7]);
+    assert_eq!(cce.dims(), &[2, 32]);
+    let dir = tempfile::tempdir().unwrap();
+    model.save(dir.path(), None).unwrap();
+    let (back, _) = ForceVlaModel::load(dir.path(), Some(&cfg), &Device::Cpu).unwrap();
+    let (a2, _) = back.act(&b.history, &b.inputs, &eps).unwrap();
+    let diff: f32 = (a - a2)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar()
+        .unwrap();
+    assert_eq!(diff, 0.0);
+    let mut other = cfg.clone();
+    other.experts = 3;
+    let err = ForceVlaModel::load(dir.path(), Some(&other), &Device::Cpu)
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("experts"), "{err}");
+}
+
+#[test]
+fn training_resumes_exactly_and_the_reasoner_decides() {
+    let eps = synthetic::episodes(3, 2);
+    let cfg = ForceVlaConfig::tiny();
+    let a = tempfile::tempdir().unwrap();
+    let straight = train_forcevla(&cfg, &eps, tiny_train(4), a.path()).unwrap();
+    let b = tempfile::tempdir().unwrap();
+    train_forcevla(&cfg, &eps, tiny_train(2), b.path()).unwrap();
+    let resumed = train_forcevla(&cfg, &eps, tiny_train(4), b.path()).unwrap();
+    let va = hire_isr::nn::named_vars(straight.varmap());
+    let vb = hire_isr::nn::named_vars(resumed.varmap());
+    for ((n, x), (_, y)) in va.iter().zip(&vb) {
+        let d: f32 = (x.as_tensor() - y.as_tensor())
+            .unwrap()
+            .abs()
+            .unwrap()
+            .max_all()
+            .unwrap()
+            .to_scalar()
+            .unwrap();
+        assert!(d < 1e-6, "{n}: {d}");
+    }
+    let mut r = ForceVlaReasoner::new(resumed, 0).unwrap();
+    let s = &eps[0].reasoner[0];
+    let out = r.reason(&s.obs, &eps[0].wrench_log()).unwrap();
+    assert_eq!(out.chunk.actions.len(), cfg.isr.expert.horizon);
+    assert!(out.chunk.actions.iter().all(|x| x
+        .tcp_target
+        .translation
+        .vector
+        .iter()
+        .all(|v| v.is_finite())));
+    assert_eq!(out.cce.data.len(), 32);
+}
