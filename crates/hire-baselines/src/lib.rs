@@ -15,9 +15,11 @@
 pub mod common;
 pub mod error;
 pub mod fm_vla;
+pub mod force_policy;
 pub mod forcevla;
 pub mod isr_family;
 pub mod method;
+pub mod rdp;
 
 pub use error::{Error, Result};
 pub use method::{BaselineMethod, Budget, LoadRequest, LoadedPolicy, MethodPlugin, TrainRequest};
