@@ -32,6 +32,7 @@ pub mod baselines;
 pub mod cell;
 pub mod config;
 pub mod error;
+pub mod interop;
 pub mod matrix;
 pub mod metrics;
 pub mod pipeline;

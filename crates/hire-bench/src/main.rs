@@ -48,6 +48,9 @@ enum Command {
         /// Tasks [default: all].
         #[arg(long, value_delimiter = ',')]
         tasks: Vec<String>,
+        /// Also write a rerun recording: a `.rrd` file, or a dir of one per task (feature `rerun`).
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
     /// Train one method (with an optional ablation) on one task.
     Train(One),
@@ -91,12 +94,22 @@ enum Command {
         #[arg(long)]
         checkpoint: Option<std::path::PathBuf>,
     },
+    /// Export a native demo dir to the LeRobot v3.0 layout (parquet + meta/info.json; the
+    /// 100 Hz wrench stream and exact episodes in its `hire/` tables).
+    ExportLerobot(hire_bench::interop::cli::ExportArgs),
+    /// Import a LeRobot v3.0 dataset (exact if hire wrote it, else through --mapping) into the
+    /// demo dir that `train` reads.
+    ImportLerobot(hire_bench::interop::cli::ImportArgs),
     /// The quickstart: demos → train → eval → report for HIRE (with the profile's ablations)
     /// and the baselines the sim pipeline trains.
     Run {
         /// Methods to run [default: hire,vision-only,naive-force].
         #[arg(long, value_delimiter = ',')]
         methods: Vec<String>,
+        /// Afterwards, roll out each trained cell once and record it to this `.rrd` file
+        /// (feature `rerun`).
+        #[arg(long)]
+        record: Option<PathBuf>,
     },
 }
 
@@ -192,7 +205,8 @@ fn run(cli: Cli) -> Result<()> {
             hire_bench::link_plugins();
             print!("{}", hire_core::registry::listing());
         }
-        Command::Demos { tasks } => {
+        Command::Demos { tasks, record } => {
+            hire_bench::interop::cli::check_record(record.as_deref())?;
             let p = load_profile(g, &exp)?;
             let tasks = if tasks.is_empty() {
                 expand(&["all".into()], &TASKS)
@@ -204,9 +218,14 @@ fn run(cli: Cli) -> Result<()> {
                 p.profile.clone(),
                 out_dir(g, &p).join("work"),
             )?;
+            let mut dirs = vec![];
             for t in tasks {
                 let dir = runner.run_demos(&t, g.seed.unwrap_or(p.profile.seeds[0]))?;
                 println!("demos for {t}: {}", dir.display());
+                dirs.push((t, dir));
+            }
+            if let Some(r) = record {
+                println!("{}", hire_bench::interop::cli::record_demos(&dirs, r)?);
             }
         }
         Command::Train(one) | Command::Eval(one) => {
@@ -335,7 +354,28 @@ fn run(cli: Cli) -> Result<()> {
             hire_robot::write_json_atomic(&path, &rec)?;
             println!("episode record: {}", path.display());
         }
-        Command::Run { methods } => {
+        Command::ExportLerobot(a) => {
+            let p = load_profile(g, &exp)?;
+            let runner = pipeline::default_runner(
+                exp.clone(),
+                p.profile.clone(),
+                out_dir(g, &p).join("work"),
+            )?;
+            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
+            println!("{}", a.run(&|t| runner.demo_dir(t, seed))?);
+        }
+        Command::ImportLerobot(a) => {
+            let p = load_profile(g, &exp)?;
+            let runner = pipeline::default_runner(
+                exp.clone(),
+                p.profile.clone(),
+                out_dir(g, &p).join("work"),
+            )?;
+            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
+            println!("{}", a.run(&|t| runner.demo_dir(t, seed))?);
+        }
+        Command::Run { methods, record } => {
+            hire_bench::interop::cli::check_record(record.as_deref())?;
             // The quickstart: the profile's matrix for the methods the sim pipeline trains,
             // then the report.
             let methods = if methods.is_empty() {
@@ -370,6 +410,15 @@ fn run(cli: Cli) -> Result<()> {
                 dir.display()
             );
             matrix_result?;
+            if let Some(r) = record {
+                let rec = hire_bench::interop::cli::record_cells(
+                    &exp,
+                    &p.profile,
+                    &results.join("work"),
+                    r,
+                )?;
+                println!("{rec}");
+            }
         }
     }
     Ok(())
