@@ -8,6 +8,8 @@
 //! | `ta-vla` | [`isr_family`] | 10 frames over 2 s | prefix tokens |
 //! | `forcevla` | [`forcevla`] | current wrench | MoE after the prefix, added to the expert |
 //! | `fm-vla` | [`fm_vla`] | 20 s through a pretrained VAE + state history | action-expert tokens |
+//! | `rdp` | [`rdp`] | current wrench | fast GRU decoder of the slow latent chunk (every tick) |
+//! | `force-policy` | [`force_policy`] | 2 s history, min–max normalized | 50 Hz local policy in contact |
 //!
 //! Every method trains on the same demos with the same [`Budget`] and the same backbone and
 //! action-expert sizes as HIRE's ISR ([`common`]); the crate README has the full table.
