@@ -100,12 +100,15 @@ enum Command {
     /// Import a LeRobot v3.0 dataset (exact if hire wrote it, else through --mapping) into the
     /// demo dir that `train` reads.
     ImportLerobot(hire_bench::interop::cli::ImportArgs),
-    /// The quickstart: demos → train → eval → report for HIRE (with the profile's ablations)
-    /// and the baselines the sim pipeline trains.
+    /// The quickstart: demos → train → eval → report for HIRE, one baseline and the two
+    /// history ablations that Fig. 3 compares (12 cells in the `quick` profile).
     Run {
-        /// Methods to run [default: hire,vision-only,naive-force].
+        /// Methods to run [default: hire,vision-only].
         #[arg(long, value_delimiter = ',')]
         methods: Vec<String>,
+        /// Ablations of `hire` [default: shuffled-history,current-wrench; `none` for none].
+        #[arg(long, value_delimiter = ',')]
+        ablations: Vec<String>,
         /// Afterwards, roll out each trained cell once and record it to this `.rrd` file
         /// (feature `rerun`).
         #[arg(long)]
@@ -374,19 +377,28 @@ fn run(cli: Cli) -> Result<()> {
             let seed = g.seed.unwrap_or(p.profile.seeds[0]);
             println!("{}", a.run(&|t| runner.demo_dir(t, seed))?);
         }
-        Command::Run { methods, record } => {
+        Command::Run {
+            methods,
+            ablations,
+            record,
+        } => {
             hire_bench::interop::cli::check_record(record.as_deref())?;
-            // The quickstart: the profile's matrix for the methods the sim pipeline trains,
-            // then the report.
+            // The quickstart: HIRE, one baseline and the Fig. 3 history ablations on every
+            // task of the profile, then the report.
             let methods = if methods.is_empty() {
-                vec!["hire".into(), "vision-only".into(), "naive-force".into()]
+                vec!["hire".into(), "vision-only".into()]
             } else {
                 methods.clone()
+            };
+            let ablations = if ablations.is_empty() {
+                vec!["shuffled-history".into(), "current-wrench".into()]
+            } else {
+                ablations.clone()
             };
             let m = MatrixArgs {
                 methods,
                 tasks: vec![],
-                ablations: vec![],
+                ablations,
                 seeds: vec![],
                 shard: None,
                 shard_count: None,

@@ -260,12 +260,13 @@ fn manifold_factory(part: PartConfig) -> ManifoldFactory {
 fn net_config(p: &ImeParams, transverse_dim: usize, cce_dim: usize) -> Result<ImeNetConfig> {
     let visual = match p.visual.as_str() {
         "small-cnn" => ime::VisualEncoder::SmallCnn,
+        "resnet18" => ime::VisualEncoder::Resnet18,
         "none" => ime::VisualEncoder::None,
         other => {
             return Err(Error::Step {
                 step: "train IME",
                 message: format!(
-                    "`[policy.executor] visual = \"{other}\"`: expected \"small-cnn\" or \"none\""
+                    "`[policy.executor] visual = \"{other}\"`: expected \"small-cnn\", \"resnet18\" or \"none\""
                 ),
             })
         }
@@ -325,6 +326,26 @@ fn interval_cce(reasoner: &mut IsrReasoner, ep: &Episode, interval: &ContactInte
         .unwrap_or_default()
 }
 
+/// The demos of `dir` that completed every stage: every method trains on the same successful
+/// demonstrations (a scripted expert's perturbation can end in a failure, e.g. an overload
+/// while recovering from an injected drift; those episodes are not demonstrations of the task).
+/// Recovered perturbations are kept.
+pub fn successful_demos(dir: &Path) -> Result<Vec<Episode>> {
+    let (_, mut episodes) =
+        simdata::read_dataset(dir).map_err(|e| step_err("train")(e.to_string()))?;
+    episodes.retain(|e| !e.meta.stages.is_empty() && e.meta.stages.iter().all(|s| s.success));
+    if episodes.is_empty() {
+        return Err(Error::Step {
+            step: "train",
+            message: format!(
+                "no demo in {} completed every stage; generate more with `hire-bench demos`",
+                dir.display()
+            ),
+        });
+    }
+    Ok(episodes)
+}
+
 /// Trains `isr` reasoners and `ime` executors on sim demos.
 #[derive(Debug, Clone, Default)]
 pub struct SimTrainer {
@@ -353,9 +374,8 @@ impl Trainer for SimTrainer {
         demos: &Path,
         dir: &Path,
     ) -> Result<()> {
+        let episodes = successful_demos(demos)?;
         if crate::baselines::is_baseline(method) {
-            let (_, episodes) =
-                simdata::read_dataset(demos).map_err(|e| step_err("train")(e.to_string()))?;
             return crate::baselines::train(
                 method,
                 task,
@@ -368,8 +388,6 @@ impl Trainer for SimTrainer {
         }
         let isr_cfg = isr_config(method, seed)?;
         let ime_p = ime_params(method)?;
-        let (_, episodes) =
-            simdata::read_dataset(demos).map_err(|e| step_err("train")(e.to_string()))?;
         let b = &method.train;
         let share = if ime_p.is_some() {
             b.executor_share.clamp(0.0, 0.9)

@@ -116,37 +116,51 @@ fn sharded_matrix_via_scheduler_env_merge_and_report() {
 fn missing_parts_are_clear_errors_not_panics() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().to_string_lossy().into_owned();
-    // Baselines the sim pipeline does not train yet fail at once, naming the part.
-    for args in [
-        vec!["train", "--method", "rdp", "--task", "latch", "--out", &out],
-        vec![
-            "eval",
-            "--method",
-            "force-policy",
-            "--task",
-            "connector",
-            "--out",
-            &out,
-        ],
-        vec![
-            "matrix",
-            "--methods",
-            "ta-vla",
-            "--tasks",
-            "latch",
-            "--ablations",
-            "none",
-            "--out",
-            &out,
-        ],
+    // Unknown names fail at once, naming what was asked for and what exists.
+    for (args, needle) in [
+        (
+            vec![
+                "train",
+                "--method",
+                "no-such-method",
+                "--task",
+                "latch",
+                "--out",
+                &out,
+            ],
+            "known: fm-vla, force-policy, forcevla, hire",
+        ),
+        (
+            vec![
+                "matrix",
+                "--methods",
+                "hire",
+                "--tasks",
+                "nowhere",
+                "--out",
+                &out,
+            ],
+            "unknown task `nowhere`; tasks: transparent, connector, latch",
+        ),
+        (
+            vec![
+                "eval",
+                "--method",
+                "hire",
+                "--ablation",
+                "no-such-ablation",
+                "--task",
+                "latch",
+                "--out",
+                &out,
+            ],
+            "no-such-ablation",
+        ),
     ] {
         let o = bench(&args, &[]);
         let (_, err) = text(&o);
         assert!(!o.status.success(), "{args:?} should fail");
-        assert!(
-            err.contains("not built by the sim pipeline yet") || err.contains("failed"),
-            "{args:?}: {err}"
-        );
+        assert!(err.contains(needle), "{args:?}: {err}");
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     let o = bench(&["report", "--out", &out], &[]);

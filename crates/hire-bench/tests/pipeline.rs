@@ -135,23 +135,45 @@ fn the_unavailable_pipeline_names_the_missing_parts() {
         e.contains("`demos` needs") && e.contains("hire-sim") && e.contains("DemoSource"),
         "{e}"
     );
-    // The build's own pipeline exists and refuses methods it cannot train, before any demos.
+    // The build's own pipeline refuses a reasoner type no plugin trains, before any demos,
+    // and lists the registered methods.
+    let configs = tempfile::tempdir().unwrap();
+    copy_dir(&common::configs_dir(), configs.path());
+    let bogus = configs.path().join("baselines/bogus.toml");
+    let text = std::fs::read_to_string(configs.path().join("baselines/ta-vla.toml"))
+        .unwrap()
+        .replace("type = \"ta-vla\"", "type = \"no-such-method\"")
+        .replace("name = \"ta-vla\"", "name = \"bogus\"");
+    std::fs::write(&bogus, text).unwrap();
     let tmp2 = tempfile::tempdir().unwrap();
     let real = hire_bench::pipeline::default_runner(
-        Experiment::new(common::configs_dir()),
+        Experiment::new(configs.path()),
         common::tiny_profile(),
         tmp2.path(),
     )
     .unwrap();
     let e = real
-        .run(&Cell::new("rdp", None, "latch", 0))
+        .run(&Cell::new("bogus", None, "latch", 0))
         .unwrap_err()
         .to_string();
     assert!(
-        e.contains("rdp-slow") && e.contains("not built by the sim pipeline yet"),
+        e.contains("no-such-method") && e.contains("bogus.toml") && e.contains("`ta-vla`"),
         "{e}"
     );
     assert!(!real.demo_dir("latch", 0).exists());
     // A failed step leaves no "done" cache behind.
     assert!(!r.demo_dir("latch", 0).join(".done").exists());
+}
+
+fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
+    for entry in std::fs::read_dir(from).unwrap() {
+        let entry = entry.unwrap();
+        let dst = to.join(entry.file_name());
+        if entry.file_type().unwrap().is_dir() {
+            std::fs::create_dir_all(&dst).unwrap();
+            copy_dir(&entry.path(), &dst);
+        } else {
+            std::fs::copy(entry.path(), dst).unwrap();
+        }
+    }
 }

@@ -11,7 +11,7 @@ use hire_core::{
     Wrench, WrenchLog,
 };
 use hire_ime::manifolds::{Rotation, RotationParams, Turn};
-use hire_ime::network::{train, ImeAblation, ImeExecutor, ImeNetConfig};
+use hire_ime::network::{train, ImeAblation, ImeExecutor, ImeNetConfig, VisualEncoder};
 use hire_ime::{QpConfig, QpProjector, SelectionHybrid, SelectionHybridParams};
 use nalgebra::{Isometry3, Vector3};
 use std::hint::black_box;
@@ -28,9 +28,10 @@ struct Setup {
     k: u64,
 }
 
-fn setup() -> Setup {
+fn setup(visual: VisualEncoder) -> Setup {
     let cfg = ImeNetConfig {
         transverse_dim: 1,
+        visual,
         ..ImeNetConfig::default()
     };
     let model = train::build(&cfg, 0, &Device::Cpu).expect("model");
@@ -112,29 +113,38 @@ fn tick(s: &mut Setup) -> hire_core::BackendCommand {
     s.ctrl.step(&hybrid, &state, 1e-3)
 }
 
-fn main() {
-    let mut s = setup();
+fn measure(name: &str, s: &mut Setup) {
     for _ in 0..200 {
-        black_box(tick(&mut s));
+        black_box(tick(s));
     }
     let mut t: Vec<f64> = (0..3000)
         .map(|_| {
             let t0 = std::time::Instant::now();
-            black_box(tick(&mut s));
+            black_box(tick(s));
             t0.elapsed().as_secs_f64() * 1e6
         })
         .collect();
     t.sort_by(f64::total_cmp);
     println!(
-        "ime_step (network + QP + embed + controller): median {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} threads)",
+        "ime_step {name} (network + QP + embed + controller): median {:.1} µs, p99 {:.1} µs, max {:.1} µs ({} threads)",
         t[t.len() / 2],
         t[t.len() * 99 / 100],
         t[t.len() - 1],
         std::env::var("RAYON_NUM_THREADS").unwrap_or_else(|_| "default".into())
     );
+}
+
+fn main() {
+    let mut s = setup(VisualEncoder::SmallCnn);
+    measure("small-cnn", &mut s);
+    let mut r = setup(VisualEncoder::Resnet18);
+    measure("resnet18", &mut r);
     let mut c = Criterion::default().configure_from_args();
     c.bench_function("ime_step/rotation-default", |b| {
         b.iter(|| black_box(tick(&mut s)))
+    });
+    c.bench_function("ime_step/rotation-resnet18", |b| {
+        b.iter(|| black_box(tick(&mut r)))
     });
     c.final_summary();
 }

@@ -240,7 +240,36 @@ fn loss_terms_match_hand_computed_values() {
 
 #[test]
 fn one_backward_pass_reaches_every_parameter() {
-    let cfg = tiny_cfg();
+    every_parameter_gets_a_gradient(&tiny_cfg());
+}
+
+#[test]
+fn resnet18_branch_has_its_shape_and_trains_every_parameter() {
+    let cfg = ImeNetConfig {
+        image_size: 32,
+        visual: net::VisualEncoder::Resnet18,
+        ..tiny_cfg()
+    };
+    let m = net::train::build(&cfg, 1, &Device::Cpu).unwrap();
+    let img = Tensor::ones((3, 2, 32, 32), DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(m.net.visual(&img).unwrap().dims(), &[3, cfg.visual_dim]);
+    // 20 convolutions (stem, 16 in the blocks, 3 projections) and as many GroupNorms.
+    let n_conv = m
+        .varmap
+        .data()
+        .lock()
+        .unwrap()
+        .keys()
+        .filter(|k| {
+            k.starts_with("resnet18.") && k.contains("conv") || k == &"resnet18.stem.weight"
+        })
+        .count();
+    assert_eq!(n_conv, 20);
+    every_parameter_gets_a_gradient(&cfg);
+}
+
+fn every_parameter_gets_a_gradient(cfg: &ImeNetConfig) {
+    let cfg = cfg.clone();
     let ds = dataset(&cfg, 4);
     let m = net::train::build(&cfg, 1, &Device::Cpu).unwrap();
     let idx: Vec<usize> = (0..ds.len()).collect();

@@ -159,7 +159,8 @@ pub fn toml_diff(prefix: &str, a: &toml::Value, b: &toml::Value, out: &mut Vec<S
 }
 
 /// Load a model from checkpoint directory `dir`. With `expected`, the stored model config
-/// must equal it; otherwise the error lists every differing key.
+/// must equal it (the initialization `seed` excepted: it does not change what the weights
+/// mean); otherwise the error lists every differing key.
 pub fn load(
     dir: &Path,
     expected: Option<&IsrConfig>,
@@ -168,6 +169,10 @@ pub fn load(
     let meta = read_meta(dir)?;
     let cfg_path = dir.join(CONFIG_FILE);
     if let Some(exp) = expected {
+        let exp = &IsrConfig {
+            seed: meta.model.seed,
+            ..exp.clone()
+        };
         if exp != &meta.model {
             let a = toml::Value::try_from(&meta.model)
                 .map_err(|e| Error::checkpoint(&cfg_path, e.to_string()))?;

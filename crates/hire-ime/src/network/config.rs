@@ -9,6 +9,12 @@ use serde::{Deserialize, Serialize};
 pub enum VisualEncoder {
     /// Three stride-2 3×3 convolutions (`channels`), global average pool, linear to `visual_dim`.
     SmallCnn,
+    /// ResNet-18 (He et al. 2016: 7×7 stem, max pool, four stages of two basic blocks, 64–512
+    /// channels), with GroupNorm in place of BatchNorm as Diffusion Policy (Chi et al. 2023)
+    /// does for visuomotor policies (batch-1 inference, no running statistics), randomly
+    /// initialized (no ImageNet weights exist for the 2-channel depth + intensity view),
+    /// global average pool, linear to `visual_dim`.
+    Resnet18,
     /// No visual input (an ablation; the visual feature is zero).
     None,
 }
@@ -90,6 +96,11 @@ impl ImeNetConfig {
             if v == 0 {
                 return Err(format!("`{k}` must be at least 1"));
             }
+        }
+        if self.visual == VisualEncoder::Resnet18 && self.image_size < 32 {
+            return Err(
+                "`image_size` must be at least 32 pixels for `resnet18` (stride 32)".into(),
+            );
         }
         if self.image_size < 8 {
             return Err("`image_size` must be at least 8 pixels (three stride-2 convs)".into());

@@ -13,7 +13,10 @@
 use super::config::{ImeNetConfig, VisualEncoder};
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::rnn::{GRUConfig, GRUState, RNN};
-use candle_nn::{conv2d, linear, Conv2d, Conv2dConfig, Linear, VarBuilder, GRU};
+use candle_nn::{
+    conv2d, conv2d_no_bias, group_norm, linear, Conv2d, Conv2dConfig, GroupNorm, Linear,
+    VarBuilder, GRU,
+};
 
 /// Per-tick physical features: 6 wrench + 6 relative motion values.
 pub const PHYS_FEATURES: usize = 12;
@@ -65,10 +68,162 @@ impl SmallCnn {
     }
 }
 
+/// Groups of every GroupNorm in [`Resnet18`] (Diffusion Policy uses `channels / 16`).
+fn gn_groups(channels: usize) -> usize {
+    (channels / 16).max(1)
+}
+
+/// A ResNet basic block: 3×3 conv–GN–ReLU–3×3 conv–GN, plus the (projected) input, ReLU.
+struct BasicBlock {
+    conv1: Conv2d,
+    gn1: GroupNorm,
+    conv2: Conv2d,
+    gn2: GroupNorm,
+    down: Option<(Conv2d, GroupNorm)>,
+}
+
+impl BasicBlock {
+    fn new(c_in: usize, c_out: usize, stride: usize, vb: VarBuilder) -> Result<Self> {
+        let c3 = |stride| Conv2dConfig {
+            padding: 1,
+            stride,
+            ..Default::default()
+        };
+        let down = if stride != 1 || c_in != c_out {
+            let c1 = Conv2dConfig {
+                stride,
+                ..Default::default()
+            };
+            Some((
+                conv2d_no_bias(c_in, c_out, 1, c1, vb.pp("down.conv"))?,
+                group_norm(gn_groups(c_out), c_out, 1e-5, vb.pp("down.gn"))?,
+            ))
+        } else {
+            None
+        };
+        Ok(BasicBlock {
+            conv1: conv2d_no_bias(c_in, c_out, 3, c3(stride), vb.pp("conv1"))?,
+            gn1: group_norm(gn_groups(c_out), c_out, 1e-5, vb.pp("gn1"))?,
+            conv2: conv2d_no_bias(c_out, c_out, 3, c3(1), vb.pp("conv2"))?,
+            gn2: group_norm(gn_groups(c_out), c_out, 1e-5, vb.pp("gn2"))?,
+            down,
+        })
+    }
+
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let y = self.gn1.forward(&self.conv1.forward(x)?)?.relu()?;
+        let y = self.gn2.forward(&self.conv2.forward(&y)?)?;
+        let skip = match &self.down {
+            Some((c, g)) => g.forward(&c.forward(x)?)?,
+            None => x.clone(),
+        };
+        (y + skip)?.relu()
+    }
+}
+
+/// ResNet-18 with GroupNorm (see [`VisualEncoder::Resnet18`]).
+struct Resnet18 {
+    stem: Conv2d,
+    stem_gn: GroupNorm,
+    blocks: Vec<BasicBlock>,
+    proj: Linear,
+}
+
+impl Resnet18 {
+    fn new(cfg: &ImeNetConfig, vb: VarBuilder) -> Result<Self> {
+        let stem = conv2d_no_bias(
+            cfg.image_channels,
+            64,
+            7,
+            Conv2dConfig {
+                padding: 3,
+                stride: 2,
+                ..Default::default()
+            },
+            vb.pp("stem"),
+        )?;
+        let mut blocks = Vec::with_capacity(8);
+        let mut c_in = 64;
+        for (i, c_out) in [64usize, 128, 256, 512].into_iter().enumerate() {
+            for j in 0..2 {
+                let stride = if i > 0 && j == 0 { 2 } else { 1 };
+                blocks.push(BasicBlock::new(
+                    c_in,
+                    c_out,
+                    stride,
+                    vb.pp(format!("layer{}.{j}", i + 1)),
+                )?);
+                c_in = c_out;
+            }
+        }
+        Ok(Resnet18 {
+            stem,
+            stem_gn: group_norm(gn_groups(64), 64, 1e-5, vb.pp("stem_gn"))?,
+            blocks,
+            proj: linear(512, cfg.visual_dim, vb.pp("proj"))?,
+        })
+    }
+
+    fn forward(&self, img: &Tensor) -> Result<Tensor> {
+        let x = self.stem_gn.forward(&self.stem.forward(img)?)?.relu()?;
+        let mut x = max_pool_3x3_s2(&x)?;
+        for b in &self.blocks {
+            x = b.forward(&x)?;
+        }
+        let x = x.mean(D::Minus1)?.mean(D::Minus1)?;
+        self.proj.forward(&x)?.relu()
+    }
+}
+
+/// ResNet's 3×3 max pool with stride 2 and padding 1, as the maximum of nine stride-2 views.
+/// candle 0.11's `max_pool2d_with_stride` has no backward pass when the kernel differs from
+/// the stride. Inputs are ≥ 0 (after a ReLU), so zero padding equals −∞ padding.
+fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
+    let (b, c, h, w) = x.dims4()?;
+    let (oh, ow) = ((h - 1) / 2 + 1, (w - 1) / 2 + 1);
+    let x = x
+        .pad_with_zeros(2, 1, 2 * oh + 1 - h)?
+        .pad_with_zeros(3, 1, 2 * ow + 1 - w)?;
+    let mut out: Option<Tensor> = None;
+    for dy in 0..3 {
+        for dx in 0..3 {
+            let v = x
+                .narrow(2, dy, 2 * oh)?
+                .narrow(3, dx, 2 * ow)?
+                .contiguous()?
+                .reshape((b, c, oh, 2, ow, 2))?
+                .narrow(3, 0, 1)?
+                .narrow(5, 0, 1)?
+                .contiguous()?
+                .reshape((b, c, oh, ow))?;
+            out = Some(match out {
+                Some(m) => m.maximum(&v)?,
+                None => v,
+            });
+        }
+    }
+    out.ok_or_else(|| candle_core::Error::Msg("empty pool window".into()))
+}
+
+/// The visual branch.
+enum Visual {
+    SmallCnn(SmallCnn),
+    Resnet18(Box<Resnet18>),
+}
+
+impl Visual {
+    fn forward(&self, img: &Tensor) -> Result<Tensor> {
+        match self {
+            Visual::SmallCnn(c) => c.forward(img),
+            Visual::Resnet18(r) => r.forward(img),
+        }
+    }
+}
+
 /// The IME network.
 pub struct ImeNet {
     cfg: ImeNetConfig,
-    cnn: Option<SmallCnn>,
+    cnn: Option<Visual>,
     gru: GRU,
     fuse: Linear,
     film: Linear,
@@ -84,7 +239,11 @@ impl ImeNet {
     pub fn new(cfg: &ImeNetConfig, vb: VarBuilder) -> Result<Self> {
         cfg.validate().map_err(candle_core::Error::msg)?;
         let cnn = match cfg.visual {
-            VisualEncoder::SmallCnn => Some(SmallCnn::new(cfg, vb.pp("cnn"))?),
+            VisualEncoder::SmallCnn => Some(Visual::SmallCnn(SmallCnn::new(cfg, vb.pp("cnn"))?)),
+            VisualEncoder::Resnet18 => Some(Visual::Resnet18(Box::new(Resnet18::new(
+                cfg,
+                vb.pp("resnet18"),
+            )?))),
             VisualEncoder::None => None,
         };
         let gru = candle_nn::gru(
@@ -170,5 +329,38 @@ impl ImeNet {
         }
         let v = self.visual(img)?;
         self.heads(&v, &state.h, cce)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    #[test]
+    fn strided_view_pool_equals_candle_max_pool() {
+        for (h, w) in [(12, 12), (7, 9), (24, 5)] {
+            let n = 2 * 3 * h * w;
+            let v: Vec<f32> = (0..n).map(|i| ((i * 37 % 101) as f32) / 10.0).collect();
+            let x = Tensor::from_vec(v, (2, 3, h, w), &Device::Cpu).unwrap();
+            let ours = max_pool_3x3_s2(&x).unwrap();
+            let reference = x
+                .pad_with_zeros(2, 1, 1)
+                .unwrap()
+                .pad_with_zeros(3, 1, 1)
+                .unwrap()
+                .max_pool2d_with_stride(3, 2)
+                .unwrap();
+            assert_eq!(ours.dims(), reference.dims(), "{h}×{w}");
+            let d = (ours - reference)
+                .unwrap()
+                .abs()
+                .unwrap()
+                .max_all()
+                .unwrap()
+                .to_scalar::<f32>()
+                .unwrap();
+            assert_eq!(d, 0.0, "{h}×{w}");
+        }
     }
 }

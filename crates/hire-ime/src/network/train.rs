@@ -40,7 +40,10 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), NetError> {
         let var = &data[name];
         let dims = var.dims().to_vec();
         let n: usize = dims.iter().product();
-        let values: Vec<f32> = if dims.len() < 2 || name.contains("bias") {
+        let values: Vec<f32> = if dims.len() == 1 && name.ends_with(".weight") {
+            // A normalization layer's scale (GroupNorm): identity at init.
+            vec![1.0; n]
+        } else if dims.len() < 2 || name.contains("bias") {
             vec![0.0; n]
         } else {
             let fan_in: usize = dims[1..].iter().product();

@@ -1,0 +1,183 @@
+//! Trace one episode of a trained policy on the simulator: every 10 ms the TCP position,
+//! sensed force, commanded pose/force and, while the executor runs, its raw command.
+//!
+//! `cargo run --release -p hire-examples --example trace_episode -- <method> <task> <checkpoint> <seed> [ablation]`
+
+use anyhow::{Context, Result};
+use hire_bench::config::Experiment;
+use hire_core::{
+    BackendCommand, Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, ExecutorOutput,
+};
+use hire_robot::{ClockKind, ControlMode, RobotBackend};
+use std::sync::{Arc, Mutex};
+
+type Log = Arc<Mutex<Vec<String>>>;
+
+struct TracedExec {
+    inner: Box<dyn Executor>,
+    log: Log,
+}
+impl Executor for TracedExec {
+    fn activation(&self) -> hire_core::Activation {
+        self.inner.activation()
+    }
+    fn context_mode(&self) -> hire_core::ContextMode {
+        self.inner.context_mode()
+    }
+    fn rate_hz(&self) -> f64 {
+        self.inner.rate_hz()
+    }
+    fn begin(&mut self, entry: &ContactEntry, cce: &Cce) -> hire_core::Result<()> {
+        let p = entry.tcp_pose.translation.vector;
+        self.log.lock().unwrap().push(format!(
+            "BEGIN t={} entry=({:.4},{:.4},{:.4}) cce_norm={:.3}",
+            entry.t,
+            p.x,
+            p.y,
+            p.z,
+            cce.data.iter().map(|x| x * x).sum::<f32>().sqrt()
+        ));
+        self.inner.begin(entry, cce)
+    }
+    fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
+        let out = self.inner.step(input)?;
+        let s = match &out.command {
+            ExecutorCommand::Manifold(c) => format!(
+                "IME rho={:.4} dperp={:?} w=[{:.2},{:.2},{:.2},{:.2},{:.2},{:.2}] s={:?}",
+                c.rho,
+                c.delta_perp.as_slice(),
+                c.w_ref[0],
+                c.w_ref[1],
+                c.w_ref[2],
+                c.w_ref[3],
+                c.w_ref[4],
+                c.w_ref[5],
+                c.s
+            ),
+            ExecutorCommand::Hybrid(h) => format!("HYB {:?}", h.pose_target.translation.vector),
+        };
+        self.log
+            .lock()
+            .unwrap()
+            .push(format!("  ex t={} {s}", input.t));
+        Ok(out)
+    }
+}
+
+struct TracedBackend {
+    inner: Box<dyn RobotBackend>,
+    log: Log,
+    k: u64,
+    last: Option<BackendCommand>,
+}
+impl RobotBackend for TracedBackend {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn clock(&self) -> ClockKind {
+        self.inner.clock()
+    }
+    fn reset(&mut self, seed: u64) -> hire_robot::Result<hire_core::RobotState> {
+        self.inner.reset(seed)
+    }
+    fn state(&mut self) -> hire_robot::Result<hire_core::RobotState> {
+        self.inner.state()
+    }
+    fn poll_wrench(&mut self) -> hire_robot::Result<Option<hire_core::WrenchSample>> {
+        self.inner.poll_wrench()
+    }
+    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
+        self.last = Some(cmd.clone());
+        self.inner.send(cmd)
+    }
+    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
+        self.inner.set_mode(mode)
+    }
+    fn stop(&mut self) -> hire_robot::Result<()> {
+        self.inner.stop()
+    }
+    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
+        self.inner.render(view)
+    }
+    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
+        self.k += 1;
+        if self.k.is_multiple_of(10) {
+            let st = self.inner.state()?;
+            let p = st.tcp_pose.translation.vector;
+            let f = st.wrench_tcp.force();
+            let c = self.last.as_ref().map(|c| {
+                let q = c.pose_target.translation.vector;
+                format!(
+                    "cmd=({:.4},{:.4},{:.4}) fz_ref={:.2} axes={:?}",
+                    q.x, q.y, q.z, c.wrench_target[2], c.force_axes
+                )
+            });
+            self.log.lock().unwrap().push(format!(
+                "t={:.2} p=({:.4},{:.4},{:.4}) f=({:.2},{:.2},{:.2}) {}",
+                self.k as f64 / 1000.0,
+                p.x,
+                p.y,
+                p.z,
+                f.x,
+                f.y,
+                f.z,
+                c.unwrap_or_default()
+            ));
+        }
+        self.inner.advance(dt)
+    }
+    fn instruction(&self) -> String {
+        self.inner.instruction()
+    }
+    fn task_status(&mut self) -> hire_robot::TaskStatus {
+        self.inner.task_status()
+    }
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        self.inner.decision_point()
+    }
+}
+
+fn main() -> Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    let (method, task, ckpt, seed) = (&a[1], &a[2], &a[3], a[4].parse::<u64>()?);
+    let ablation = a.get(5).map(|s| s.as_str());
+    hire_bench::link_plugins();
+    let exp = Experiment::new("configs");
+    let cfg = exp.method(method, ablation)?;
+    let mut policy =
+        hire_bench::sim_pipeline::load_policy(&cfg, task, 0, std::path::Path::new(ckpt))?;
+    let log: Log = Default::default();
+    if let Some(ex) = policy.executor.take() {
+        policy.executor = Some(hire_core::ExecutorParts {
+            executor: Box::new(TracedExec {
+                inner: ex.executor,
+                log: log.clone(),
+            }),
+            ..ex
+        });
+    }
+    let kind: hire_sim::TaskKind = task.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
+    let inner = hire_robot::sim::hire_sim_adapter::hire_sim_backend(
+        kind,
+        seed,
+        hire_sim::SimConfig::default(),
+    )
+    .context("backend")?;
+    let mut backend = TracedBackend {
+        inner: Box::new(inner),
+        log: log.clone(),
+        k: 0,
+        last: None,
+    };
+    let mut rt = hire_robot::RuntimeConfig {
+        limits: cfg.limits_for(task).clone(),
+        ..hire_robot::RuntimeConfig::default()
+    };
+    rt.episode.max_duration_s = 40.0;
+    let rec = hire_robot::run_episode(&mut policy, &mut backend, &rt, seed)?;
+    for l in log.lock().unwrap().iter() {
+        println!("{l}");
+    }
+    println!("end {:?} stages {:?}", rec.end, rec.stages);
+    Ok(())
+}
