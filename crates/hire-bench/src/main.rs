@@ -228,7 +228,10 @@ fn run(cli: Cli) -> Result<()> {
                 dirs.push((t, dir));
             }
             if let Some(r) = record {
-                println!("{}", hire_bench::interop::cli::record_demos(&dirs, r)?);
+                println!(
+                    "{}",
+                    hire_bench::interop::cli::record_demos(&exp, &dirs, r)?
+                );
             }
         }
         Command::Train(one) | Command::Eval(one) => {

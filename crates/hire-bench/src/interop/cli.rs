@@ -141,11 +141,16 @@ fn dataset_task(dir: &Path) -> Result<String> {
 const NO_RERUN: &str = "--record needs the `rerun` feature: rebuild with `cargo build -p hire-bench --release --features rerun`";
 
 /// `demos --record <PATH>`: record the demo dirs (`(task, dir)`) into `out` (`.rrd` file, or a
-/// dir of one file per task).
-pub fn record_demos(dirs: &[(String, PathBuf)], out: &Path) -> anyhow::Result<String> {
+/// dir of one file per task); IME commands go through the manifolds of `hire`'s config.
+pub fn record_demos(
+    exp: &crate::config::Experiment,
+    dirs: &[(String, PathBuf)],
+    out: &Path,
+) -> anyhow::Result<String> {
     #[cfg(feature = "rerun")]
     {
-        let files = super::record::record_demos(dirs, out)?;
+        let manifolds = exp.method("hire", None)?.manifolds;
+        let files = super::record::record_demos(dirs, out, &manifolds)?;
         let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
         Ok(format!(
             "recorded {} demo sets into {}",
@@ -155,7 +160,7 @@ pub fn record_demos(dirs: &[(String, PathBuf)], out: &Path) -> anyhow::Result<St
     }
     #[cfg(not(feature = "rerun"))]
     {
-        let _ = (dirs, out);
+        let _ = (exp, dirs, out);
         anyhow::bail!(NO_RERUN)
     }
 }

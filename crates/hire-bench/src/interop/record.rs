@@ -147,8 +147,11 @@ impl Recorder {
         self.text(&format!("{p}/events"), what, "INFO")
     }
 
-    /// Record a stored episode (an expert demo) under prefix `p`.
-    pub fn episode(&self, p: &str, ep: &Episode) -> Result<()> {
+    /// Record a stored episode (an expert demo) under prefix `p`. `manifold` is the policy's
+    /// manifold part for the task (e.g. `[policy.manifold.latch]` of `configs/hire.toml`),
+    /// through whose chart the expert's commands become IME commands; without it the
+    /// interval's manifold type with default parameters is used.
+    pub fn episode(&self, p: &str, ep: &Episode, manifold: Option<&PartConfig>) -> Result<()> {
         self.rec.reset_time();
         for s in &ep.wrench {
             self.at(s.t);
@@ -176,21 +179,27 @@ impl Recorder {
         }
         self.at(Instant::ZERO);
         self.authority(p, false, "start: reasoner")?;
-        let manifolds: Vec<Option<(Box<dyn hire_core::InteractionManifold>, f64)>> = ep
-            .intervals
-            .iter()
-            .map(|iv| {
-                ManifoldPlugin::build(
-                    &PartConfig::inline(iv.manifold.as_str(), toml::Table::new()),
-                    &iv.entry,
-                )
-                .ok()
-                .map(|m| {
+        let mut manifolds: Vec<Option<(Box<dyn hire_core::InteractionManifold>, f64)>> = vec![];
+        for iv in &ep.intervals {
+            let part = manifold
+                .cloned()
+                .unwrap_or_else(|| PartConfig::inline(iv.manifold.as_str(), toml::Table::new()));
+            match ManifoldPlugin::build(&part, &iv.entry) {
+                Ok(m) => {
                     let rho0 = m.chart(&iv.entry.tcp_pose).0;
-                    (m, rho0)
-                })
-            })
-            .collect();
+                    manifolds.push(Some((m, rho0)));
+                }
+                Err(e) => {
+                    self.at(iv.start);
+                    self.text(
+                        &format!("{p}/events"),
+                        &format!("no IME commands for this interval: {e}"),
+                        "WARN",
+                    )?;
+                    manifolds.push(None);
+                }
+            }
+        }
         for iv in &ep.intervals {
             self.at(iv.start);
             self.authority(
@@ -507,7 +516,13 @@ pub fn record_rollout(
 
 /// Record the expert demos in native dataset dirs: `out` ending in `.rrd` is one file for all
 /// of them, anything else a dir with one `<task>.rrd` per dataset. Returns the files written.
-pub fn record_demos(dirs: &[(String, PathBuf)], out: &Path) -> Result<Vec<PathBuf>> {
+///
+/// `manifolds` maps a task to the policy's manifold part (see [`Recorder::episode`]).
+pub fn record_demos(
+    dirs: &[(String, PathBuf)],
+    out: &Path,
+    manifolds: &std::collections::BTreeMap<String, PartConfig>,
+) -> Result<Vec<PathBuf>> {
     let single = out.extension().is_some_and(|e| e == "rrd");
     let mut files = vec![];
     let mut shared: Option<Recorder> = None;
@@ -528,7 +543,7 @@ pub fn record_demos(dirs: &[(String, PathBuf)], out: &Path) -> Result<Vec<PathBu
             Recorder::create(&f)?
         };
         for (i, ep) in eps.iter().enumerate() {
-            r.episode(&format!("{task}/ep{i:03}"), ep)?;
+            r.episode(&format!("{task}/ep{i:03}"), ep, manifolds.get(task))?;
         }
         if !single {
             r.finish()?;
