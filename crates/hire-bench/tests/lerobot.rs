@@ -183,6 +183,19 @@ fn a_foreign_dataset_imports_through_a_mapping() {
         assert!(!a.intervals.is_empty() && !a.executor.is_empty());
         assert!(a.reasoner.iter().any(|r| r.in_contact));
     }
+    // Without a high-rate table the wrench is one sample per frame (what a plain LeRobot
+    // dataset with `observation.wrench` gives).
+    m.wrench.stream = None;
+    m.wrench.stream_key = None;
+    let (_, eps) = interop::read_lerobot(exported(), &m).unwrap();
+    for (a, b) in eps.iter().zip(&e0) {
+        assert_eq!(a.wrench.len(), b.reasoner.len());
+        let (wa, wb) = (
+            a.wrench[3].wrench.as_vector(),
+            b.reasoner[3].obs.wrench.as_vector(),
+        );
+        assert!((wa - wb).norm() < 1e-4, "{wa} vs {wb}");
+    }
 }
 
 fn expect_mapping_err(r: Result<(), InteropError>, key: &str, feature: &str) -> String {
