@@ -183,6 +183,18 @@ fn a_foreign_dataset_imports_through_a_mapping() {
         assert!(!a.intervals.is_empty() && !a.executor.is_empty());
         assert!(a.reasoner.iter().any(|r| r.in_contact));
     }
+    // LeRobot has no stage outcomes: imported demos count as complete, so the trainers use them.
+    assert!(eps
+        .iter()
+        .all(|e| e.meta.stages.len() == 3 && e.meta.stages.iter().all(|s| s.success)));
+    let tmp = tempfile::tempdir().unwrap();
+    interop::lerobot::write_native(tmp.path(), &manifest, &eps).unwrap();
+    assert_eq!(
+        hire_bench::sim_pipeline::successful_demos(tmp.path())
+            .unwrap()
+            .len(),
+        eps.len()
+    );
     // Without a high-rate table the wrench is one sample per frame (what a plain LeRobot
     // dataset with `observation.wrench` gives).
     m.wrench.stream = None;

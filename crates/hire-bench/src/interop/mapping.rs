@@ -6,6 +6,7 @@
 //! # instruction = "mate the EV connector"   # default: each frame's LeRobot task string
 //! reasoner_hz = 5.0             # reasoner samples taken from the frames (nearest frame)
 //! executor_hz = 50.0            # executor samples inside contact intervals
+//! successful = true             # LeRobot has no stage outcomes: mark every stage as completed
 //!
 //! [state]                       # where the TCP pose and gripper are in the state vector
 //! key = "observation.state"
@@ -49,12 +50,16 @@
 //!    the expert command is the action pose with the measured contact wrench as `W_ref` (the
 //!    force exerted on the environment, world axes) on the axes where it exceeds 1 N / 0.1 N·m.
 //!    The wrist view is kept on every 5th sample.
+//! 5. Stage outcomes: LeRobot has none, so every stage of the task is marked completed at the
+//!    episode end (`successful = false` marks them not completed; trainers then skip them).
 
 use super::lerobot::manifest_for;
 use super::table::{layout, Table};
 use super::{InteropError, Result};
 use hire_core::config::PartConfig;
-use hire_core::dataset::{ContactInterval, Episode, EpisodeMeta, ExecutorSample, ReasonerSample};
+use hire_core::dataset::{
+    ContactInterval, Episode, EpisodeMeta, ExecutorSample, ReasonerSample, StageOutcome,
+};
 use hire_core::registry::ArbiterPlugin;
 use hire_core::{
     Action, ActionChunk, Authority, ContactEntry, Frame, HybridCommand, Image, Instant,
@@ -85,6 +90,11 @@ pub struct Mapping {
     /// Executor sample rate in contact (Hz).
     #[serde(default = "fifty")]
     pub executor_hz: f64,
+    /// LeRobot episodes carry no stage outcomes; a demonstration is taken to have completed
+    /// every stage of the task (at its end) unless this is `false`. The trainers use only
+    /// episodes that completed every stage.
+    #[serde(default = "yes")]
+    pub successful: bool,
     /// Actions per target chunk.
     #[serde(default = "ten")]
     pub chunk_len: usize,
@@ -254,6 +264,7 @@ impl Mapping {
             use_hire_extension: true,
             reasoner_hz: 5.0,
             executor_hz: 50.0,
+            successful: true,
             chunk_len: 10,
             chunk_dt: 0.1,
             state: keys("observation.state", Some(7), 13),
@@ -848,7 +859,15 @@ pub fn read_foreign(dir: &Path, info: &Value, m: &Mapping) -> Result<(Manifest, 
                 task: m.task.clone(),
                 seed: *ei as u64,
                 instruction,
-                stages: vec![],
+                stages: kind
+                    .stage_names()
+                    .iter()
+                    .map(|n| StageOutcome {
+                        name: n.to_string(),
+                        success: m.successful,
+                        t: m.successful.then(|| Instant::from_secs_f64(t_end.max(0.0))),
+                    })
+                    .collect(),
                 metrics: BTreeMap::new(),
                 duration_s: t_end - t0,
             },
