@@ -122,6 +122,9 @@ pub struct LocalNet {
     grip: Linear,
 }
 
+/// Bound on normalized pose and wrench targets (in units of their 99th-percentile scale).
+pub const TARGET_CLAMP: f64 = 5.0;
+
 /// Per-step history features.
 pub const HIST_FEATURES: usize = 7;
 /// Proprioceptive features.
@@ -405,7 +408,9 @@ pub fn batch(
             let r = relative_pose(&s.state.tcp_pose, &e.executor[t].expert.pose_target);
             for (j, x) in r.iter().enumerate() {
                 let sc = if j < 3 { st.pos_scale } else { st.rot_scale };
-                tp.push(finite((x / sc).clamp(-100.0, 100.0)));
+                // Rare setpoint jumps (beyond 5× the 99th percentile) saturate instead of
+                // dominating the loss.
+                tp.push(finite((x / sc).clamp(-TARGET_CLAMP, TARGET_CLAMP)));
             }
         }
         let w = s.expert.wrench_target;
@@ -416,7 +421,11 @@ pub fn batch(
                 st.moment_scale
             };
             let on = s.expert.force_axes[k];
-            tw.push(if on { finite(w[k] / sc) } else { 0.0 });
+            tw.push(if on {
+                finite((w[k] / sc).clamp(-TARGET_CLAMP, TARGET_CLAMP))
+            } else {
+                0.0
+            });
             ts.push(if on { 1.0f32 } else { 0.0 });
         }
         let fr = interaction_frame_target(&s.expert, &s.state);

@@ -230,7 +230,7 @@ pub fn train(
     episodes: &[Episode],
     dir: &Path,
     progress: bool,
-) -> Result<()> {
+) -> Result<crate::rdp::TrainLog> {
     let (gcfg, lp) = configs(parts, seed)?;
     let dev = Device::Cpu;
     let (gsteps, lsteps) = crate::rdp::split_steps(budget.steps, budget.executor_share);
@@ -261,7 +261,11 @@ pub fn train(
         let model = IsrModel::new(&gcfg, &data.stats(&gcfg), &dev)?;
         hire_isr::Trainer::new(model, tcfg)?
     };
-    trainer.train(&data, Some(&gdir))?;
+    let slow: Vec<f32> = trainer
+        .train(&data, Some(&gdir))?
+        .iter()
+        .map(|l| l.loss)
+        .collect();
     let model = trainer.into_model();
     let cce_dim = model.cce_dim();
     let mut global = IsrReasoner::new(model, seed)?;
@@ -301,10 +305,13 @@ pub fn train(
         None => (0, local::stats(episodes, &items, lcfg.chunk)),
     };
     if start >= sched.steps {
-        return Ok(());
+        return Ok(crate::rdp::TrainLog {
+            fast: Vec::new(),
+            slow,
+        });
     }
     let bs = budget.batch_size.max(1);
-    kit::run(
+    let fast = kit::run(
         LOCAL,
         &vars,
         &mut opt,
@@ -333,7 +340,7 @@ pub fn train(
             )
         },
     )?;
-    Ok(())
+    Ok(crate::rdp::TrainLog { fast, slow })
 }
 
 /// Load the trained global reasoner and local executor.
@@ -378,6 +385,7 @@ impl BaselineMethod for ForcePolicyMethod {
             req.dir,
             req.progress,
         )
+        .map(|_| ())
         .map_err(Into::into)
     }
     fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {

@@ -136,7 +136,8 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     let dir = tempfile::tempdir().unwrap();
     let eps = episodes();
     let p = tiny_parts();
-    train(&p, &budget(6), 3, &eps, dir.path(), false).unwrap();
+    let log = train(&p, &budget(6), 3, &eps, dir.path(), false).unwrap();
+    assert_eq!((log.fast.len(), log.slow.len()), (3, 3));
     assert!(dir.path().join("global").join("model.safetensors").exists());
     assert!(dir.path().join("local.safetensors").exists());
     let meta = kit::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
@@ -169,7 +170,8 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     assert_eq!(c1, c2);
     assert_eq!(o1.cce.data.len(), 16);
     assert!(matches!(c1, ExecutorCommand::Hybrid(_)));
-    train(&p, &budget(10), 3, &eps, dir.path(), false).unwrap();
+    let log = train(&p, &budget(10), 3, &eps, dir.path(), false).unwrap();
+    assert_eq!((log.fast.len(), log.slow.len()), (2, 2));
     let meta = kit::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
         .unwrap()
         .unwrap();

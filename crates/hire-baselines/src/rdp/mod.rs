@@ -372,7 +372,7 @@ fn fit<C, S>(
     vars: &[(String, Var)],
     sched: &Schedule,
     mut loss: impl FnMut(&S, usize, &mut ChaCha8Rng) -> Result<Tensor>,
-) -> Result<S>
+) -> Result<(S, Vec<f32>)>
 where
     C: Serialize + serde::de::DeserializeOwned + PartialEq + Clone,
     S: Serialize + serde::de::DeserializeOwned + Clone,
@@ -390,10 +390,10 @@ where
         None => (0, fresh_stats()),
     };
     if start >= sched.steps {
-        return Ok(stats);
+        return Ok((stats, Vec::new()));
     }
     let st = stats.clone();
-    kit::run(
+    let losses = kit::run(
         name,
         vars,
         &mut opt,
@@ -415,7 +415,7 @@ where
             )
         },
     )?;
-    Ok(stats)
+    Ok((stats, losses))
 }
 
 /// Step split of the budget: the slow part `(1 − share)`, the fast part the rest (≥ 1 each).
@@ -445,6 +445,16 @@ fn flow_noise(
     ))
 }
 
+/// The per-step losses of one training call (steps already done before a resume are not
+/// repeated, so they are not listed).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct TrainLog {
+    /// The fast part's losses (RDP: the tokenizer autoencoder; Force Policy: the local policy).
+    pub fast: Vec<f32>,
+    /// The slow part's losses (flow-matching loss).
+    pub slow: Vec<f32>,
+}
+
 /// Train both networks on `episodes` (tokenizer first, then the slow policy on its latents),
 /// checkpointing under `dir` and resuming from what is there.
 pub fn train(
@@ -454,7 +464,7 @@ pub fn train(
     episodes: &[Episode],
     dir: &Path,
     progress: bool,
-) -> Result<()> {
+) -> Result<TrainLog> {
     let (tcfg, scfg) = configs(parts, seed)?;
     let dev = Device::Cpu;
     let items = index(episodes);
@@ -475,7 +485,7 @@ pub fn train(
     // 1. The asymmetric tokenizer, as an autoencoder.
     let (_tvm, tok) = build_tokenizer(&tcfg, &dev)?;
     let tvars = hire_isr::nn::named_vars(&_tvm);
-    let tstats = fit(
+    let (tstats, fast) = fit(
         dir,
         TOK,
         TOK_FORMAT,
@@ -521,7 +531,7 @@ pub fn train(
     let svars = slow_vars(&svm);
     let index_of: BTreeMap<(usize, usize), usize> =
         items.iter().enumerate().map(|(k, it)| (*it, k)).collect();
-    fit(
+    let (_, slow_losses) = fit(
         dir,
         SLOW,
         SLOW_FORMAT,
@@ -549,7 +559,10 @@ pub fn train(
             slow.loss(&inputs, &z, &eps, &tau).ctx("latent flow loss")
         },
     )?;
-    Ok(())
+    Ok(TrainLog {
+        fast,
+        slow: slow_losses,
+    })
 }
 
 fn load_tokenizer(
@@ -884,6 +897,7 @@ impl BaselineMethod for RdpMethod {
             req.dir,
             req.progress,
         )
+        .map(|_| ())
         .map_err(Into::into)
     }
     fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {

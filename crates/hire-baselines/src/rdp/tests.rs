@@ -365,7 +365,8 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     let dir = tempfile::tempdir().unwrap();
     let eps = episodes();
     let p = tiny_parts();
-    train(&p, &budget(6), 7, &eps, dir.path(), false).unwrap();
+    let log = train(&p, &budget(6), 7, &eps, dir.path(), false).unwrap();
+    assert_eq!((log.fast.len(), log.slow.len()), (3, 3));
     for f in [
         "tokenizer.safetensors",
         "tokenizer.toml",
@@ -423,7 +424,8 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     // The fast decoder moves the command within a chunk (one GRU step per tick).
     assert_ne!(c1[0], c1[4]);
     // Resume: a larger budget continues from the stored steps.
-    train(&p, &budget(10), 7, &eps, dir.path(), false).unwrap();
+    let log = train(&p, &budget(10), 7, &eps, dir.path(), false).unwrap();
+    assert_eq!((log.fast.len(), log.slow.len()), (2, 2));
     let meta = kit::read_meta::<LatentPolicyConfig, LatentStats>(dir.path(), SLOW, SLOW_FORMAT)
         .unwrap()
         .unwrap();
@@ -602,30 +604,31 @@ fn resumed_training_equals_uninterrupted_training() {
             .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
             .collect()
     };
-    let train_in = |dir: &Path, fail_at: Option<usize>| -> (Result<TokenizerStats>, VarMap) {
-        let (vm, tok) = build_tokenizer(&tcfg, &Device::Cpu).unwrap();
-        let vars = hire_isr::nn::named_vars(&vm);
-        let r = fit(
-            dir,
-            TOK,
-            TOK_FORMAT,
-            &tcfg,
-            || tokenizer_stats(&eps, &items, tcfg.chunk),
-            &vars,
-            &sched,
-            |st, step, rng| {
-                if Some(step) == fail_at {
-                    return Err(Error::invalid("test", "simulated crash"));
-                }
-                let pick: Vec<(usize, usize)> = (0..4)
-                    .map(|_| items[rng.random_range(0..items.len())])
-                    .collect();
-                let (a, w, y) = tokenizer_batch(&eps, &logs, &pick, &tcfg, st, &Device::Cpu)?;
-                Ok(tok.loss(&a, &w, &y)?.0)
-            },
-        );
-        (r, vm)
-    };
+    let train_in =
+        |dir: &Path, fail_at: Option<usize>| -> (Result<(TokenizerStats, Vec<f32>)>, VarMap) {
+            let (vm, tok) = build_tokenizer(&tcfg, &Device::Cpu).unwrap();
+            let vars = hire_isr::nn::named_vars(&vm);
+            let r = fit(
+                dir,
+                TOK,
+                TOK_FORMAT,
+                &tcfg,
+                || tokenizer_stats(&eps, &items, tcfg.chunk),
+                &vars,
+                &sched,
+                |st, step, rng| {
+                    if Some(step) == fail_at {
+                        return Err(Error::invalid("test", "simulated crash"));
+                    }
+                    let pick: Vec<(usize, usize)> = (0..4)
+                        .map(|_| items[rng.random_range(0..items.len())])
+                        .collect();
+                    let (a, w, y) = tokenizer_batch(&eps, &logs, &pick, &tcfg, st, &Device::Cpu)?;
+                    Ok(tok.loss(&a, &w, &y)?.0)
+                },
+            );
+            (r, vm)
+        };
     let a = tempfile::tempdir().unwrap();
     let (ra, vma) = train_in(a.path(), None);
     ra.unwrap();
