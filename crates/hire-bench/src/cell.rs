@@ -283,6 +283,12 @@ pub struct CellResult {
     /// Predictions at aliased decision states.
     #[serde(default)]
     pub decisions: Vec<DecisionPrediction>,
+    /// Predictions at the same aliased decision states with the 100 Hz wrench samples of the
+    /// reasoner's history window permuted at evaluation time (the trained model is unchanged):
+    /// Fig. 3's "ordered model, history shuffled at test" input. Empty for runners that do not
+    /// compute it.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub decisions_shuffled_at_test: Vec<DecisionPrediction>,
     /// Wrench traces before decisions (optional; Fig. 5).
     #[serde(default)]
     pub wrench_traces: Vec<WrenchTrace>,
@@ -300,6 +306,7 @@ impl CellResult {
             cell: cell.clone(),
             episodes: Vec::new(),
             decisions: Vec::new(),
+            decisions_shuffled_at_test: Vec::new(),
             wrench_traces: Vec::new(),
             wall_time_s: 0.0,
             provenance: Provenance {

@@ -35,6 +35,7 @@ pub mod error;
 pub mod interop;
 pub mod matrix;
 pub mod metrics;
+pub mod perturb;
 pub mod pipeline;
 pub mod provenance;
 pub mod report;

@@ -568,6 +568,22 @@ fn rollout(
         .map_err(|e| step_err("eval")(e.to_string()))
 }
 
+/// Seed of the evaluation-time history shuffle (Fig. 3, "shuffled at test").
+const TEST_SHUFFLE_SEED: u64 = 0x5348_5546;
+
+/// The reasoner's history window: `[policy.reasoner] window_s` when it is a number, else the
+/// ISR default (20 s).
+fn history_window(method: &MethodConfig) -> std::time::Duration {
+    let w = method
+        .parts
+        .get("reasoner")
+        .and_then(|p| p.params.get("window_s"))
+        .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
+        .filter(|w| w.is_finite() && *w > 0.0)
+        .unwrap_or_else(default_window);
+    std::time::Duration::from_secs_f64(w)
+}
+
 impl Evaluator for SimEvaluator {
     fn eval(
         &self,
@@ -629,6 +645,7 @@ impl Evaluator for SimEvaluator {
         )
         .map_err(|e| step_err("eval")(e.to_string()))?;
         let data = IsrDataset::new(held);
+        let window = history_window(method);
         for i in 0..data.len() {
             let Some((s, log)) = data.sample(i) else {
                 continue;
@@ -640,6 +657,18 @@ impl Evaluator for SimEvaluator {
                 .reason(&s.obs, log)
                 .map_err(|e| step_err("eval")(e.to_string()))?;
             result.decisions.push(DecisionPrediction {
+                decision: dp.name.clone(),
+                label: dp.label,
+                predicted: dp.decode(&s.obs.tcp_pose, &out.chunk),
+            });
+            // The same state with the window's samples permuted (Fig. 3, shuffled at test).
+            let shuffled = crate::perturb::shuffle_window(log, s.obs.t, window, TEST_SHUFFLE_SEED);
+            policy.reasoner.reset();
+            let out = policy
+                .reasoner
+                .reason(&s.obs, &shuffled)
+                .map_err(|e| step_err("eval")(e.to_string()))?;
+            result.decisions_shuffled_at_test.push(DecisionPrediction {
                 decision: dp.name.clone(),
                 label: dp.label,
                 predicted: dp.decode(&s.obs.tcp_pose, &out.chunk),

@@ -229,6 +229,50 @@ fn fig_three_is_balanced_accuracy_per_task() {
         "{csv}"
     );
     assert!(rep.markdown().contains("83.3% (n = 4)"));
+    assert!(
+        rep.fig3.iter().all(|r| r.input != "shuffled-at-test"),
+        "no shuffled-at-test predictions, no bar"
+    );
+}
+
+#[test]
+fn fig_three_reports_the_ordered_model_shuffled_at_test() {
+    let mut cells = fixture();
+    let hire = cells
+        .iter_mut()
+        .find(|c| c.cell.variant() == "hire" && c.cell.task == "latch" && c.cell.seed == 0)
+        .unwrap();
+    // class 0: 1 of 2 right, class 1: 0 of 2 -> balanced 1/4.
+    hire.decisions_shuffled_at_test = [(0, Some(0)), (0, Some(1)), (1, Some(0)), (1, None)]
+        .into_iter()
+        .map(|(label, predicted)| DecisionPrediction {
+            decision: "latch.d".into(),
+            label,
+            predicted,
+        })
+        .collect();
+    let rep = Report::build(&cells, None, Default::default(), "c", "m");
+    let bar = rep
+        .fig3
+        .iter()
+        .find(|r| r.task == "latch" && r.input == "shuffled-at-test")
+        .expect("a shuffled-at-test bar");
+    assert_eq!(bar.variant, "hire");
+    assert!((bar.balanced_accuracy - 0.25).abs() < 1e-12, "{bar:?}");
+    assert_eq!(bar.n, 4);
+    // The ordered bar still uses the unperturbed predictions.
+    let ordered = rep
+        .fig3
+        .iter()
+        .find(|r| r.task == "latch" && r.input == "ordered-history")
+        .unwrap();
+    assert!((ordered.balanced_accuracy - 5.0 / 6.0).abs() < 1e-12);
+    let md = rep.markdown();
+    let row = md
+        .lines()
+        .find(|l| l.starts_with("| Ordered model, history shuffled at test (`hire`) |"))
+        .expect("a markdown row");
+    assert!(row.contains("25.0% (n = 4)"), "{row}");
 }
 
 #[test]

@@ -47,6 +47,16 @@ pub const FIG3_INPUTS: [(&str, &str, &str); 4] = [
     ("ordered-history", "Ordered history (HIRE)", "hire"),
 ];
 
+/// The extra Fig. 3 input: HIRE's model (trained on ordered histories) evaluated on the same
+/// states with the history window's samples permuted at test time
+/// ([`crate::perturb::shuffle_window`]). `shuffled-history` retrains on shuffled histories and
+/// asks whether the order is needed; this asks whether the trained model uses it.
+pub const FIG3_SHUFFLED_AT_TEST: (&str, &str, &str) = (
+    "shuffled-at-test",
+    "Ordered model, history shuffled at test",
+    "hire",
+);
+
 /// Provenance of a report.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ReportMeta {
@@ -342,11 +352,17 @@ impl Report {
         }
 
         // Fig. 3.
-        let alias = |variant: &str, task: &str| -> Option<(f64, usize)> {
+        let alias_of = |variant: &str, task: &str, at_test: bool| -> Option<(f64, usize)> {
             let pairs: Vec<(ClassKey, Option<ClassKey>)> = results
                 .iter()
                 .filter(|r| r.cell.variant() == variant && r.cell.task == task)
-                .flat_map(|r| r.decisions.iter())
+                .flat_map(|r| {
+                    if at_test {
+                        r.decisions_shuffled_at_test.iter()
+                    } else {
+                        r.decisions.iter()
+                    }
+                })
                 .map(|d| {
                     (
                         (d.decision.clone(), d.label),
@@ -356,6 +372,7 @@ impl Report {
                 .collect();
             balanced_accuracy(&pairs).map(|b| (b, pairs.len()))
         };
+        let alias = |variant: &str, task: &str| alias_of(variant, task, false);
         let mut fig3 = Vec::new();
         for (task, _) in &tasks {
             for (key, _, variant) in FIG3_INPUTS {
@@ -368,6 +385,16 @@ impl Report {
                         n,
                     });
                 }
+            }
+            let (key, _, variant) = FIG3_SHUFFLED_AT_TEST;
+            if let Some((b, n)) = alias_of(variant, task, true) {
+                fig3.push(AliasRow {
+                    task: task.clone(),
+                    input: key.into(),
+                    variant: variant.into(),
+                    balanced_accuracy: b,
+                    n,
+                });
             }
             for v in &variants {
                 if FIG3_INPUTS.iter().any(|(_, _, fv)| fv == v) {
@@ -678,6 +705,7 @@ impl Report {
         s.push('\n');
         let mut inputs: Vec<(String, String)> = FIG3_INPUTS
             .iter()
+            .chain(std::iter::once(&FIG3_SHUFFLED_AT_TEST))
             .map(|(k, l, v)| (k.to_string(), format!("{l} (`{v}`)")))
             .collect();
         for r in &self.fig3 {

@@ -6,7 +6,7 @@
 //! ° ± µ · × – — − ≤ ≥ ‖ ρ δ ⊥ →) and register it as `sans-serif`, so plots render the same on
 //! a fresh CI machine without any fonts installed.
 
-use super::{Report, FIG3_INPUTS};
+use super::{Report, FIG3_INPUTS, FIG3_SHUFFLED_AT_TEST};
 use crate::cell::WrenchTrace;
 use crate::{Error, Result};
 use plotters::coord::Shift;
@@ -50,7 +50,8 @@ fn perr(path: &Path) -> impl Fn(String) -> Error + '_ {
     }
 }
 
-/// Fig. 3: grouped bars of balanced accuracy per task for the four inputs.
+/// Fig. 3: grouped bars of balanced accuracy per task for the four inputs and the
+/// shuffled-at-test input.
 pub fn fig3(report: &Report, path: &Path) -> Result<()> {
     let err = perr(path);
     ensure_font().map_err(&err)?;
@@ -101,10 +102,14 @@ where
         .label_style((FONT_FAMILY, 15))
         .draw()
         .map_err(s)?;
-    let width = 0.8 / FIG3_INPUTS.len() as f64;
+    let inputs: Vec<_> = FIG3_INPUTS
+        .iter()
+        .chain(std::iter::once(&FIG3_SHUFFLED_AT_TEST))
+        .collect();
+    let width = 0.8 / inputs.len() as f64;
     let text =
         TextStyle::from((FONT_FAMILY, 13).into_font()).pos(Pos::new(HPos::Center, VPos::Bottom));
-    for (j, (key, label, variant)) in FIG3_INPUTS.iter().enumerate() {
+    for (j, (key, label, variant)) in inputs.into_iter().enumerate() {
         let color = COLORS[j + 1];
         let bars: Vec<(f64, f64)> = tasks
             .iter()

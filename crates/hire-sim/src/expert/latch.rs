@@ -4,14 +4,14 @@
 
 use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
 use crate::tasks::latch::{
-    contact_polar_radius, polar_pose, start_polar_radius, LatchTruth, HOVER_Z, NORMAL_FORCE,
+    contact_polar_radius, end_stop_phi, polar_pose, start_polar_radius, LatchTruth, HOVER_Z,
+    NORMAL_FORCE,
 };
 use crate::{Sim, Truth};
 use hire_core::{Action, Authority, HybridCommand, Pose};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
-use std::f64::consts::FRAC_PI_2;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Ph {
@@ -263,7 +263,7 @@ impl Script for LatchExpert {
         match self.ph {
             Ph::Rotate | Ph::EndStop => {
                 let phi = self.phi_cmd + self.omega * (t - self.now).max(0.0);
-                let phi = phi.min(self.truth.start_phi + FRAC_PI_2 + 0.1);
+                let phi = phi.min(end_stop_phi(&self.truth) + 0.1);
                 Action {
                     tcp_target: polar_pose(&self.truth, phi, self.r_cmd, -0.002),
                     gripper: 0.0,
@@ -322,7 +322,7 @@ impl Script for LatchExpert {
             ("yaw_offset".into(), crate::tasks::latch::contact_lag()),
             ("normal_force".into(), NORMAL_FORCE),
             ("angle_start".into(), t.start_phi),
-            ("angle_end".into(), t.start_phi + FRAC_PI_2),
+            ("angle_end".into(), end_stop_phi(t)),
         ])
     }
 

@@ -43,8 +43,14 @@ pub const CONTACT_RADIUS: f64 = 0.03;
 /// Offset of the finger centre from the arm's axis when its face touches the arm side (m):
 /// finger half width 8 mm + arm half width 4 mm.
 pub const CONTACT_OFFSET: f64 = 0.012;
-/// Offset before contact (3 mm gap) (m).
-pub const START_OFFSET: f64 = 0.015;
+/// Gap between the finger and the arm at the start, measured along the contact circle (arc
+/// length at [`contact_polar_radius`], m). The finger starts on the contact circle, this far
+/// behind the arm, and closes the gap under the executor after touching down on the plate.
+///
+/// 10 mm: the learned reasoners' approach error at medium budgets is 2 mm median / 6.5 mm p90
+/// (hire-bench `chunk_error` example); with the 3 mm gap of earlier versions they landed on top
+/// of the arm.
+pub const START_GAP: f64 = 0.010;
 
 /// Polar radius of the finger centre about the pivot in contact (m): the rotation manifold's
 /// nominal radius.
@@ -157,9 +163,10 @@ impl LatchScene {
         }
     }
 
-    /// Polar angle (about the pivot) where the finger starts: beside the arm with a 3 mm gap.
+    /// Polar angle (about the pivot) where the finger starts: on the contact circle,
+    /// [`START_GAP`] of arc behind the arm.
     pub fn start_phi(&self) -> f64 {
-        self.theta0 - START_OFFSET.atan2(CONTACT_RADIUS)
+        self.theta0 - contact_lag() - start_gap_angle()
     }
 
     fn hover_pose(&self) -> Pose {
@@ -433,9 +440,20 @@ pub fn polar_pose(t: &LatchTruth, phi: f64, r: f64, z: f64) -> Pose {
     )
 }
 
-/// The start polar radius (finger beside the arm with a 3 mm gap) (m).
+/// The start polar radius (m): the finger starts on the contact circle.
 pub fn start_polar_radius() -> f64 {
-    (CONTACT_RADIUS * CONTACT_RADIUS + START_OFFSET * START_OFFSET).sqrt()
+    contact_polar_radius()
+}
+
+/// The start gap as an angle about the pivot (rad): [`START_GAP`] / [`contact_polar_radius`].
+pub fn start_gap_angle() -> f64 {
+    START_GAP / contact_polar_radius()
+}
+
+/// Polar angle of the finger centre (world, rad) when the handle is at its end-stop: the
+/// start angle plus the gap plus the quarter turn.
+pub fn end_stop_phi(t: &LatchTruth) -> f64 {
+    t.start_phi + start_gap_angle() + FRAC_PI_2
 }
 
 /// The hover pose above the finger's start position (same before and after the turn).
