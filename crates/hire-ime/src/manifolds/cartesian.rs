@@ -77,35 +77,13 @@ impl Cartesian {
     }
 }
 
-impl InteractionManifold for Cartesian {
-    fn name(&self) -> &str {
-        "cartesian"
-    }
-    fn transverse_dim(&self) -> usize {
-        2
-    }
-    fn chart(&self, pose: &Pose) -> (f64, DVector<f64>) {
-        self.chart.chart(pose)
-    }
-    fn embed(&self, rho: f64, delta_perp: &DVector<f64>) -> Pose {
-        self.chart.embed(rho, delta_perp)
-    }
-    fn task_frame(&self, rho: f64) -> Isometry3<f64> {
-        self.chart.task_frame(rho)
-    }
-    fn constraints(&self) -> ManifoldConstraints {
-        self.constraints.clone()
-    }
-}
+super::linear_chart_manifold!(Cartesian, "cartesian");
 
 fn build(
     part: &PartConfig,
     entry: &ContactEntry,
 ) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    let p: CartesianParams = part.params()?;
-    Ok(Box::new(
-        Cartesian::from_entry(entry, &p).map_err(|e| part.error(e.to_string()))?,
-    ))
+    super::build_part(part, entry, Cartesian::from_entry)
 }
 
 hire_core::register_manifold!(

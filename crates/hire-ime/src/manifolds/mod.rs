@@ -37,7 +37,8 @@ pub use surface::{NormalSource, Surface, SurfaceParams};
 
 use crate::geometry::unit;
 use crate::{Error, Result};
-use hire_core::{ContactEntry, ManifoldConstraints, Pose};
+use hire_core::config::PartConfig;
+use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 
 /// Check the constraint numbers every manifold shares.
@@ -104,6 +105,51 @@ pub(crate) fn check_entry_pose(name: &str, pose: &Pose) -> Result<()> {
         ))
     }
 }
+
+/// Builds a registered manifold from its part config: parses the parameters as `P` and
+/// constructs with `from_entry`, reporting a construction error against the part (file, key).
+pub(crate) fn build_part<P, M>(
+    part: &PartConfig,
+    entry: &ContactEntry,
+    from_entry: fn(&ContactEntry, &P) -> Result<M>,
+) -> hire_core::Result<Box<dyn InteractionManifold>>
+where
+    P: serde::de::DeserializeOwned,
+    M: InteractionManifold + 'static,
+{
+    let p: P = part.params()?;
+    Ok(Box::new(
+        from_entry(entry, &p).map_err(|e| part.error(e.to_string()))?,
+    ))
+}
+
+/// `InteractionManifold` for a type with fields `chart: LinearChart` and
+/// `constraints: ManifoldConstraints` (δ⊥ ∈ R²).
+macro_rules! linear_chart_manifold {
+    ($ty:ty, $name:expr) => {
+        impl InteractionManifold for $ty {
+            fn name(&self) -> &str {
+                $name
+            }
+            fn transverse_dim(&self) -> usize {
+                2
+            }
+            fn chart(&self, pose: &Pose) -> (f64, DVector<f64>) {
+                self.chart.chart(pose)
+            }
+            fn embed(&self, rho: f64, delta_perp: &DVector<f64>) -> Pose {
+                self.chart.embed(rho, delta_perp)
+            }
+            fn task_frame(&self, rho: f64) -> Isometry3<f64> {
+                self.chart.task_frame(rho)
+            }
+            fn constraints(&self) -> ManifoldConstraints {
+                self.constraints.clone()
+            }
+        }
+    };
+}
+pub(crate) use linear_chart_manifold;
 
 /// A flat chart: ρ along one unit axis, δ⊥ along two orthogonal unit axes, fixed orientation.
 /// Shared by [`Surface`], [`Insertion`] and [`Cartesian`].

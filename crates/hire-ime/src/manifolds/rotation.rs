@@ -275,10 +275,7 @@ fn build(
     part: &PartConfig,
     entry: &ContactEntry,
 ) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    let p: RotationParams = part.params()?;
-    Ok(Box::new(
-        Rotation::from_entry(entry, &p).map_err(|e| part.error(e.to_string()))?,
-    ))
+    super::build_part(part, entry, Rotation::from_entry)
 }
 
 hire_core::register_manifold!(
