@@ -91,6 +91,34 @@ pub fn split_params<B: DeserializeOwned, M: DeserializeOwned>(
     Ok((a.params()?, b.params()?))
 }
 
+/// The `[policy.reasoner]` and `[policy.executor]` parts of a two-network method whose
+/// executor must be of type `executor_type`; `why` says what that executor is, for the error.
+pub fn reasoner_and_executor<'a>(
+    parts: &'a BTreeMap<String, PartConfig>,
+    method: &str,
+    executor_type: &str,
+    why: &str,
+) -> Result<(&'a PartConfig, &'a PartConfig)> {
+    let rp = parts.get("reasoner").ok_or_else(|| {
+        Error::invalid(format!("{method} config"), "`[policy.reasoner]` is missing")
+    })?;
+    let ep = parts.get("executor").ok_or_else(|| {
+        Error::invalid(
+            format!("{method} config"),
+            format!("`[policy.executor] type = \"{executor_type}\"` is missing: {why}"),
+        )
+    })?;
+    if ep.type_name != executor_type {
+        return Err(ep
+            .error(format!(
+                "`{}`: {method}'s executor must be `{executor_type}` ({why})",
+                ep.type_name
+            ))
+            .into());
+    }
+    Ok((rp, ep))
+}
+
 /// A TOML table from text (static, known-good snippets).
 pub fn table(text: &str) -> toml::Table {
     text.parse().unwrap_or_default()
@@ -589,4 +617,53 @@ pub fn load_vars(varmap: &VarMap, dir: &Path) -> Result<()> {
         ));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn parts(reasoner: bool, executor: Option<&str>) -> BTreeMap<String, PartConfig> {
+        let mut m = BTreeMap::new();
+        if reasoner {
+            m.insert(
+                "reasoner".into(),
+                PartConfig::parse("type = \"rdp\"").unwrap(),
+            );
+        }
+        if let Some(t) = executor {
+            m.insert(
+                "executor".into(),
+                PartConfig::parse(&format!("type = \"{t}\"")).unwrap(),
+            );
+        }
+        m
+    }
+
+    #[test]
+    fn reasoner_and_executor_names_what_is_missing_or_wrong() {
+        let ok = parts(true, Some("rdp-fast"));
+        let (r, e) = reasoner_and_executor(&ok, "rdp", "rdp-fast", "the decoder").unwrap();
+        assert_eq!(
+            (r.type_name.as_str(), e.type_name.as_str()),
+            ("rdp", "rdp-fast")
+        );
+        let err = |p| {
+            reasoner_and_executor(&p, "rdp", "rdp-fast", "the decoder")
+                .unwrap_err()
+                .to_string()
+        };
+        assert!(err(parts(false, Some("rdp-fast"))).contains("[policy.reasoner]"));
+        let missing = err(parts(true, None));
+        assert!(
+            missing.contains("[policy.executor] type = \"rdp-fast\"")
+                && missing.contains("the decoder"),
+            "{missing}"
+        );
+        let wrong = err(parts(true, Some("ime")));
+        assert!(
+            wrong.contains("`ime`") && wrong.contains("must be `rdp-fast`"),
+            "{wrong}"
+        );
+    }
 }

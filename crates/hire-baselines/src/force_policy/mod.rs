@@ -117,23 +117,12 @@ pub fn configs(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> Result<(IsrConfig, LocalParams)> {
-    let rp = parts
-        .get("reasoner")
-        .ok_or_else(|| Error::invalid("force-policy config", "`[policy.reasoner]` is missing"))?;
-    let ep = parts.get("executor").ok_or_else(|| {
-        Error::invalid(
-            "force-policy config",
-            "`[policy.executor] type = \"force-policy-local\"` is missing: the local force policy",
-        )
-    })?;
-    if ep.type_name != "force-policy-local" {
-        return Err(ep
-            .error(format!(
-                "`{}`: force-policy's executor must be `force-policy-local`",
-                ep.type_name
-            ))
-            .into());
-    }
+    let (rp, ep) = crate::common::reasoner_and_executor(
+        parts,
+        "force-policy",
+        "force-policy-local",
+        "the local force policy",
+    )?;
     let g: GlobalParams = rp.params()?;
     let l: LocalParams = ep.params()?;
     if l.normalization != "min-max" {

@@ -155,23 +155,12 @@ pub fn configs(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> Result<(TokenizerConfig, LatentPolicyConfig)> {
-    let rp = parts
-        .get("reasoner")
-        .ok_or_else(|| Error::invalid("rdp config", "`[policy.reasoner]` is missing"))?;
-    let ep = parts.get("executor").ok_or_else(|| {
-        Error::invalid(
-            "rdp config",
-            "`[policy.executor] type = \"rdp-fast\"` is missing: RDP's fast decoder is its executor",
-        )
-    })?;
-    if ep.type_name != "rdp-fast" {
-        return Err(ep
-            .error(format!(
-                "`{}`: rdp's executor must be `rdp-fast` (the tokenizer's GRU decoder)",
-                ep.type_name
-            ))
-            .into());
-    }
+    let (rp, ep) = crate::common::reasoner_and_executor(
+        parts,
+        "rdp",
+        "rdp-fast",
+        "RDP's fast decoder, the tokenizer's GRU decoder",
+    )?;
     let s: RdpSlowParams = rp.params()?;
     let f: RdpFastParams = ep.params()?;
     let tok = TokenizerConfig {
