@@ -28,6 +28,9 @@ use crate::config::{MethodConfig, Profile};
 use crate::pipeline::{DemoSource, Evaluator, Trainer};
 use crate::{Error, Result};
 use candle_core::Device;
+use hire_baselines::common::{
+    base_isr_config, split_params, table_of, BackboneParams, BACKBONE_KEYS,
+};
 use hire_core::config::PartConfig;
 use hire_core::dataset::{ContactInterval, Episode};
 use hire_core::registry::{ArbiterPlugin, ControllerPlugin, ManifoldPlugin};
@@ -110,22 +113,11 @@ impl DemoSource for SimDemos {
     }
 }
 
-/// `[policy.reasoner]` of a method whose reasoner is the ISR or an ISR-backbone baseline.
+/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes it shares with the
+/// baselines ([`BackboneParams`]).
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
-struct IsrParams {
-    #[serde(default = "default_window")]
-    window_s: f64,
-    width: usize,
-    layers: usize,
-    heads: usize,
-    image_size: usize,
-    patch: usize,
-    max_words: usize,
-    vocab: usize,
-    chunk: usize,
-    flow_steps: usize,
-    expert_layers: usize,
+struct ForecastParams {
     #[serde(default = "default_forecast_horizon")]
     forecast_horizon: usize,
     #[serde(default = "default_forecast_hidden")]
@@ -165,16 +157,6 @@ struct ImeParams {
     loss_selection: f64,
 }
 
-fn table_of(part: &PartConfig) -> toml::Table {
-    let mut t = part.params.clone();
-    t.insert("type".into(), toml::Value::String(part.type_name.clone()));
-    t
-}
-
-fn table(text: &str) -> toml::Table {
-    text.parse().unwrap_or_default()
-}
-
 /// The `hire_isr::IsrConfig` a method config describes.
 pub fn isr_config(method: &MethodConfig, seed: u64) -> Result<IsrConfig> {
     let part = method.parts.get("reasoner").ok_or_else(|| Error::Config {
@@ -193,29 +175,14 @@ pub fn isr_config(method: &MethodConfig, seed: u64) -> Result<IsrConfig> {
             ),
         });
     }
-    let p: IsrParams = part.params()?;
-    let mut cfg = IsrConfig {
-        window_s: p.window_s,
-        seed,
-        ..IsrConfig::default()
-    };
+    let (b, p): (BackboneParams, ForecastParams) = split_params(part, &BACKBONE_KEYS)?;
+    let mut cfg = base_isr_config(&b, seed);
     if let Some(r) = method.parts.get("resampler") {
         cfg.resampler = table_of(r);
     }
     if let Some(e) = method.parts.get("encoder") {
         cfg.encoder = table_of(e);
     }
-    cfg.backbone = table(&format!(
-        "type = \"small-transformer\"\nwidth = {}\nlayers = {}\nheads = {}",
-        p.width, p.layers, p.heads
-    ));
-    cfg.obs.image_size = p.image_size;
-    cfg.obs.patch = p.patch;
-    cfg.obs.max_words = p.max_words;
-    cfg.obs.vocab = p.vocab;
-    cfg.expert.horizon = p.chunk;
-    cfg.expert.flow_steps = p.flow_steps;
-    cfg.expert.layers = p.expert_layers;
     cfg.forecast.horizon = p.forecast_horizon;
     cfg.forecast.hidden = p.forecast_hidden;
     cfg.forecast.lambda = if part.type_name == "isr" {
