@@ -38,6 +38,9 @@ pub trait Trainer: Sync {
 
     /// Train `method` for `task` on the demos in `demos` with `steps` optimizer steps and the
     /// method's [`crate::config::TrainBudget`]; write the checkpoint into `dir` (created).
+    ///
+    /// `dir` may hold the periodic checkpoints of an interrupted earlier call for the same
+    /// cell: a trainer resumes from them (and the result must equal an uninterrupted run).
     fn train(
         &self,
         method: &MethodConfig,
@@ -192,9 +195,16 @@ impl PipelineRunner {
         self.work.join("checkpoints").join(cell.id())
     }
 
-    /// Run `make` into a fresh `dir` unless `dir` is already complete (has the marker file);
-    /// one writer per dir at a time within this process.
-    fn cached(&self, dir: &Path, make: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    /// Run `make` into `dir` unless `dir` is already complete (has the marker file); one writer
+    /// per dir at a time within this process. What an interrupted `make` left in `dir` is
+    /// cleared first unless `resumable`: a resumable step (training) finds its own periodic
+    /// checkpoints there and goes on from the last one.
+    fn cached(
+        &self,
+        dir: &Path,
+        resumable: bool,
+        make: impl FnOnce(&Path) -> Result<()>,
+    ) -> Result<()> {
         let lock = {
             let mut locks = self.locks.lock().unwrap_or_else(|p| p.into_inner());
             locks.entry(dir.to_path_buf()).or_default().clone()
@@ -203,8 +213,9 @@ impl PipelineRunner {
         if dir.join(DONE).exists() {
             return Ok(());
         }
-        // A dir without the marker is what an interrupted step left: start it afresh.
-        if dir.exists() {
+        // A dir without the marker is what an interrupted step left: start it afresh, unless
+        // the step resumes from it.
+        if dir.exists() && !resumable {
             std::fs::remove_dir_all(dir).map_err(|e| Error::io("cannot clear", dir, e))?;
         }
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
@@ -216,7 +227,7 @@ impl PipelineRunner {
     /// Generate (or reuse) the demos of a task and seed; returns their dir.
     pub fn run_demos(&self, task: &str, seed: u64) -> Result<PathBuf> {
         let dir = self.demo_dir(task, seed);
-        self.cached(&dir, |d| {
+        self.cached(&dir, false, |d| {
             self.demos.demos(task, seed, self.profile.demos_per_task, d)
         })?;
         Ok(dir)
@@ -227,7 +238,7 @@ impl PipelineRunner {
         self.trainer.check(method)?;
         let demos = self.run_demos(&cell.task, cell.seed)?;
         let dir = self.checkpoint_dir(cell);
-        self.cached(&dir, |d| {
+        self.cached(&dir, true, |d| {
             self.trainer.train(
                 method,
                 &cell.task,

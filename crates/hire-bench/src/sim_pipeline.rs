@@ -381,8 +381,13 @@ impl Trainer for SimTrainer {
             ..hire_isr::TrainConfig::default()
         };
         let isr_dir = dir.join("isr");
-        let mut trainer = hire_isr::Trainer::new(model, tcfg)
-            .map_err(|e| step_err("train ISR")(e.to_string()))?;
+        // An interrupted run left periodic checkpoints: go on from the last one.
+        let mut trainer = if isr_dir.join(hire_isr::checkpoint::CONFIG_FILE).exists() {
+            hire_isr::Trainer::resume(&isr_dir, Some(&isr_cfg), Some(tcfg), &device)
+        } else {
+            hire_isr::Trainer::new(model, tcfg)
+        }
+        .map_err(|e| step_err("train ISR")(e.to_string()))?;
         trainer
             .train(&data, Some(&isr_dir))
             .map_err(|e| step_err("train ISR")(e.to_string()))?;

@@ -46,6 +46,10 @@ impl Trainer for Fake {
             format!("{task} {seed} 2"),
             "trained on this task's demos"
         );
+        if let Ok(prev) = std::fs::read_to_string(dir.join("partial.txt")) {
+            // What an interrupted call left must still be here for the trainer to resume.
+            std::fs::write(dir.join("resumed-from.txt"), prev).unwrap();
+        }
         std::fs::write(dir.join("ckpt.txt"), format!("{} {steps}", m.display())).unwrap();
         Ok(())
     }
@@ -176,4 +180,36 @@ fn copy_dir(from: &std::path::Path, to: &std::path::Path) {
             std::fs::copy(entry.path(), dst).unwrap();
         }
     }
+}
+
+#[test]
+fn an_interrupted_training_keeps_its_checkpoints_and_interrupted_demos_restart() {
+    let tmp = tempfile::tempdir().unwrap();
+    let work = tmp.path().join("work");
+    let calls = Arc::new(Calls::default());
+    let r = runner(&work, &calls);
+    let cell = Cell::new("hire", None, "latch", 0);
+    // An earlier run was killed mid-training (no completion marker) and mid-demos.
+    let ckpt = r.checkpoint_dir(&cell);
+    std::fs::create_dir_all(&ckpt).unwrap();
+    std::fs::write(ckpt.join("partial.txt"), "step 437").unwrap();
+    let demos = r.demo_dir("latch", 0);
+    std::fs::create_dir_all(&demos).unwrap();
+    std::fs::write(demos.join("stale.txt"), "half written").unwrap();
+    let m = r.experiment.method("hire", None).unwrap();
+    let dir = r.run_train(&cell, &m).unwrap();
+    assert_eq!(dir, ckpt);
+    assert_eq!(
+        std::fs::read_to_string(ckpt.join("resumed-from.txt")).unwrap(),
+        "step 437",
+        "the trainer saw the interrupted run's checkpoint"
+    );
+    assert!(
+        !demos.join("stale.txt").exists(),
+        "an interrupted demo dir is regenerated from scratch"
+    );
+    assert_eq!(calls.train.load(Ordering::SeqCst), 1);
+    // Complete now: a second call reuses it.
+    r.run_train(&cell, &m).unwrap();
+    assert_eq!(calls.train.load(Ordering::SeqCst), 1);
 }
