@@ -38,13 +38,14 @@ pub const METHODS: [&str; 8] = [
     "hire",
 ];
 /// The ablations of HIRE.
-pub const ABLATIONS: [&str; 6] = [
+pub const ABLATIONS: [&str; 7] = [
     "shuffled-history",
     "no-forecast",
     "no-manifold",
     "current-wrench",
     "vision-only",
     "no-cce",
+    "no-wrench-regulation",
 ];
 
 /// `[method]`: what a method config is.

@@ -155,6 +155,13 @@ struct ImeParams {
     loss_perp: f64,
     loss_wrench: f64,
     loss_selection: f64,
+    /// `false`: the `no-wrench-regulation` ablation (S forced to all-motion, W_ref zero).
+    #[serde(default = "default_true")]
+    wrench_regulation: bool,
+}
+
+fn default_true() -> bool {
+    true
 }
 
 /// The `hire_isr::IsrConfig` a method config describes.
@@ -275,7 +282,7 @@ fn ablation(p: &ImeParams) -> Result<ImeAblation> {
     }
     Ok(ImeAblation {
         no_cce,
-        no_wrench_regulation: false,
+        no_wrench_regulation: !p.wrench_regulation,
     })
 }
 
@@ -647,5 +654,26 @@ impl Evaluator for SimEvaluator {
             });
         }
         Ok(result)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Experiment;
+
+    fn ime_ablation(name: Option<&str>) -> ImeAblation {
+        let exp = Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
+        let m = exp.method("hire", name).unwrap();
+        ablation(&ime_params(&m).unwrap().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn executor_ablations_come_from_the_config() {
+        let hire = ime_ablation(None);
+        assert!(!hire.no_cce && !hire.no_wrench_regulation);
+        assert!(ime_ablation(Some("no-wrench-regulation")).no_wrench_regulation);
+        let no_cce = ime_ablation(Some("no-cce"));
+        assert!(no_cce.no_cce && !no_cce.no_wrench_regulation);
     }
 }
