@@ -230,7 +230,11 @@ impl Script for LatchExpert {
             Ph::Lift => {
                 if auth == Authority::Reasoner {
                     if t.end_stop {
-                        let hover = polar_pose(&t, t.start_phi, start_polar_radius(), HOVER_Z);
+                        // The same (noisy) hover pose as on the way in: the aliased pair
+                        // must not differ in where the tool waits.
+                        let mut hover = polar_pose(&t, t.start_phi, start_polar_radius(), HOVER_Z);
+                        hover.translation.vector.x += self.approach_noise.0;
+                        hover.translation.vector.y += self.approach_noise.1;
                         let mut up = sim.tcp_pose();
                         up.translation.vector.z = HOVER_Z;
                         self.path = Path::start(self.now, sim.tcp_pose(), 0.0)

@@ -88,6 +88,16 @@ pub struct GripperGeom {
     pub initial_gap: f64,
 }
 
+/// Largest TCP speed (m/s) at which a state counts as an aliased decision state.
+///
+/// A state whose tool is already moving is not aliased: its twist (part of the policies'
+/// robot state) shows which way the expert has begun to go. Measured on 80 latch and 80
+/// transparent demos with the earlier 20 mm/s bound, the mean vertical TCP velocity at the
+/// marked states was −8.8 mm/s before the latch turn vs +0.3 mm/s after it, and −4.5 vs
+/// +2.2 mm/s at the transparent pick hover, so the current twist alone decoded the label.
+/// Below 1 mm/s the two classes' mean twists differ by 0.2 mm/s or less.
+pub const DECISION_MAX_SPEED: f64 = 0.001;
+
 /// What a scene sees of the tool after each step.
 #[derive(Debug, Clone, Copy)]
 pub struct SceneCtx {

@@ -391,7 +391,7 @@ impl TaskScene for TransparentScene {
     }
 
     fn decision_point(&self, ctx: &SceneCtx) -> Option<DecisionPoint> {
-        if ctx.v.norm() > 0.02 {
+        if ctx.v.norm() > super::DECISION_MAX_SPEED {
             return None;
         }
         let p = ctx.tcp.translation.vector;
