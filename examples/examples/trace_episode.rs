@@ -2,6 +2,9 @@
 //! sensed force, commanded pose/force and, while the executor runs, its raw command.
 //!
 //! `cargo run --release -p hire-examples --example trace_episode -- <method> <task> <checkpoint> <seed> [ablation]`
+//!
+//! `HIRE_TRACE_ZERO_TWIST=1` feeds the policy observations with a zero TCP twist (a probe for
+//! policies that copy their own velocity).
 
 use anyhow::{Context, Result};
 use hire_bench::config::Experiment;
@@ -69,6 +72,8 @@ struct TracedBackend {
     log: Log,
     k: u64,
     last: Option<BackendCommand>,
+    /// `HIRE_TRACE_ZERO_TWIST=1`: the policy's observations carry a zero TCP twist.
+    zero_twist: bool,
 }
 impl RobotBackend for TracedBackend {
     fn name(&self) -> &str {
@@ -81,7 +86,12 @@ impl RobotBackend for TracedBackend {
         self.inner.reset(seed)
     }
     fn state(&mut self) -> hire_robot::Result<hire_core::RobotState> {
-        self.inner.state()
+        let mut st = self.inner.state()?;
+        if self.zero_twist {
+            // Probe: what the policy does when it cannot see its own velocity.
+            st.tcp_twist = hire_core::Twist::zero(st.tcp_twist.frame);
+        }
+        Ok(st)
     }
     fn poll_wrench(&mut self) -> hire_robot::Result<Option<hire_core::WrenchSample>> {
         self.inner.poll_wrench()
@@ -168,6 +178,7 @@ fn main() -> Result<()> {
         log: log.clone(),
         k: 0,
         last: None,
+        zero_twist: std::env::var("HIRE_TRACE_ZERO_TWIST").is_ok_and(|v| v == "1"),
     };
     let mut rt = hire_robot::RuntimeConfig {
         limits: cfg.limits_for(task).clone(),
