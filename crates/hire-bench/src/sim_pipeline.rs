@@ -126,9 +126,6 @@ struct ForecastParams {
     forecast_weight: f64,
 }
 
-fn default_window() -> f64 {
-    20.0
-}
 fn default_forecast_horizon() -> usize {
     10
 }
@@ -372,9 +369,6 @@ impl Trainer for SimTrainer {
         let ime_steps = (steps as usize).saturating_sub(isr_steps).max(1);
         let device = Device::Cpu;
         let data = IsrDataset::new(episodes.clone());
-        let norm = data.stats(&isr_cfg);
-        let model = IsrModel::new(&isr_cfg, &norm, &device)
-            .map_err(|e| step_err("train ISR")(e.to_string()))?;
         let tcfg = hire_isr::TrainConfig {
             steps: isr_steps,
             batch_size: b.batch_size,
@@ -392,6 +386,8 @@ impl Trainer for SimTrainer {
         let mut trainer = if isr_dir.join(hire_isr::checkpoint::CONFIG_FILE).exists() {
             hire_isr::Trainer::resume(&isr_dir, Some(&isr_cfg), Some(tcfg), &device)
         } else {
+            let model = IsrModel::new(&isr_cfg, &data.stats(&isr_cfg), &device)
+                .map_err(|e| step_err("train ISR")(e.to_string()))?;
             hire_isr::Trainer::new(model, tcfg)
         }
         .map_err(|e| step_err("train ISR")(e.to_string()))?;
@@ -551,7 +547,7 @@ fn rollout(
 const TEST_SHUFFLE_SEED: u64 = 0x5348_5546;
 
 /// The reasoner's history window: `[policy.reasoner] window_s` when it is a number, else the
-/// ISR default (20 s).
+/// ISR default.
 fn history_window(method: &MethodConfig) -> std::time::Duration {
     let w = method
         .parts
@@ -559,7 +555,7 @@ fn history_window(method: &MethodConfig) -> std::time::Duration {
         .and_then(|p| p.params.get("window_s"))
         .and_then(|v| v.as_float().or_else(|| v.as_integer().map(|i| i as f64)))
         .filter(|w| w.is_finite() && *w > 0.0)
-        .unwrap_or_else(default_window);
+        .unwrap_or_else(|| IsrConfig::default().window_s);
     std::time::Duration::from_secs_f64(w)
 }
 
