@@ -281,8 +281,9 @@ pub fn decision_noise(rng: &mut ChaCha8Rng, e: &ExpertConfig, device: &Device) -
     Ok(Tensor::from_vec(eps, (1, e.horizon, ACTION_DIM), device)?)
 }
 
-/// Normalized actions `[1, H, 7]` → the absolute chunk from the current TCP pose (action `k`
-/// is the target for `obs.t + (k + 1)·dt`, as in the demonstrations and the ISR).
+/// Normalized actions `[1, H, 7]` → the absolute chunk from the current TCP pose, in the time
+/// base of the training targets: `t0 = obs.t`, action `k` commanded at `obs.t + k·dt` (as in
+/// the demonstrations and the ISR).
 pub fn decode_chunk(
     obs: &Observation,
     a: &Tensor,
@@ -300,14 +301,7 @@ pub fn decode_chunk(
             o
         })
         .collect();
-    let dt = e.chunk_dt_s.max(0.0);
-    Ok(hire_isr::data::actions_to_chunk(
-        &obs.tcp_pose,
-        obs.t + std::time::Duration::from_secs_f64(dt),
-        e.chunk_dt_s,
-        &acts,
-        obs.gripper,
-    ))
+    Ok(hire_isr::data::decision_chunk(obs, e.chunk_dt_s, &acts))
 }
 
 /// `[B, T, 6]` raw wrench → normalized by separate force (N) and moment (N·m) scales.

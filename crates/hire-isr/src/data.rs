@@ -72,6 +72,22 @@ pub fn actions_to_chunk(
     ActionChunk { t0, dt, actions }
 }
 
+/// A reasoner's decoded relative actions → the chunk it hands the runtime, in the time base of
+/// its training targets ([`ReasonerSample::target`]): from the observed TCP pose, starting at
+/// the observation time (`t0 = obs.t`, action `k` commanded at `obs.t + k·dt` by
+/// [`ActionChunk::sample`]), exactly as the recorded chunks ran in the demonstrations.
+///
+/// Every chunk-decoding policy goes through this one function: a `t0` one `dt` later would
+/// replay only `decision period − dt` of the demonstrated motion per decision (at 5 Hz and
+/// `dt` = 0.1 s, half speed).
+pub fn decision_chunk(
+    obs: &hire_core::Observation,
+    dt: f64,
+    acts: &[[f64; ACTION_DIM]],
+) -> ActionChunk {
+    actions_to_chunk(&obs.tcp_pose, obs.t, dt, acts, obs.gripper)
+}
+
 /// Reasoner samples of a set of episodes, with their wrench logs.
 #[derive(Debug, Clone)]
 pub struct IsrDataset {

@@ -20,8 +20,11 @@
 //! 6. [`synthetic`]: small aliased episodes for tests; [`perf`]: benchmark fixtures.
 //!
 //! Units: N, N·m (TCP frame) for wrenches; m and rad (world frame) for actions; s for time.
-//! A chunk starts at `t0 = obs.t` with actions `expert.chunk_dt_s` apart, the convention of
-//! the `hire-sim` expert data (action `k` is the target for `t0 + (k + 1)·dt`).
+//! A chunk starts at `t0 = obs.t` with actions `expert.chunk_dt_s` apart: action `k` is
+//! commanded at `t0 + k·dt` ([`hire_core::ActionChunk::sample`]), exactly as the recorded
+//! target chunks were executed when the demonstrations ran. (The `hire-sim` expert fills
+//! action `k` from its plan at `t + (k + 1)·dt`, so it runs one `dt` ahead of its plan; a
+//! reasoner that shifted its chunk by that `dt` would lose `dt` of motion every decision.)
 //!
 //! # Quick start
 //! ```no_run

@@ -9,7 +9,7 @@
 //! CCE (masked mean of the final prefix features).
 
 use crate::backbone::{ObsEncoding, PrefixInputs};
-use crate::data::{actions_to_chunk, IsrDataset};
+use crate::data::{decision_chunk, IsrDataset};
 use crate::expert::ACTION_DIM;
 use crate::model::IsrModel;
 use crate::Result;
@@ -89,15 +89,7 @@ impl IsrReasoner {
                 o
             })
             .collect();
-        // Action k is the target for `obs.t + (k + 1)·dt` (as in the demonstrations), so the
-        // chunk's first action is at `t0 = obs.t + dt` in `ActionChunk` terms.
-        let chunk = actions_to_chunk(
-            &obs.tcp_pose,
-            obs.t + std::time::Duration::from_secs_f64(cfg.expert.chunk_dt_s.max(0.0)),
-            cfg.expert.chunk_dt_s,
-            &acts,
-            obs.gripper,
-        );
+        let chunk = decision_chunk(obs, cfg.expert.chunk_dt_s, &acts);
         Ok(ReasonerOutput {
             chunk,
             cce: Cce {

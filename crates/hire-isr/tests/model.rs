@@ -233,11 +233,10 @@ fn reasoner_is_causal_and_outputs_are_finite() {
         .actions
         .iter()
         .all(|x| (0.0..=1.0).contains(&x.gripper)));
-    // The first action is the target one chunk step after the decision.
-    assert_eq!(
-        a.chunk.t0,
-        s.obs.t + std::time::Duration::from_secs_f64(a.chunk.dt)
-    );
+    // The chunk runs in its training target's time base: from the decision, dt apart.
+    assert_eq!(a.chunk.t0, s.obs.t);
+    assert_eq!(a.chunk.t0, s.target.t0);
+    assert_eq!(a.chunk.dt, s.target.dt);
 }
 
 #[test]

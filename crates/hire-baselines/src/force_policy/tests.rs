@@ -225,7 +225,7 @@ impl Reasoner for Down {
             .collect();
         Ok(ReasonerOutput {
             chunk: ActionChunk {
-                t0: obs.t + std::time::Duration::from_millis(100),
+                t0: obs.t,
                 dt: 0.1,
                 actions,
             },

@@ -386,22 +386,22 @@ pub(crate) fn vars_without_grad(loss: &Tensor, vars: &[(String, Var)]) -> Result
 }
 
 /// The relative-action representation of the ISR (`[dx, dy, dz, rx, ry, rz, g]`, m / rad in
-/// the world frame from the decision pose, gripper 0..1) at time `s` seconds after the decision:
-/// linear between "no motion, current gripper" at `s = 0` and the chunk's actions (action `k`
-/// at `(k + 1)·dt`), held after the last.
+/// the world frame from the decision pose, gripper 0..1) at time `s` seconds after the decision,
+/// as [`hire_core::ActionChunk::sample`] runs a chunk that starts at the decision (action `k`
+/// at `k·dt`, linear between, held after the last): what the demonstration commanded then.
+/// "No motion, current gripper" for an empty chunk or a bad `dt` / `s`.
 pub(crate) fn relative_at(acts: &[[f64; 7]], gripper_now: f64, dt: f64, s: f64) -> [f64; 7] {
-    let mut prev = [0.0; 7];
-    prev[6] = gripper_now;
-    if acts.is_empty() || dt <= 0.0 || !s.is_finite() {
-        return prev;
+    let mut rest = [0.0; 7];
+    rest[6] = gripper_now;
+    if acts.is_empty() || !(dt > 0.0) || !s.is_finite() {
+        return rest;
     }
     let u = (s / dt).max(0.0);
-    let k = u.floor() as usize; // between action k-1 (or the start) and action k
-    if k >= acts.len() {
+    let k = u.floor() as usize; // between action k and action k + 1
+    if k + 1 >= acts.len() {
         return acts[acts.len() - 1];
     }
-    let a = if k == 0 { prev } else { acts[k - 1] };
-    let b = acts[k];
+    let (a, b) = (acts[k], acts[k + 1]);
     let w = u - k as f64;
     let mut out = [0.0; 7];
     for i in 0..7 {
@@ -415,14 +415,48 @@ mod tests {
     use super::*;
 
     #[test]
-    fn relative_interpolation_starts_at_rest_and_holds_the_end() {
+    fn relative_interpolation_runs_the_chunk_from_the_decision_and_holds_the_end() {
         let acts = [
-            [0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            [0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            [0.1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5],
+            [0.2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5],
+            [0.4, 0.0, 0.0, 0.0, 0.0, 0.0, 0.5],
         ];
-        assert_eq!(relative_at(&acts, 1.0, 0.1, 0.0)[6], 1.0);
-        assert!((relative_at(&acts, 1.0, 0.1, 0.05)[0] - 0.05).abs() < 1e-12);
-        assert!((relative_at(&acts, 1.0, 0.1, 0.15)[0] - 0.15).abs() < 1e-12);
-        assert_eq!(relative_at(&acts, 1.0, 0.1, 9.0)[0], 0.2);
+        // Action 0 is commanded at the decision, as ActionChunk::sample runs a chunk from t0.
+        assert_eq!(relative_at(&acts, 1.0, 0.1, 0.0)[0], 0.1);
+        assert_eq!(relative_at(&acts, 1.0, 0.1, 0.0)[6], 0.5);
+        assert!((relative_at(&acts, 1.0, 0.1, 0.05)[0] - 0.15).abs() < 1e-12);
+        assert!((relative_at(&acts, 1.0, 0.1, 0.15)[0] - 0.3).abs() < 1e-12);
+        assert_eq!(relative_at(&acts, 1.0, 0.1, 9.0)[0], 0.4);
+        // No chunk or no spacing: stay put with the current gripper.
+        assert_eq!(relative_at(&[], 1.0, 0.1, 0.05)[6], 1.0);
+        assert_eq!(relative_at(&acts, 1.0, 0.0, 0.05)[0], 0.0);
+    }
+
+    #[test]
+    fn relative_interpolation_matches_how_a_chunk_is_run() {
+        use hire_core::{Action, ActionChunk, Instant};
+        let acts: Vec<[f64; 7]> = (0..4)
+            .map(|k| [0.01 * (k * k) as f64, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+            .collect();
+        let chunk = ActionChunk {
+            t0: Instant::from_secs_f64(2.0),
+            dt: 0.1,
+            actions: acts
+                .iter()
+                .map(|a| Action {
+                    tcp_target: nalgebra::Isometry3::translation(a[0], 0.0, 0.0),
+                    gripper: 0.0,
+                })
+                .collect(),
+        };
+        for j in 0..50 {
+            let s = j as f64 * 0.01;
+            let want = chunk.sample(Instant::from_secs_f64(2.0 + s)).unwrap();
+            let got = relative_at(&acts, 0.0, 0.1, s)[0];
+            assert!(
+                (got - want.tcp_target.translation.x).abs() < 1e-9,
+                "s = {s}"
+            );
+        }
     }
 }

@@ -49,7 +49,7 @@ use hire_core::{
     ReasonerOutput, WrenchLog,
 };
 use hire_isr::backbone::{ObsConfig, ObsEncoding, PrefixInputs};
-use hire_isr::data::{actions_to_chunk, chunk_to_actions};
+use hire_isr::data::{chunk_to_actions, decision_chunk};
 use hire_isr::expert::ExpertConfig;
 use hire_isr::train::AdamW;
 use kit::{Meta, Schedule};
@@ -656,8 +656,9 @@ impl RdpReasoner {
         let wn = Tensor::from_vec(norm_wrench(&w, &self.tstats).to_vec(), (1, 6), &dev)?;
         let tc = self.tok.config();
         let mut h = self.tok.start(&latent)?;
-        // Action k (0-based) is the target for (k + 1)·dt: the decoder's step round((k + 1)·dt·rate).
-        let at: Vec<usize> = (1..=tc.chunk)
+        // Action k (0-based) is commanded at k·dt after the decision (the time base of the
+        // training targets, see `kit::relative_at`): the decoder's step round(k·dt·rate).
+        let at: Vec<usize> = (0..tc.chunk)
             .map(|k| (k as f64 * tc.chunk_dt_s * tc.rate_hz).round() as usize)
             .collect();
         let mut rel = Vec::with_capacity(tc.chunk);
@@ -675,13 +676,7 @@ impl RdpReasoner {
             let last = rel.last().copied().unwrap_or([0.0; ACTION_DIM]);
             rel.push(last);
         }
-        let chunk = actions_to_chunk(
-            &obs.tcp_pose,
-            obs.t + std::time::Duration::from_secs_f64(tc.chunk_dt_s),
-            tc.chunk_dt_s,
-            &rel,
-            obs.gripper,
-        );
+        let chunk = decision_chunk(obs, tc.chunk_dt_s, &rel);
         let p = obs.tcp_pose.translation.vector;
         let q = obs.tcp_pose.rotation.coords; // i, j, k, w
         let mut data: Vec<f32> = [p.x, p.y, p.z, q.x, q.y, q.z, q.w, obs.gripper]
