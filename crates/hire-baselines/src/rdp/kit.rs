@@ -393,7 +393,7 @@ pub(crate) fn vars_without_grad(loss: &Tensor, vars: &[(String, Var)]) -> Result
 pub(crate) fn relative_at(acts: &[[f64; 7]], gripper_now: f64, dt: f64, s: f64) -> [f64; 7] {
     let mut rest = [0.0; 7];
     rest[6] = gripper_now;
-    if acts.is_empty() || !(dt > 0.0) || !s.is_finite() {
+    if acts.is_empty() || dt.is_nan() || dt <= 0.0 || !s.is_finite() {
         return rest;
     }
     let u = (s / dt).max(0.0);
