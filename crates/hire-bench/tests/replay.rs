@@ -14,13 +14,15 @@ use hire_sim::expert::RecordConfig;
 use hire_sim::{SimConfig, TaskKind};
 use std::sync::{Arc, Mutex};
 
+/// `(t, tcp position)` at every decision, world frame (s, m).
+type Seen = Arc<Mutex<Vec<(f64, nalgebra::Vector3<f64>)>>>;
+
 /// Replays the expert's recorded chunk of the nearest recorded decision.
 struct Oracle {
     demo: Episode,
     /// Start the chunk one `dt` after the decision (the old, wrong time base).
     late: bool,
-    /// `(t, tcp position)` at every decision, world frame (s, m).
-    seen: Arc<Mutex<Vec<(f64, nalgebra::Vector3<f64>)>>>,
+    seen: Seen,
 }
 
 impl Reasoner for Oracle {
@@ -98,7 +100,7 @@ fn replay_error(task: TaskKind, late: bool, horizon_s: f64) -> f64 {
         .unwrap()
         .remove(0);
     let seed = hire_sim::dataset::episode_seed(cfg.seed, task, 0);
-    let seen = Arc::new(Mutex::new(Vec::new()));
+    let seen: Seen = Arc::new(Mutex::new(Vec::new()));
     let (arbiter, controller) = expert_parts(&limits);
     let mut policy = Policy {
         name: "oracle".into(),
