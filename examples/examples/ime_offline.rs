@@ -11,7 +11,10 @@
 //! Probes: `IME_OFFLINE_WRENCH_SCALE=k` scales the sensed wrench the network sees (does the
 //! reference copy the measured force?); `IME_OFFLINE_ZERO_CCE=1` gives it a zero CCE;
 //! `IME_OFFLINE_CCE_SHIFT=k` gives interval `j` of episode `e` the CCE of episode `e + k`'s
-//! first interval (is the CCE read as a task context or as an episode key?).
+//! first interval (is the CCE read as a task context or as an episode key?);
+//! `IME_OFFLINE_NO_IMAGE=1` gives it no wrist view; `IME_OFFLINE_CCE_DELAY=d` computes the CCE
+//! as if the episode had waited `d` s in free space at its start (the history then holds `d` s
+//! more of valid, contact-free samples before the same approach).
 
 use anyhow::{Context, Result};
 use hire_bench::config::Experiment;
@@ -39,6 +42,12 @@ fn main() -> Result<()> {
         .map(|v| v.parse())
         .transpose()?
         .unwrap_or(0);
+    let no_image = std::env::var("IME_OFFLINE_NO_IMAGE").is_ok_and(|v| v == "1");
+    let delay: f64 = std::env::var("IME_OFFLINE_CCE_DELAY")
+        .ok()
+        .map(|v| v.parse())
+        .transpose()?
+        .unwrap_or(0.0);
     let n_eps: usize = a.get(6).map(|s| s.parse()).transpose()?.unwrap_or(5);
     let mut policy =
         hire_bench::sim_pipeline::load_policy(&cfg, &a[2], 0, std::path::Path::new(&a[3]))?;
@@ -62,7 +71,30 @@ fn main() -> Result<()> {
                 continue;
             };
             policy.reasoner.reset();
-            let mut cce = policy.reasoner.reason(&sample.obs, &src.wrench_log())?.cce;
+            let (obs, wlog) = if delay > 0.0 {
+                let d = std::time::Duration::from_secs_f64(delay);
+                let src_log = src.wrench_log();
+                let mut shifted = hire_core::WrenchLog::default();
+                if let Some(first) = src_log.iter().next() {
+                    let n = (delay * 100.0).round() as u64;
+                    for k in 0..n {
+                        let mut w = *first;
+                        w.t = hire_core::Instant::from_micros(k * 10_000);
+                        shifted.push(w);
+                    }
+                }
+                for w in src_log.iter() {
+                    let mut w = *w;
+                    w.t = w.t + d;
+                    shifted.push(w);
+                }
+                let mut obs = sample.obs.clone();
+                obs.t = obs.t + d;
+                (obs, shifted)
+            } else {
+                (sample.obs.clone(), src.wrench_log())
+            };
+            let mut cce = policy.reasoner.reason(&obs, &wlog)?.cce;
             if zero_cce {
                 cce.data.iter_mut().for_each(|x| *x = 0.0);
             }
@@ -72,7 +104,7 @@ fn main() -> Result<()> {
             let mut wrist = None;
             let (mut early, mut all, mut drho) = (Vec::new(), Vec::new(), Vec::new());
             for s in ep.executor.iter().filter(|s| s.interval == j) {
-                if s.wrist.is_some() {
+                if s.wrist.is_some() && !no_image {
                     wrist = s.wrist.clone();
                 }
                 let mut state = s.state.clone();

@@ -4,7 +4,9 @@
 //! `cargo run --release -p hire-examples --example trace_episode -- <method> <task> <checkpoint> <seed> [ablation]`
 //!
 //! `HIRE_TRACE_ZERO_TWIST=1` feeds the policy observations with a zero TCP twist (a probe for
-//! policies that copy their own velocity).
+//! policies that copy their own velocity). `HIRE_TRACE_PRECONTACT_CCE=<N>` hands the executor,
+//! at onset, the CCE of the last decision whose newest wrench was below `<N>` newtons instead
+//! of the last decision's (a probe for CCEs latched after the first touch).
 
 use anyhow::{Context, Result};
 use hire_bench::config::Experiment;
@@ -15,10 +17,44 @@ use hire_robot::{ClockKind, ControlMode, RobotBackend};
 use std::sync::{Arc, Mutex};
 
 type Log = Arc<Mutex<Vec<String>>>;
+/// `(t, ‖F‖ of the newest wrench sample (N), CCE)` of every decision.
+type Decisions = Arc<Mutex<Vec<(f64, f64, Cce)>>>;
+
+struct TracedReasoner {
+    inner: Box<dyn hire_core::Reasoner>,
+    log: Log,
+    decisions: Decisions,
+}
+impl hire_core::Reasoner for TracedReasoner {
+    fn reason(
+        &mut self,
+        obs: &hire_core::Observation,
+        wlog: &hire_core::WrenchLog,
+    ) -> hire_core::Result<hire_core::ReasonerOutput> {
+        let out = self.inner.reason(obs, wlog)?;
+        let f = wlog.latest().map(|s| s.wrench.force_norm()).unwrap_or(0.0);
+        let n = out.cce.data.iter().map(|x| x * x).sum::<f32>().sqrt();
+        self.log.lock().unwrap().push(format!(
+            "DECIDE t={:.2} |F|={f:.2} cce_norm={n:.3}",
+            obs.t.as_secs_f64()
+        ));
+        self.decisions
+            .lock()
+            .unwrap()
+            .push((obs.t.as_secs_f64(), f, out.cce.clone()));
+        Ok(out)
+    }
+    fn reset(&mut self) {
+        self.inner.reset()
+    }
+}
 
 struct TracedExec {
     inner: Box<dyn Executor>,
     log: Log,
+    decisions: Decisions,
+    /// `HIRE_TRACE_PRECONTACT_CCE`: latch the last CCE decided below this force (N).
+    precontact_n: Option<f64>,
 }
 impl Executor for TracedExec {
     fn activation(&self) -> hire_core::Activation {
@@ -40,6 +76,18 @@ impl Executor for TracedExec {
             p.z,
             cce.data.iter().map(|x| x * x).sum::<f32>().sqrt()
         ));
+        if let Some(thr) = self.precontact_n {
+            let d = self.decisions.lock().unwrap();
+            if let Some((t, f, c)) = d.iter().rev().find(|(_, f, _)| *f < thr) {
+                self.log.lock().unwrap().push(format!(
+                    "  latched instead: the CCE of t={t:.2} (|F|={f:.2}, norm {:.3})",
+                    c.data.iter().map(|x| x * x).sum::<f32>().sqrt()
+                ));
+                let c = c.clone();
+                drop(d);
+                return self.inner.begin(entry, &c);
+            }
+        }
         self.inner.begin(entry, cce)
     }
     fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
@@ -157,11 +205,23 @@ fn main() -> Result<()> {
     let mut policy =
         hire_bench::sim_pipeline::load_policy(&cfg, task, 0, std::path::Path::new(ckpt))?;
     let log: Log = Default::default();
+    let decisions: Decisions = Default::default();
+    policy.reasoner = Box::new(TracedReasoner {
+        inner: policy.reasoner,
+        log: log.clone(),
+        decisions: decisions.clone(),
+    });
+    let precontact_n = std::env::var("HIRE_TRACE_PRECONTACT_CCE")
+        .ok()
+        .map(|v| v.parse::<f64>())
+        .transpose()?;
     if let Some(ex) = policy.executor.take() {
         policy.executor = Some(hire_core::ExecutorParts {
             executor: Box::new(TracedExec {
                 inner: ex.executor,
                 log: log.clone(),
+                decisions: decisions.clone(),
+                precontact_n,
             }),
             ..ex
         });

@@ -155,6 +155,12 @@ struct ImeParams {
     /// `false`: the `no-wrench-regulation` ablation (S forced to all-motion, W_ref zero).
     #[serde(default = "default_true")]
     wrench_regulation: bool,
+    /// Extra free-space waits (s, each in [0, 60]) before the demonstrated approach under
+    /// which each interval's CCE is also computed; every IME training sample takes one of the
+    /// interval's CCEs (the demonstrated one or a delayed one) at random. Empty: the
+    /// demonstrated timing only.
+    #[serde(default)]
+    cce_delays_s: Vec<f64>,
 }
 
 fn default_true() -> bool {
@@ -204,7 +210,23 @@ pub fn isr_config(method: &MethodConfig, seed: u64) -> Result<IsrConfig> {
 fn ime_params(method: &MethodConfig) -> Result<Option<ImeParams>> {
     match method.parts.get("executor") {
         None => Ok(None),
-        Some(p) if p.type_name == "ime" => Ok(Some(p.params()?)),
+        Some(part) if part.type_name == "ime" => {
+            let p: ImeParams = part.params()?;
+            if let Some(d) = p
+                .cce_delays_s
+                .iter()
+                .find(|d| !(d.is_finite() && (0.0..=60.0).contains(*d)))
+            {
+                return Err(Error::Config {
+                    file: part.site.file.clone(),
+                    message: format!(
+                        "`[policy.executor] cce_delays_s` holds {d}: expected seconds in [0, 60], \
+                         e.g. cce_delays_s = [1.0, 2.0, 4.0]"
+                    ),
+                });
+            }
+            Ok(Some(p))
+        }
         Some(p) => Err(Error::Missing {
             step: "train",
             part: "a trainer for this executor type",
@@ -284,15 +306,54 @@ fn ablation(p: &ImeParams) -> Result<ImeAblation> {
 }
 
 /// The CCE the runtime would latch for `interval`: the ISR's output at the last reasoner
-/// sample before onset.
-fn interval_cce(reasoner: &mut IsrReasoner, ep: &Episode, interval: &ContactInterval) -> Vec<f32> {
+/// sample before onset, had the episode first waited `delay_s` seconds in free space (0: as
+/// demonstrated). The wait shifts every sample and the decision by `delay_s` and fills the
+/// start of the stream with the episode's own free-space wrench samples (sensor noise and
+/// bias, replayed cyclically from before its first contact), so the reasoner's history holds
+/// `delay_s` more seconds of valid contact-free bins, as when a policy takes longer than the
+/// expert to reach the contact.
+fn interval_cce(
+    reasoner: &mut IsrReasoner,
+    ep: &Episode,
+    interval: &ContactInterval,
+    delay_s: f64,
+) -> Vec<f32> {
     let log = ep.wrench_log();
     let Some(sample) = ep.reasoner.iter().rev().find(|s| s.obs.t <= interval.start) else {
         return Vec::new();
     };
+    let (obs, log) = if delay_s > 0.0 {
+        let d = std::time::Duration::from_secs_f64(delay_s);
+        let first_contact = ep.intervals.first().map(|iv| iv.start);
+        let free: Vec<_> = log
+            .iter()
+            .filter(|w| first_contact.is_none_or(|t| w.t < t))
+            .copied()
+            .collect();
+        let mut shifted = hire_core::WrenchLog::with_capacity(log.len() + free.len().max(1));
+        if !free.is_empty() {
+            let period_us = 10_000u64; // the 100 Hz stream
+            let n = (delay_s * 1e6 / period_us as f64).round() as u64;
+            for k in 0..n {
+                let mut w = free[(k as usize) % free.len()];
+                w.t = hire_core::Instant::from_micros(k * period_us);
+                shifted.push(w);
+            }
+        }
+        for w in log.iter() {
+            let mut w = *w;
+            w.t = w.t + d;
+            shifted.push(w);
+        }
+        let mut obs = sample.obs.clone();
+        obs.t = obs.t + d;
+        (obs, shifted)
+    } else {
+        (sample.obs.clone(), log)
+    };
     reasoner.reset();
     reasoner
-        .reason(&sample.obs, &log)
+        .reason(&obs, &log)
         .map(|o| o.cce.data)
         .unwrap_or_default()
 }
@@ -418,19 +479,24 @@ impl Trainer for SimTrainer {
         let net_cfg = net_config(&p, dim, cce_dim)?;
         let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(&mpart, &iv.entry);
         let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone());
+        let mut delays = vec![0.0];
+        delays.extend(p.cce_delays_s.iter().copied().filter(|d| *d > 0.0));
         for ep in &episodes {
-            let cces: Vec<Vec<f32>> = ep
+            let cces: Vec<Vec<Vec<f32>>> = ep
                 .intervals
                 .iter()
                 .map(|iv| {
                     if abl.no_cce {
-                        vec![0.0; cce_dim]
+                        vec![vec![0.0; cce_dim]]
                     } else {
-                        interval_cce(&mut reasoner, ep, iv)
+                        delays
+                            .iter()
+                            .map(|d| interval_cce(&mut reasoner, ep, iv, *d))
+                            .collect()
                     }
                 })
                 .collect();
-            ds.add_episode(ep, &manifold_for, &|_, j| cces[j].clone())
+            ds.add_episode_with_cce_variants(ep, &manifold_for, &|_, j| cces[j].clone(), seed)
                 .map_err(|e| step_err("train IME")(e.to_string()))?;
         }
         let itcfg = ImeTrainConfig {
@@ -662,6 +728,21 @@ mod tests {
         let exp = Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
         let m = exp.method("hire", name).unwrap();
         ablation(&ime_params(&m).unwrap().unwrap()).unwrap()
+    }
+
+    #[test]
+    fn cce_delays_come_from_the_config_and_bad_ones_name_the_key() {
+        let exp = Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
+        let mut m = exp.method("hire", None).unwrap();
+        let p = ime_params(&m).unwrap().unwrap();
+        assert!(!p.cce_delays_s.is_empty(), "configs/hire.toml sets cce_delays_s");
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params.insert(
+            "cce_delays_s".into(),
+            toml::Value::Array(vec![toml::Value::Float(1.0), toml::Value::Float(-2.0)]),
+        );
+        let e = ime_params(&m).unwrap_err().to_string();
+        assert!(e.contains("cce_delays_s") && e.contains("-2"), "{e}");
     }
 
     #[test]

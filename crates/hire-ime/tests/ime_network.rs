@@ -570,3 +570,49 @@ mod limits_under_random_networks {
         }
     }
 }
+
+#[test]
+fn cce_variants_are_drawn_per_sample_seeded_and_one_variant_is_the_plain_dataset() {
+    let cfg = ImeNetConfig {
+        cce_dim: 6,
+        ..tiny_cfg()
+    };
+    let eps: Vec<Episode> = (0..3).map(|s| episode(s, &cfg)).collect();
+    let manifold = |iv: &ContactInterval| {
+        Ok(Box::new(Plane {
+            origin: iv.entry.tcp_pose.translation.vector,
+        }) as Box<dyn InteractionManifold>)
+    };
+    let build = |seed: u64, k: usize| {
+        let mut ds = ImeDataset::new(cfg.clone());
+        for ep in &eps {
+            ds.add_episode_with_cce_variants(
+                ep,
+                &manifold,
+                &|_, _| (0..k).map(|v| vec![v as f32; 6]).collect(),
+                seed,
+            )
+            .unwrap();
+        }
+        ds.samples().iter().map(|s| s.cce[0]).collect::<Vec<f32>>()
+    };
+    let a = build(3, 3);
+    assert_eq!(a.len(), dataset(&cfg, 3).len(), "no sample is duplicated");
+    for v in 0..3 {
+        assert!(a.contains(&(v as f32)), "variant {v} never drawn: {a:?}");
+    }
+    assert_eq!(a, build(3, 3), "the draw is seeded");
+    assert_ne!(a, build(4, 3), "another seed draws otherwise");
+    // One variant: exactly what `add_episode` with that CCE gives.
+    let mut plain = ImeDataset::new(cfg.clone());
+    for ep in &eps {
+        plain
+            .add_episode(ep, &manifold, &|_, _| vec![0.0; 6])
+            .unwrap();
+    }
+    let one = build(9, 1);
+    assert_eq!(
+        one,
+        plain.samples().iter().map(|s| s.cce[0]).collect::<Vec<_>>()
+    );
+}

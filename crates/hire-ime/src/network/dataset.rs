@@ -22,6 +22,11 @@ pub type IntervalManifold<'a> =
 /// Gives the CCE latched for interval `i` of an episode (from a trained reasoner, or zeros).
 pub type IntervalCce<'a> = dyn Fn(&Episode, usize) -> Vec<f32> + 'a;
 
+/// Gives the CCEs interval `i` of an episode may be latched with (at least one): the
+/// reasoner's output under the demonstrated timing and under perturbed ones (see
+/// [`ImeDataset::add_episode_with_cce_variants`]).
+pub type IntervalCceVariants<'a> = dyn Fn(&Episode, usize) -> Vec<Vec<f32>> + 'a;
+
 /// One prepared sample (normalized, f32).
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImeSample {
@@ -91,6 +96,27 @@ impl ImeDataset {
         manifold_for: &IntervalManifold<'_>,
         cce_for: &IntervalCce<'_>,
     ) -> Result<(), NetError> {
+        self.add_episode_with_cce_variants(ep, manifold_for, &|e, j| vec![cce_for(e, j)], 0)
+    }
+
+    /// Add the executor samples of one episode, each with one of its interval's CCE variants,
+    /// picked by a seeded draw per sample (`seed`, the episode's first sample time and the
+    /// sample's index; no sample is duplicated).
+    ///
+    /// Why: the CCE a runtime latches is the reasoner's output at the last decision before
+    /// onset, and it moves with everything the reasoner sees then, the length of the valid
+    /// history included. A policy reaches contact later than the expert did, so an IME trained
+    /// on the demonstrated timing alone meets CCEs it never saw; on the latch a 1 s later onset
+    /// halved the predicted normal force (2.9 → 1.7 N, `examples/ime_offline`). Variants under
+    /// other timings teach it to read the CCE as context, not as a key.
+    pub fn add_episode_with_cce_variants(
+        &mut self,
+        ep: &Episode,
+        manifold_for: &IntervalManifold<'_>,
+        cce_for: &IntervalCceVariants<'_>,
+        seed: u64,
+    ) -> Result<(), NetError> {
+        use rand::{Rng, SeedableRng};
         let cfg = &self.cfg;
         let t_len = cfg.history_steps;
         for (j, interval) in ep.intervals.iter().enumerate() {
@@ -107,8 +133,17 @@ impl ImeDataset {
             }
             let entry = interval.entry.tcp_pose;
             let rho_entry = manifold.chart(&entry).0;
-            let mut cce = cce_for(ep, j);
-            cce.resize(cfg.cce_dim, 0.0);
+            let mut variants = cce_for(ep, j);
+            if variants.is_empty() {
+                variants.push(Vec::new());
+            }
+            for c in &mut variants {
+                c.resize(cfg.cce_dim, 0.0);
+            }
+            let salt = ep.reasoner.first().map(|s| s.obs.t.as_micros()).unwrap_or(0)
+                ^ (ep.executor.len() as u64).rotate_left(17)
+                ^ (j as u64).rotate_left(40);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ salt);
             let feats: Vec<([f32; PHYS_FEATURES], usize)> = ep
                 .executor
                 .iter()
@@ -134,7 +169,7 @@ impl ImeDataset {
                 self.samples.push(ImeSample {
                     image: image_chw(cfg, s.wrist.as_ref())?,
                     history,
-                    cce: cce.clone(),
+                    cce: variants[rng.random_range(0..variants.len())].clone(),
                     target: normalize_target(cfg, &target),
                 });
             }
