@@ -735,7 +735,10 @@ mod tests {
         let exp = Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
         let mut m = exp.method("hire", None).unwrap();
         let p = ime_params(&m).unwrap().unwrap();
-        assert!(!p.cce_delays_s.is_empty(), "configs/hire.toml sets cce_delays_s");
+        assert!(
+            !p.cce_delays_s.is_empty(),
+            "configs/hire.toml sets cce_delays_s"
+        );
         let part = m.parts.get_mut("executor").unwrap();
         part.params.insert(
             "cce_delays_s".into(),

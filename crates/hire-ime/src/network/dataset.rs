@@ -140,7 +140,11 @@ impl ImeDataset {
             for c in &mut variants {
                 c.resize(cfg.cce_dim, 0.0);
             }
-            let salt = ep.reasoner.first().map(|s| s.obs.t.as_micros()).unwrap_or(0)
+            let salt = ep
+                .reasoner
+                .first()
+                .map(|s| s.obs.t.as_micros())
+                .unwrap_or(0)
                 ^ (ep.executor.len() as u64).rotate_left(17)
                 ^ (j as u64).rotate_left(40);
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ salt);
