@@ -264,7 +264,8 @@ pub struct Provenance {
     pub runner: String,
     /// Profile name (`quick`, `paper`).
     pub profile: String,
-    /// `git` commit of the code (`+dirty` when the tree had changes), or `unknown`.
+    /// The code: the binary's build commit, with the working tree's when it differs (see
+    /// [`crate::provenance::code_commit`]), or `unknown`.
     pub commit: String,
     /// Host name.
     pub host: String,

@@ -238,7 +238,7 @@ impl MatrixOptions {
             jobs: 0,
             shard: None,
             progress: false,
-            commit: crate::provenance::git_commit(Path::new(".")),
+            commit: crate::provenance::code_commit(Path::new(".")),
             host: crate::provenance::hostname(),
             cores: crate::provenance::cores(),
         }

@@ -983,7 +983,7 @@ pub fn write_report(
         &results,
         plan.as_ref(),
         labels,
-        &crate::provenance::git_commit(Path::new(".")),
+        &crate::provenance::code_commit(Path::new(".")),
         &machine,
     );
     let files = write(&report, &results, out)?;
