@@ -85,11 +85,11 @@ fn main() -> Result<()> {
                 }
                 for w in src_log.iter() {
                     let mut w = *w;
-                    w.t = w.t + d;
+                    w.t += d;
                     shifted.push(w);
                 }
                 let mut obs = sample.obs.clone();
-                obs.t = obs.t + d;
+                obs.t += d;
                 (obs, shifted)
             } else {
                 (sample.obs.clone(), src.wrench_log())

@@ -342,11 +342,11 @@ fn interval_cce(
         }
         for w in log.iter() {
             let mut w = *w;
-            w.t = w.t + d;
+            w.t += d;
             shifted.push(w);
         }
         let mut obs = sample.obs.clone();
-        obs.t = obs.t + d;
+        obs.t += d;
         (obs, shifted)
     } else {
         (sample.obs.clone(), log)
