@@ -12,7 +12,8 @@
 //! reference copy the measured force?); `IME_OFFLINE_ZERO_CCE=1` gives it a zero CCE;
 //! `IME_OFFLINE_CCE_SHIFT=k` gives interval `j` of episode `e` the CCE of episode `e + k`'s
 //! first interval (is the CCE read as a task context or as an episode key?);
-//! `IME_OFFLINE_NO_IMAGE=1` gives it no wrist view; `IME_OFFLINE_CCE_DELAY=d` computes the CCE
+//! `IME_OFFLINE_TICKS=1` prints every tick (time since onset, W_n and ρ − ρ_entry predicted
+//! and target, the sensed force); `IME_OFFLINE_NO_IMAGE=1` gives it no wrist view; `IME_OFFLINE_CCE_DELAY=d` computes the CCE
 //! as if the episode had waited `d` s in free space at its start (the history then holds `d` s
 //! more of valid, contact-free samples before the same approach).
 
@@ -42,6 +43,7 @@ fn main() -> Result<()> {
         .map(|v| v.parse())
         .transpose()?
         .unwrap_or(0);
+    let ticks = std::env::var("IME_OFFLINE_TICKS").is_ok_and(|v| v == "1");
     let no_image = std::env::var("IME_OFFLINE_NO_IMAGE").is_ok_and(|v| v == "1");
     let delay: f64 = std::env::var("IME_OFFLINE_CCE_DELAY")
         .ok()
@@ -127,6 +129,22 @@ fn main() -> Result<()> {
                 };
                 let tgt = extract_target(&s.expert, manifold.as_ref(), rho_entry);
                 let pair = (c.w_ref[2], tgt.w_ref[2]);
+                if ticks {
+                    let f = s.state.wrench_tcp.force();
+                    println!(
+                        "  t+{:.2} W_n {:.2}/{:.2} rho {:.3}/{:.3} S_n {}/{} f=({:.1},{:.1},{:.1})",
+                        s.state.t.as_secs_f64() - iv.start.as_secs_f64(),
+                        c.w_ref[2],
+                        tgt.w_ref[2],
+                        c.rho - rho_entry,
+                        tgt.rho_rel,
+                        c.s[2] as u8,
+                        tgt.s[2] as u8,
+                        f.x,
+                        f.y,
+                        f.z
+                    );
+                }
                 if s.state.t.as_secs_f64() - iv.start.as_secs_f64() < 0.2 {
                     early.push(pair);
                 }

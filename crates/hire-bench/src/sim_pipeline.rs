@@ -161,6 +161,10 @@ struct ImeParams {
     /// demonstrated timing only.
     #[serde(default)]
     cce_delays_s: Vec<f64>,
+    /// Extra sampling weight of the IME's transition ticks (phase changes inside an interval,
+    /// e.g. the latch's end-stop and unload): they weigh `1 + transition_boost`, the others 1.
+    #[serde(default)]
+    transition_boost: f64,
 }
 
 fn default_true() -> bool {
@@ -222,6 +226,16 @@ fn ime_params(method: &MethodConfig) -> Result<Option<ImeParams>> {
                     message: format!(
                         "`[policy.executor] cce_delays_s` holds {d}: expected seconds in [0, 60], \
                          e.g. cce_delays_s = [1.0, 2.0, 4.0]"
+                    ),
+                });
+            }
+            if !(p.transition_boost.is_finite() && p.transition_boost >= 0.0) {
+                return Err(Error::Config {
+                    file: part.site.file.clone(),
+                    message: format!(
+                        "`[policy.executor] transition_boost = {}`: expected a number ≥ 0 \
+                         (0 = uniform sampling)",
+                        p.transition_boost
                     ),
                 });
             }
@@ -478,7 +492,8 @@ impl Trainer for SimTrainer {
         let dim = ManifoldPlugin::build(&mpart, &probe.entry)?.transverse_dim();
         let net_cfg = net_config(&p, dim, cce_dim)?;
         let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(&mpart, &iv.entry);
-        let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone());
+        let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone())
+            .with_transition_boost(p.transition_boost);
         let mut delays = vec![0.0];
         delays.extend(p.cce_delays_s.iter().copied().filter(|d| *d > 0.0));
         for ep in &episodes {
@@ -746,6 +761,12 @@ mod tests {
         );
         let e = ime_params(&m).unwrap_err().to_string();
         assert!(e.contains("cce_delays_s") && e.contains("-2"), "{e}");
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params.remove("cce_delays_s");
+        part.params
+            .insert("transition_boost".into(), toml::Value::Float(-1.0));
+        let e = ime_params(&m).unwrap_err().to_string();
+        assert!(e.contains("transition_boost") && e.contains("≥ 0"), "{e}");
     }
 
     #[test]

@@ -616,3 +616,69 @@ fn cce_variants_are_drawn_per_sample_seeded_and_one_variant_is_the_plain_dataset
         plain.samples().iter().map(|s| s.cce[0]).collect::<Vec<_>>()
     );
 }
+
+#[test]
+fn transition_ticks_are_the_phase_changes_and_weighted_draws_follow_the_weights() {
+    use net::dataset::{transition_ticks, TRANSITION_W_TOL_N};
+    use net::targets::ImeTarget;
+    use net::train::weighted_index;
+    let tick = |w: f64, s: bool| ImeTarget {
+        rho_rel: 0.0,
+        delta_perp: DVector::zeros(1),
+        w_ref: Vector6::new(0.0, 0.0, w, 0.0, 0.0, 0.0),
+        s: [false, false, s, false, false, false],
+    };
+    // 8 pressing ticks at 3 N, an unload ramp, then a lift in pure motion.
+    let mut ts: Vec<ImeTarget> = (0..8).map(|_| tick(3.0, true)).collect();
+    ts.push(tick(3.0 - TRANSITION_W_TOL_N / 2.0, true)); // within the tolerance
+    ts.push(tick(1.5, true));
+    ts.push(tick(0.0, false));
+    let tr = transition_ticks(&ts);
+    assert_eq!(
+        tr,
+        [vec![false; 9], vec![true, true]].concat(),
+        "only the unload and the lift stand out"
+    );
+    assert!(transition_ticks(&[]).is_empty());
+    // Weighted draws: weights 1, 0, 3 → the middle one is never drawn, the last 3× the first.
+    let cum = [1.0, 1.0, 4.0];
+    let mut n = [0usize; 3];
+    for k in 0..4000 {
+        n[weighted_index(&cum, (k as f64 + 0.5) / 4000.0)] += 1;
+    }
+    assert_eq!(n[1], 0);
+    assert_eq!(n[0], 1000);
+    assert_eq!(n[2], 3000);
+    assert_eq!(weighted_index(&cum, 1.0), 2, "u = 1 stays in range");
+}
+
+#[test]
+fn transition_boost_weighs_only_transition_samples() {
+    let cfg = tiny_cfg();
+    let eps: Vec<Episode> = (0..2).map(|s| episode(s, &cfg)).collect();
+    let manifold = |iv: &ContactInterval| {
+        Ok(Box::new(Plane {
+            origin: iv.entry.tcp_pose.translation.vector,
+        }) as Box<dyn InteractionManifold>)
+    };
+    let mut plain = ImeDataset::new(cfg.clone());
+    let mut boosted = ImeDataset::new(cfg.clone()).with_transition_boost(3.0);
+    for ep in &eps {
+        plain
+            .add_episode(ep, &manifold, &|_, _| vec![0.0; 6])
+            .unwrap();
+        boosted
+            .add_episode(ep, &manifold, &|_, _| vec![0.0; 6])
+            .unwrap();
+    }
+    assert!(plain.uniform());
+    assert!(plain.samples().iter().all(|s| s.weight == 1.0));
+    assert!(boosted
+        .samples()
+        .iter()
+        .all(|s| s.weight == 1.0 || s.weight == 4.0));
+    let mut bad = plain.samples()[0].clone();
+    bad.weight = f32::NAN;
+    let e = plain.push(bad).unwrap_err().to_string();
+    assert!(e.contains("weight"), "{e}");
+}

@@ -38,13 +38,49 @@ pub struct ImeSample {
     pub cce: Vec<f32>,
     /// `[ρ, δ⊥..., W (6), S (6)]` normalized targets.
     pub target: Vec<f32>,
+    /// Sampling weight in training (finite, ≥ 0; 1 = ordinary): see
+    /// [`ImeDataset::with_transition_boost`].
+    pub weight: f32,
 }
+
+/// A tick is a *transition* tick when its target wrench differs from the interval's median by
+/// more than this (N, any force axis), or its selection from the interval's most common one.
+pub const TRANSITION_W_TOL_N: f64 = 0.5;
 
 /// A set of prepared samples for one network config.
 #[derive(Debug, Clone)]
 pub struct ImeDataset {
     cfg: ImeNetConfig,
     samples: Vec<ImeSample>,
+    transition_boost: f32,
+}
+
+/// Which of an interval's targets are transition ticks (see [`TRANSITION_W_TOL_N`]).
+pub fn transition_ticks(targets: &[ImeTarget]) -> Vec<bool> {
+    if targets.is_empty() {
+        return Vec::new();
+    }
+    let median = |i: usize| {
+        let mut v: Vec<f64> = targets.iter().map(|t| t.w_ref[i]).collect();
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let w_med: Vec<f64> = (0..3).map(median).collect();
+    let mut counts: std::collections::BTreeMap<[bool; 6], usize> = Default::default();
+    for t in targets {
+        *counts.entry(t.s).or_default() += 1;
+    }
+    let s_mode = counts
+        .into_iter()
+        .max_by_key(|(_, n)| *n)
+        .map(|(s, _)| s)
+        .unwrap_or_default();
+    targets
+        .iter()
+        .map(|t| {
+            t.s != s_mode || (0..3).any(|i| (t.w_ref[i] - w_med[i]).abs() > TRANSITION_W_TOL_N)
+        })
+        .collect()
 }
 
 /// Normalize a physical target into the network's output layout.
@@ -72,7 +108,31 @@ impl ImeDataset {
         ImeDataset {
             cfg,
             samples: Vec::new(),
+            transition_boost: 0.0,
         }
+    }
+
+    /// Samples added from now on weigh `1 + boost` in training where they are transition ticks
+    /// ([`TRANSITION_W_TOL_N`]) and 1 elsewhere; `boost` ≤ 0 or non-finite: all weigh 1.
+    ///
+    /// Why: the phase changes inside an interval are a small share of its ticks. On the latch
+    /// the end-stop, unload and lift are ≈ 0.6 s of ≈ 4 s, and an IME trained on uniform draws
+    /// keeps pressing and turning there (it predicted 2.4 N where the unloading expert asked
+    /// for 0.5 N).
+    pub fn with_transition_boost(mut self, boost: f64) -> Self {
+        self.transition_boost = if boost.is_finite() && boost > 0.0 {
+            boost as f32
+        } else {
+            0.0
+        };
+        self
+    }
+
+    /// Whether every sample weighs the same (training then draws uniformly).
+    pub fn uniform(&self) -> bool {
+        self.samples
+            .first()
+            .is_none_or(|f| self.samples.iter().all(|s| s.weight == f.weight))
     }
 
     /// Add every executor sample of `episodes`.
@@ -160,6 +220,11 @@ impl ImeDataset {
                     )
                 })
                 .collect();
+            let targets: Vec<ImeTarget> = feats
+                .iter()
+                .map(|(_, k)| extract_target(&ep.executor[*k].expert, manifold.as_ref(), rho_entry))
+                .collect();
+            let transition = transition_ticks(&targets);
             for (n, (_, k)) in feats.iter().enumerate() {
                 let s = &ep.executor[*k];
                 let mut history = vec![0f32; t_len * PHYS_FEATURES];
@@ -169,12 +234,16 @@ impl ImeDataset {
                     let at = (pad + row) * PHYS_FEATURES;
                     history[at..at + PHYS_FEATURES].copy_from_slice(f);
                 }
-                let target = extract_target(&s.expert, manifold.as_ref(), rho_entry);
                 self.samples.push(ImeSample {
                     image: image_chw(cfg, s.wrist.as_ref())?,
                     history,
                     cce: variants[rng.random_range(0..variants.len())].clone(),
-                    target: normalize_target(cfg, &target),
+                    target: normalize_target(cfg, &targets[n]),
+                    weight: if transition[n] {
+                        1.0 + self.transition_boost
+                    } else {
+                        1.0
+                    },
                 });
             }
         }
@@ -194,6 +263,12 @@ impl ImeDataset {
         if want != got {
             return Err(NetError::Input(format!(
                 "sample sizes (image, history, cce, target) = {got:?}, the config needs {want:?}"
+            )));
+        }
+        if !(s.weight.is_finite() && s.weight >= 0.0) {
+            return Err(NetError::Input(format!(
+                "sample weight {}: must be finite and ≥ 0 (1 = ordinary)",
+                s.weight
             )));
         }
         self.samples.push(s);

@@ -146,12 +146,25 @@ pub fn train_ime(
     bar.set_position(start as u64);
     let vars = model.varmap.all_vars();
     let mut losses = Vec::new();
+    // Weighted draws when the samples' weights differ (cumulative weights, binary search).
+    let cum: Option<Vec<f64>> = (!ds.uniform()).then(|| {
+        ds.samples()
+            .iter()
+            .scan(0.0, |acc, s| {
+                *acc += s.weight as f64;
+                Some(*acc)
+            })
+            .collect()
+    });
     for step in start..tcfg.steps {
         let mut rng = ChaCha8Rng::seed_from_u64(
             tcfg.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
         );
         let idx: Vec<usize> = (0..tcfg.batch_size)
-            .map(|_| rng.random_range(0..ds.len()))
+            .map(|_| match &cum {
+                Some(c) => weighted_index(c, rng.random::<f64>()),
+                None => rng.random_range(0..ds.len()),
+            })
             .collect();
         let (img, hist, cce, tgt) = ds.batch(&idx, &device)?;
         let out = model.net.forward(&img, &hist, &cce)?;
@@ -208,4 +221,13 @@ pub fn train_ime(
         losses,
         step: tcfg.steps.max(start),
     })
+}
+
+/// The index whose cumulative-weight bin holds `u ∈ [0, 1)` of the total (`cum` non-decreasing,
+/// non-empty); zero-weight samples are never drawn.
+pub fn weighted_index(cum: &[f64], u: f64) -> usize {
+    let total = cum.last().copied().unwrap_or(0.0);
+    let x = u.clamp(0.0, 1.0) * total;
+    cum.partition_point(|c| *c <= x)
+        .min(cum.len().saturating_sub(1))
 }
