@@ -100,11 +100,18 @@ impl LatchExpert {
         e
     }
 
-    fn approach_path(&self, t0: f64, from: Pose, phi: f64, first: bool) -> Path {
-        let t = &self.truth;
-        let mut hover = polar_pose(t, phi, start_polar_radius(), HOVER_Z);
+    /// The hover pose above polar angle `phi` with this episode's approach noise: where the
+    /// tool waits on the way in and, for the start angle, on the way back (the aliased pair
+    /// must not differ in where the tool waits).
+    fn noisy_hover(&self, phi: f64) -> Pose {
+        let mut hover = polar_pose(&self.truth, phi, start_polar_radius(), HOVER_Z);
         hover.translation.vector.x += self.approach_noise.0;
         hover.translation.vector.y += self.approach_noise.1;
+        hover
+    }
+
+    fn approach_path(&self, t0: f64, from: Pose, phi: f64, first: bool) -> Path {
+        let hover = self.noisy_hover(phi);
         let mut above = from;
         above.translation.vector.z = from.translation.vector.z.max(HOVER_Z);
         let mut low = hover;
@@ -230,11 +237,7 @@ impl Script for LatchExpert {
             Ph::Lift => {
                 if auth == Authority::Reasoner {
                     if t.end_stop {
-                        // The same (noisy) hover pose as on the way in: the aliased pair
-                        // must not differ in where the tool waits.
-                        let mut hover = polar_pose(&t, t.start_phi, start_polar_radius(), HOVER_Z);
-                        hover.translation.vector.x += self.approach_noise.0;
-                        hover.translation.vector.y += self.approach_noise.1;
+                        let hover = self.noisy_hover(t.start_phi);
                         let mut up = sim.tcp_pose();
                         up.translation.vector.z = HOVER_Z;
                         self.path = Path::start(self.now, sim.tcp_pose(), 0.0)
