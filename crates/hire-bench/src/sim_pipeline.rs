@@ -165,6 +165,11 @@ struct ImeParams {
     /// e.g. the latch's end-stop and unload): they weigh `1 + transition_boost`, the others 1.
     #[serde(default)]
     transition_boost: f64,
+    /// Scale of the IME's progress target `ρ − ρ_entry` (m or rad, per manifold). Absent: the
+    /// RMS of that target over the demonstrations, so it is O(1) whatever the manifold's units
+    /// (a fixed 0.01 made the latch's ρ, up to 2 rad, about 200 and drowned the wrench loss).
+    #[serde(default)]
+    rho_scale: Option<f64>,
 }
 
 fn default_true() -> bool {
@@ -226,6 +231,15 @@ fn ime_params(method: &MethodConfig) -> Result<Option<ImeParams>> {
                     message: format!(
                         "`[policy.executor] cce_delays_s` holds {d}: expected seconds in [0, 60], \
                          e.g. cce_delays_s = [1.0, 2.0, 4.0]"
+                    ),
+                });
+            }
+            if let Some(s) = p.rho_scale.filter(|s| !(s.is_finite() && *s > 0.0)) {
+                return Err(Error::Config {
+                    file: part.site.file.clone(),
+                    message: format!(
+                        "`[policy.executor] rho_scale = {s}`: expected a positive scale (m or \
+                         rad), or leave it out to take the demonstrations' RMS"
                     ),
                 });
             }
@@ -372,6 +386,29 @@ fn interval_cce(
         .unwrap_or_default()
 }
 
+/// The RMS (m or rad) of the IME's progress target `ρ* − ρ_entry` over every executor sample
+/// of `episodes`, floored at 1e-4; `None` without executor samples.
+fn rho_rms(
+    episodes: &[Episode],
+    manifold_for: &ime::dataset::IntervalManifold<'_>,
+) -> Result<Option<f64>> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for ep in episodes {
+        for (j, iv) in ep.intervals.iter().enumerate() {
+            let m = manifold_for(iv)?;
+            let rho_entry = m.chart(&iv.entry.tcp_pose).0;
+            for s in ep.executor.iter().filter(|s| s.interval == j) {
+                let r = ime::targets::extract_target(&s.expert, m.as_ref(), rho_entry).rho_rel;
+                if r.is_finite() {
+                    sum += r * r;
+                    n += 1;
+                }
+            }
+        }
+    }
+    Ok((n > 0).then(|| (sum / n as f64).sqrt().max(1e-4)))
+}
+
 /// The demos of `dir` that completed every stage: every method trains on the same successful
 /// demonstrations (a scripted expert's perturbation can end in a failure, e.g. an overload
 /// while recovering from an injected drift; those episodes are not demonstrations of the task).
@@ -490,8 +527,12 @@ impl Trainer for SimTrainer {
                 ),
             })?;
         let dim = ManifoldPlugin::build(&mpart, &probe.entry)?.transverse_dim();
-        let net_cfg = net_config(&p, dim, cce_dim)?;
         let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(&mpart, &iv.entry);
+        let mut net_cfg = net_config(&p, dim, cce_dim)?;
+        net_cfg.rho_scale = match p.rho_scale {
+            Some(s) => s,
+            None => rho_rms(&episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
+        };
         let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone())
             .with_transition_boost(p.transition_boost);
         let mut delays = vec![0.0];
@@ -767,6 +808,12 @@ mod tests {
             .insert("transition_boost".into(), toml::Value::Float(-1.0));
         let e = ime_params(&m).unwrap_err().to_string();
         assert!(e.contains("transition_boost") && e.contains("≥ 0"), "{e}");
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params.remove("transition_boost");
+        part.params
+            .insert("rho_scale".into(), toml::Value::Float(0.0));
+        let e = ime_params(&m).unwrap_err().to_string();
+        assert!(e.contains("rho_scale") && e.contains("RMS"), "{e}");
     }
 
     #[test]
