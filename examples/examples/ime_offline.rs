@@ -14,8 +14,8 @@
 //! first interval (is the CCE read as a task context or as an episode key?);
 //! `IME_OFFLINE_TICKS=1` prints every tick (time since onset, W_n and ρ − ρ_entry predicted
 //! and target, the sensed force); `IME_OFFLINE_NO_IMAGE=1` gives it no wrist view; `IME_OFFLINE_CCE_DELAY=d` computes the CCE
-//! as if the episode had waited `d` s in free space at its start (the history then holds `d` s
-//! more of valid, contact-free samples before the same approach).
+//! as if the episode had waited `d` s in free space at its start
+//! (`hire_bench::perturb::delayed_start`, as IME training does for `cce_delays_s`).
 
 use anyhow::{Context, Result};
 use hire_bench::config::Experiment;
@@ -73,29 +73,12 @@ fn main() -> Result<()> {
                 continue;
             };
             policy.reasoner.reset();
-            let (obs, wlog) = if delay > 0.0 {
-                let d = std::time::Duration::from_secs_f64(delay);
-                let src_log = src.wrench_log();
-                let mut shifted = hire_core::WrenchLog::default();
-                if let Some(first) = src_log.iter().next() {
-                    let n = (delay * 100.0).round() as u64;
-                    for k in 0..n {
-                        let mut w = *first;
-                        w.t = hire_core::Instant::from_micros(k * 10_000);
-                        shifted.push(w);
-                    }
-                }
-                for w in src_log.iter() {
-                    let mut w = *w;
-                    w.t += d;
-                    shifted.push(w);
-                }
-                let mut obs = sample.obs.clone();
-                obs.t += d;
-                (obs, shifted)
-            } else {
-                (sample.obs.clone(), src.wrench_log())
-            };
+            let (obs, wlog) = hire_bench::perturb::delayed_start(
+                &sample.obs,
+                &src.wrench_log(),
+                delay,
+                src.intervals.first().map(|iv| iv.start),
+            );
             let mut cce = policy.reasoner.reason(&obs, &wlog)?.cce;
             if zero_cce {
                 cce.data.iter_mut().for_each(|x| *x = 0.0);

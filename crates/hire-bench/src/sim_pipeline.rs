@@ -335,11 +335,8 @@ fn ablation(p: &ImeParams) -> Result<ImeAblation> {
 
 /// The CCE the runtime would latch for `interval`: the ISR's output at the last reasoner
 /// sample before onset, had the episode first waited `delay_s` seconds in free space (0: as
-/// demonstrated). The wait shifts every sample and the decision by `delay_s` and fills the
-/// start of the stream with the episode's own free-space wrench samples (sensor noise and
-/// bias, replayed cyclically from before its first contact), so the reasoner's history holds
-/// `delay_s` more seconds of valid contact-free bins, as when a policy takes longer than the
-/// expert to reach the contact.
+/// demonstrated; see [`crate::perturb::delayed_start`]), as when a policy takes longer than
+/// the expert to reach the contact.
 fn interval_cce(
     reasoner: &mut IsrReasoner,
     ep: &Episode,
@@ -350,35 +347,8 @@ fn interval_cce(
     let Some(sample) = ep.reasoner.iter().rev().find(|s| s.obs.t <= interval.start) else {
         return Vec::new();
     };
-    let (obs, log) = if delay_s > 0.0 {
-        let d = std::time::Duration::from_secs_f64(delay_s);
-        let first_contact = ep.intervals.first().map(|iv| iv.start);
-        let free: Vec<_> = log
-            .iter()
-            .filter(|w| first_contact.is_none_or(|t| w.t < t))
-            .copied()
-            .collect();
-        let mut shifted = hire_core::WrenchLog::with_capacity(log.len() + free.len().max(1));
-        if !free.is_empty() {
-            let period_us = 10_000u64; // the 100 Hz stream
-            let n = (delay_s * 1e6 / period_us as f64).round() as u64;
-            for k in 0..n {
-                let mut w = free[(k as usize) % free.len()];
-                w.t = hire_core::Instant::from_micros(k * period_us);
-                shifted.push(w);
-            }
-        }
-        for w in log.iter() {
-            let mut w = *w;
-            w.t += d;
-            shifted.push(w);
-        }
-        let mut obs = sample.obs.clone();
-        obs.t += d;
-        (obs, shifted)
-    } else {
-        (sample.obs.clone(), log)
-    };
+    let first_contact = ep.intervals.first().map(|iv| iv.start);
+    let (obs, log) = crate::perturb::delayed_start(&sample.obs, &log, delay_s, first_contact);
     reasoner.reset();
     reasoner
         .reason(&obs, &log)
