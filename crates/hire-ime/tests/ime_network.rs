@@ -352,7 +352,7 @@ fn save_load_gives_identical_outputs_and_mismatch_is_explained() {
 }
 
 #[test]
-fn incremental_executor_matches_the_training_forward() {
+fn executor_matches_the_training_forward_on_every_tick() {
     let cfg = tiny_cfg();
     let ep = episode(2, &cfg);
     let ds = dataset(&cfg, 3); // episode 2's samples are the last 12
@@ -380,7 +380,10 @@ fn incremental_executor_matches_the_training_forward() {
     )
     .unwrap();
     let log = WrenchLog::default();
-    for (k, s) in ep.executor.iter().enumerate().take(cfg.history_steps) {
+    // Every tick, past the first `history_steps` too: the executor's input is the training
+    // window (a GRU state carried over the whole interval would drift from it there).
+    assert!(ep.executor.len() > 2 * cfg.history_steps);
+    for (k, s) in ep.executor.iter().enumerate() {
         let out = ex
             .step(&ExecutorInput {
                 t: s.state.t,

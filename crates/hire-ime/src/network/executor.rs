@@ -2,6 +2,11 @@
 //!
 //! The runtime projects the raw command with the manifold's [`hire_core::Projector`] (the
 //! Clarabel QP) and embeds it; this executor never sends anything to a robot itself.
+//!
+//! Every tick runs the GRU over the same input it was trained on: the last `history_steps`
+//! ticks of `H^E`, from a zero state, zero-padded at the interval start. (A hidden state
+//! carried across the whole interval matches training only for the first `history_steps`
+//! ticks; on the latch it had drifted by the end-stop, 3 to 4 s in, and the IME never unloaded.)
 
 use super::config::{ImeAblation, ImeNetConfig};
 use super::features::{image_chw, phys_features};
@@ -9,18 +14,19 @@ use super::model::{ImeNet, PHYS_FEATURES};
 use super::train::ImeModel;
 use super::NetError;
 use candle_core::{Device, Tensor};
-use candle_nn::rnn::GRUState;
 use hire_core::{
     Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, ExecutorOutput, ImeCommand,
     InteractionManifold, ManifoldFactory, Pose, Result,
 };
 use nalgebra::{DVector, Vector6};
+use std::collections::VecDeque;
 
 struct Interval {
     manifold: Box<dyn InteractionManifold>,
     entry: Pose,
     rho_entry: f64,
-    state: GRUState,
+    /// The last `history_steps` feature rows of `H^E`, oldest first.
+    window: VecDeque<[f32; PHYS_FEATURES]>,
     cce: Tensor,
 }
 
@@ -67,8 +73,20 @@ impl ImeExecutor {
             &iv.entry,
             &input.state.wrench_tcp,
         );
-        let x = Tensor::from_vec(f.to_vec(), (1, PHYS_FEATURES), &self.device)?;
-        iv.state = self.model.net.gru_step(&x, &iv.state)?;
+        let t_len = cfg.history_steps.max(1);
+        iv.window.push_back(f);
+        while iv.window.len() > t_len {
+            iv.window.pop_front();
+        }
+        // Zero rows first, as the training windows are padded at the interval start.
+        let mut hist = vec![0f32; t_len * PHYS_FEATURES];
+        let pad = t_len - iv.window.len();
+        for (row, x) in iv.window.iter().enumerate() {
+            let at = (pad + row) * PHYS_FEATURES;
+            hist[at..at + PHYS_FEATURES].copy_from_slice(x);
+        }
+        let hist = Tensor::from_vec(hist, (1, t_len, PHYS_FEATURES), &self.device)?;
+        let state = self.model.net.gru_over(&hist)?;
         let s = cfg.image_size;
         let img = Tensor::from_vec(
             image_chw(&cfg, input.wrist)?,
@@ -76,7 +94,7 @@ impl ImeExecutor {
             &self.device,
         )?;
         let v = self.model.net.visual(&img)?;
-        let out = self.model.net.heads(&v, &iv.state.h, &iv.cce)?;
+        let out = self.model.net.heads(&v, &state.h, &iv.cce)?;
         let rho = out.rho.flatten_all()?.to_vec1::<f32>()?[0] as f64;
         let dp: Vec<f32> = match &out.delta_perp {
             Some(t) => t.flatten_all()?.to_vec1()?,
@@ -136,17 +154,11 @@ impl Executor for ImeExecutor {
         };
         let run = || -> std::result::Result<Interval, NetError> {
             let cce = Tensor::from_vec(data, (1, cfg.cce_dim), &self.device)?;
-            // Pre-roll the left padding that training windows have at the interval start.
-            let mut state = self.model.net.zero_state(1)?;
-            let zero = Tensor::zeros((1, PHYS_FEATURES), candle_core::DType::F32, &self.device)?;
-            for _ in 1..cfg.history_steps {
-                state = self.model.net.gru_step(&zero, &state)?;
-            }
             Ok(Interval {
                 rho_entry: manifold.chart(&entry.tcp_pose).0,
                 entry: entry.tcp_pose,
                 manifold,
-                state,
+                window: VecDeque::with_capacity(cfg.history_steps.max(1) + 1),
                 cce,
             })
         };

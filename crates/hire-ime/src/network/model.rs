@@ -7,8 +7,9 @@
 //! - CCE `[B, cce_dim]` ([B, 128]).
 //! - outputs, all normalized: `rho [B, 1]`, `delta_perp [B, d⊥]`, `w_ref [B, 6]`, `s_logits [B, 6]`.
 //!
-//! At run time the GRU advances one step per 50 Hz tick with its hidden state carried
-//! ([`ImeNet::gru_step`]), so a tick costs one GRU step, not a pass over the window.
+//! At run time the executor reruns the GRU over the last `T` ticks every tick
+//! ([`ImeNet::gru_over`]), from a zero state as in training, so run-time and training inputs
+//! are the same function of the window.
 
 use super::config::{ImeNetConfig, VisualEncoder};
 use candle_core::{Module, Result, Tensor, D};
@@ -318,15 +319,21 @@ impl ImeNet {
         })
     }
 
-    /// Full forward over a batch: images `[B, C, S, S]`, history `[B, T, 12]` (run from a zero
-    /// state), CCE `[B, cce_dim]`.
-    pub fn forward(&self, img: &Tensor, hist: &Tensor, cce: &Tensor) -> Result<ImeOutputs> {
+    /// The GRU run over a history `[B, T, 12]` from a zero state: its final state.
+    pub fn gru_over(&self, hist: &Tensor) -> Result<GRUState> {
         let (b, t, _) = hist.dims3()?;
         let mut state = self.zero_state(b)?;
         for i in 0..t {
             let x = hist.narrow(1, i, 1)?.squeeze(1)?;
             state = self.gru_step(&x, &state)?;
         }
+        Ok(state)
+    }
+
+    /// Full forward over a batch: images `[B, C, S, S]`, history `[B, T, 12]` (run from a zero
+    /// state), CCE `[B, cce_dim]`.
+    pub fn forward(&self, img: &Tensor, hist: &Tensor, cce: &Tensor) -> Result<ImeOutputs> {
+        let state = self.gru_over(hist)?;
         let v = self.visual(img)?;
         self.heads(&v, &state.h, cce)
     }
