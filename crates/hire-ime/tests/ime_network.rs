@@ -658,7 +658,13 @@ fn transition_ticks_are_the_phase_changes_and_weighted_draws_follow_the_weights(
 #[test]
 fn transition_boost_weighs_only_transition_samples() {
     let cfg = tiny_cfg();
-    let eps: Vec<Episode> = (0..2).map(|s| episode(s, &cfg)).collect();
+    // Episode 0 presses steadily; episode 1 unloads and lifts over its last 3 ticks.
+    let steady = episode(0, &cfg);
+    let mut unloads = episode(1, &cfg);
+    for s in unloads.executor.iter_mut().skip(9) {
+        s.expert.wrench_target = Vector6::zeros();
+        s.expert.force_axes = [false; 6];
+    }
     let manifold = |iv: &ContactInterval| {
         Ok(Box::new(Plane {
             origin: iv.entry.tcp_pose.translation.vector,
@@ -666,7 +672,7 @@ fn transition_boost_weighs_only_transition_samples() {
     };
     let mut plain = ImeDataset::new(cfg.clone());
     let mut boosted = ImeDataset::new(cfg.clone()).with_transition_boost(3.0);
-    for ep in &eps {
+    for ep in [&steady, &unloads] {
         plain
             .add_episode(ep, &manifold, &|_, _| vec![0.0; 6])
             .unwrap();
@@ -676,10 +682,10 @@ fn transition_boost_weighs_only_transition_samples() {
     }
     assert!(plain.uniform());
     assert!(plain.samples().iter().all(|s| s.weight == 1.0));
-    assert!(boosted
-        .samples()
-        .iter()
-        .all(|s| s.weight == 1.0 || s.weight == 4.0));
+    assert!(!boosted.uniform());
+    let w: Vec<f32> = boosted.samples().iter().map(|s| s.weight).collect();
+    let want: Vec<f32> = [vec![1.0; 12], vec![1.0; 9], vec![4.0; 3]].concat();
+    assert_eq!(w, want, "only the unload ticks weigh 1 + boost");
     let mut bad = plain.samples()[0].clone();
     bad.weight = f32::NAN;
     let e = plain.push(bad).unwrap_err().to_string();
