@@ -6,7 +6,7 @@
 //! interval, and normalized targets from [`super::targets::extract_target`].
 
 use super::config::ImeNetConfig;
-use super::features::{image_chw, phys_features};
+use super::features::{history_window, image_chw, phys_features};
 use super::loss::ImeTargetTensors;
 use super::model::PHYS_FEATURES;
 use super::targets::{extract_target, ImeTarget};
@@ -160,8 +160,8 @@ impl ImeDataset {
     }
 
     /// Add the executor samples of one episode, each with one of its interval's CCE variants,
-    /// picked by a seeded draw per sample (`seed`, the episode's first sample time and the
-    /// sample's index; no sample is duplicated).
+    /// drawn in sample order from a generator seeded by `seed`, the episode's sizes and the
+    /// interval index (no sample is duplicated; the same inputs give the same draws).
     ///
     /// Why: the CCE a runtime latches is the reasoner's output at the last decision before
     /// onset, and it moves with everything the reasoner sees then, the length of the valid
@@ -227,13 +227,7 @@ impl ImeDataset {
             let transition = transition_ticks(&targets);
             for (n, (_, k)) in feats.iter().enumerate() {
                 let s = &ep.executor[*k];
-                let mut history = vec![0f32; t_len * PHYS_FEATURES];
-                let first = (n + 1).saturating_sub(t_len);
-                let pad = t_len - (n + 1 - first);
-                for (row, (f, _)) in feats[first..=n].iter().enumerate() {
-                    let at = (pad + row) * PHYS_FEATURES;
-                    history[at..at + PHYS_FEATURES].copy_from_slice(f);
-                }
+                let history = history_window(feats[..=n].iter().map(|(f, _)| f), t_len);
                 self.samples.push(ImeSample {
                     image: image_chw(cfg, s.wrist.as_ref())?,
                     history,

@@ -9,7 +9,7 @@
 //! ticks; on the latch it had drifted by the end-stop, 3 to 4 s in, and the IME never unloaded.)
 
 use super::config::{ImeAblation, ImeNetConfig};
-use super::features::{image_chw, phys_features};
+use super::features::{history_window, image_chw, phys_features};
 use super::model::{ImeNet, PHYS_FEATURES};
 use super::train::ImeModel;
 use super::NetError;
@@ -78,14 +78,12 @@ impl ImeExecutor {
         while iv.window.len() > t_len {
             iv.window.pop_front();
         }
-        // Zero rows first, as the training windows are padded at the interval start.
-        let mut hist = vec![0f32; t_len * PHYS_FEATURES];
-        let pad = t_len - iv.window.len();
-        for (row, x) in iv.window.iter().enumerate() {
-            let at = (pad + row) * PHYS_FEATURES;
-            hist[at..at + PHYS_FEATURES].copy_from_slice(x);
-        }
-        let hist = Tensor::from_vec(hist, (1, t_len, PHYS_FEATURES), &self.device)?;
+        // The training window: zero rows first at the interval start.
+        let hist = Tensor::from_vec(
+            history_window(iv.window.iter(), t_len),
+            (1, t_len, PHYS_FEATURES),
+            &self.device,
+        )?;
         let state = self.model.net.gru_over(&hist)?;
         let s = cfg.image_size;
         let img = Tensor::from_vec(

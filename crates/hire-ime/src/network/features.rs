@@ -38,6 +38,25 @@ pub fn phys_features(
     out
 }
 
+/// The GRU input window of `H^E`: the last `t_len` rows of `rows` (oldest first), left-padded
+/// with zero rows when fewer are given (the interval start), flattened to `t_len · 12` values.
+/// Training windows ([`super::dataset`]) and run-time windows ([`super::ImeExecutor`]) are both
+/// built here, so the network sees the same function of the history in both.
+pub fn history_window<'a>(
+    rows: impl ExactSizeIterator<Item = &'a [f32; PHYS_FEATURES]>,
+    t_len: usize,
+) -> Vec<f32> {
+    let mut out = vec![0f32; t_len * PHYS_FEATURES];
+    let len = rows.len();
+    let n = len.min(t_len);
+    let pad = t_len - n;
+    for (row, f) in rows.skip(len - n).enumerate() {
+        let at = (pad + row) * PHYS_FEATURES;
+        out[at..at + PHYS_FEATURES].copy_from_slice(f);
+    }
+    out
+}
+
 /// The wrist image as `C × S × S` values (channels first), checked against the config.
 /// `None` (no wrist camera) gives zeros. Non-finite pixels (depth rays that hit nothing)
 /// become 0.
