@@ -337,18 +337,19 @@ fn ablation(p: &ImeParams) -> Result<ImeAblation> {
 /// sample before onset, had the episode first waited `delay_s` seconds in free space (0: as
 /// demonstrated; see [`crate::perturb::delayed_start`]), as when a policy takes longer than
 /// the expert to reach the contact.
+/// `log` is the episode's wrench log (`ep.wrench_log()`, built once per episode).
 fn interval_cce(
     reasoner: &mut IsrReasoner,
     ep: &Episode,
+    log: &hire_core::WrenchLog,
     interval: &ContactInterval,
     delay_s: f64,
 ) -> Vec<f32> {
-    let log = ep.wrench_log();
     let Some(sample) = ep.reasoner.iter().rev().find(|s| s.obs.t <= interval.start) else {
         return Vec::new();
     };
     let first_contact = ep.intervals.first().map(|iv| iv.start);
-    let (obs, log) = crate::perturb::delayed_start(&sample.obs, &log, delay_s, first_contact);
+    let (obs, log) = crate::perturb::delayed_start(&sample.obs, log, delay_s, first_contact);
     reasoner.reset();
     reasoner
         .reason(&obs, &log)
@@ -508,6 +509,7 @@ impl Trainer for SimTrainer {
         let mut delays = vec![0.0];
         delays.extend(p.cce_delays_s.iter().copied().filter(|d| *d > 0.0));
         for ep in &episodes {
+            let log = ep.wrench_log();
             let cces: Vec<Vec<Vec<f32>>> = ep
                 .intervals
                 .iter()
@@ -517,7 +519,7 @@ impl Trainer for SimTrainer {
                     } else {
                         delays
                             .iter()
-                            .map(|d| interval_cce(&mut reasoner, ep, iv, *d))
+                            .map(|d| interval_cce(&mut reasoner, ep, &log, iv, *d))
                             .collect()
                     }
                 })
