@@ -22,6 +22,22 @@ use hire_bench::config::Experiment;
 use hire_core::{ExecutorCommand, ExecutorInput};
 use hire_ime::network::targets::extract_target;
 
+/// A numeric probe setting from the environment, `default` when unset.
+fn env_num<T: std::str::FromStr>(name: &str, default: T) -> Result<T>
+where
+    T::Err: std::error::Error + Send + Sync + 'static,
+{
+    match std::env::var(name) {
+        Ok(v) => v.parse().with_context(|| format!("{name} = {v:?}")),
+        Err(_) => Ok(default),
+    }
+}
+
+/// Whether the probe flag `name` is set to `1`.
+fn env_flag(name: &str) -> bool {
+    std::env::var(name).is_ok_and(|v| v == "1")
+}
+
 fn main() -> Result<()> {
     let a: Vec<String> = std::env::args().collect();
     anyhow::ensure!(
@@ -32,24 +48,12 @@ fn main() -> Result<()> {
     let exp = Experiment::new("configs");
     let ablation = a.get(5).map(|s| s.as_str()).filter(|s| *s != "none");
     let cfg = exp.method(&a[1], ablation)?;
-    let wrench_scale: f64 = std::env::var("IME_OFFLINE_WRENCH_SCALE")
-        .ok()
-        .map(|v| v.parse())
-        .transpose()?
-        .unwrap_or(1.0);
-    let zero_cce = std::env::var("IME_OFFLINE_ZERO_CCE").is_ok_and(|v| v == "1");
-    let cce_shift: usize = std::env::var("IME_OFFLINE_CCE_SHIFT")
-        .ok()
-        .map(|v| v.parse())
-        .transpose()?
-        .unwrap_or(0);
-    let ticks = std::env::var("IME_OFFLINE_TICKS").is_ok_and(|v| v == "1");
-    let no_image = std::env::var("IME_OFFLINE_NO_IMAGE").is_ok_and(|v| v == "1");
-    let delay: f64 = std::env::var("IME_OFFLINE_CCE_DELAY")
-        .ok()
-        .map(|v| v.parse())
-        .transpose()?
-        .unwrap_or(0.0);
+    let wrench_scale: f64 = env_num("IME_OFFLINE_WRENCH_SCALE", 1.0)?;
+    let zero_cce = env_flag("IME_OFFLINE_ZERO_CCE");
+    let cce_shift: usize = env_num("IME_OFFLINE_CCE_SHIFT", 0)?;
+    let ticks = env_flag("IME_OFFLINE_TICKS");
+    let no_image = env_flag("IME_OFFLINE_NO_IMAGE");
+    let delay: f64 = env_num("IME_OFFLINE_CCE_DELAY", 0.0)?;
     let n_eps: usize = a.get(6).map(|s| s.parse()).transpose()?.unwrap_or(5);
     let mut policy =
         hire_bench::sim_pipeline::load_policy(&cfg, &a[2], 0, std::path::Path::new(&a[3]))?;
