@@ -61,7 +61,7 @@ fn task_kind(task: &str) -> Result<TaskKind> {
 }
 
 /// The expert's arbiter and controller: hire-ime's defaults, against the task's limits.
-fn expert_parts(
+pub fn expert_parts(
     limits: &hire_core::Limits,
 ) -> Result<(Box<dyn AuthorityArbiter>, Box<dyn HybridController>)> {
     let arb = ArbiterPlugin::build(&PartConfig::inline(

@@ -4,9 +4,7 @@
 //! runtime. A chunk started one `dt` late loses `dt` of motion per 200 ms decision and falls
 //! centimetres behind; this is the check that catches it.
 
-use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
-use hire_core::registry::{ArbiterPlugin, ControllerPlugin};
 use hire_core::{ActionChunk, Cce, Observation, Policy, Reasoner, ReasonerOutput, WrenchLog};
 use hire_isr::data::{actions_to_chunk, chunk_to_actions, decision_chunk};
 use hire_sim::dataset::{generate, DatasetConfig};
@@ -60,25 +58,6 @@ impl Reasoner for Oracle {
     }
 }
 
-fn expert_parts(
-    limits: &hire_core::Limits,
-) -> (
-    Box<dyn hire_core::AuthorityArbiter>,
-    Box<dyn hire_core::HybridController>,
-) {
-    let arb = ArbiterPlugin::build(&PartConfig::inline(
-        "contact-hysteresis",
-        toml::Table::new(),
-    ))
-    .unwrap();
-    let ctl = ControllerPlugin::build(
-        &PartConfig::inline("selection-hybrid", toml::Table::new()),
-        limits,
-    )
-    .unwrap();
-    (arb, ctl)
-}
-
 /// Largest distance (m) between the replayed and the demonstrated TCP position at the
 /// decisions up to `horizon_s`.
 fn replay_error(task: TaskKind, late: bool, horizon_s: f64) -> f64 {
@@ -96,12 +75,14 @@ fn replay_error(task: TaskKind, late: bool, horizon_s: f64) -> f64 {
         },
         ..DatasetConfig::default()
     };
-    let demo = generate(task, &cfg, &|| expert_parts(&limits))
-        .unwrap()
-        .remove(0);
+    let demo = generate(task, &cfg, &|| {
+        hire_bench::sim_pipeline::expert_parts(&limits).unwrap()
+    })
+    .unwrap()
+    .remove(0);
     let seed = hire_sim::dataset::episode_seed(cfg.seed, task, 0);
     let seen: Seen = Arc::new(Mutex::new(Vec::new()));
-    let (arbiter, controller) = expert_parts(&limits);
+    let (arbiter, controller) = hire_bench::sim_pipeline::expert_parts(&limits).unwrap();
     let mut policy = Policy {
         name: "oracle".into(),
         reasoner: Box::new(Oracle {
