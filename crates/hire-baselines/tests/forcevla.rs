@@ -43,9 +43,10 @@ fn batch(
 fn moe_routing_probabilities_and_weights() {
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
-    let z = Tensor::randn(0f32, 1.0, (2, 5, 16), &Device::Cpu).unwrap();
+    let z = hire_isr::synthetic::randn(11, 0.0, 1.0, (2, 5, 16), &Device::Cpu).unwrap();
     for (k, sums_to_one) in [(1usize, false), (2, true), (4, true)] {
         let moe = MoeFfn::new(16, 32, 4, k, vb.pp(format!("k{k}"))).unwrap();
+        hire_isr::nn::seeded_init(&vm, 5).unwrap();
         let (out, r) = moe.forward(&z).unwrap();
         assert_eq!(out.dims(), &[2, 5, 16]);
         assert_eq!(r.probs.dims(), &[2, 5, 4]);
@@ -105,7 +106,26 @@ fn moe_routing_probabilities_and_weights() {
         assert_eq!(off, 0.0);
         let mask = Tensor::ones((2, 5), DType::F32, &Device::Cpu).unwrap();
         let lb: f32 = load_balance_loss(&r, &mask).unwrap().to_scalar().unwrap();
-        assert!((1.0 - 1e-4..=4.0 + 1e-4).contains(&lb), "{lb}");
+        // Recompute E · Σ_i f_i P_i from the routing tensors: P_i the mean router
+        // probability, f_i the fraction of the N·k selections that went to expert i.
+        let probs: Vec<Vec<f32>> = r.probs.flatten_to(1).unwrap().to_vec2().unwrap();
+        let sel: Vec<Vec<f32>> = r.selected.flatten_to(1).unwrap().to_vec2().unwrap();
+        let n = probs.len() as f32;
+        let mut expect = 0.0f32;
+        for i in 0..4 {
+            let p_i: f32 = probs.iter().map(|p| p[i]).sum::<f32>() / n;
+            let f_i: f32 = sel.iter().map(|s| s[i]).sum::<f32>() / (n * k as f32);
+            expect += f_i * p_i;
+        }
+        expect *= 4.0;
+        assert!((lb - expect).abs() < 1e-4, "k = {k}: {lb} vs {expect}");
+        // Σ f = Σ P = 1, so 0 ≤ Σ f_i P_i ≤ max P_i ≤ 1: the loss lies in [0, E]. (It is not
+        // bounded below by 1 for k < E: top-k routing over few tokens can go under it.)
+        assert!((0.0..=4.0 + 1e-4).contains(&lb), "k = {k}: {lb}");
+        if k == 4 {
+            // Every token selects every expert: f_i = 1/E, so the loss is Σ P_i = 1.
+            assert!((lb - 1.0).abs() < 1e-4, "k = 4: {lb}");
+        }
     }
 }
 
@@ -148,10 +168,11 @@ fn every_parameter_gets_a_gradient() {
     let (mut b, noise) = batch(&model, &data, 12);
     // Distinct images per sample, so the top-1 router sends tokens to every expert.
     b.inputs.patches = (&b.inputs.patches
-        + Tensor::randn(0f32, 1.0, b.inputs.patches.dims(), &Device::Cpu).unwrap())
+        + hire_isr::synthetic::randn(101, 0f32, 1.0, b.inputs.patches.dims(), &Device::Cpu)
+            .unwrap())
     .unwrap();
     let l = model.loss(&b, &noise).unwrap();
-    assert!(l.flow.is_finite() && l.balance >= 0.99);
+    assert!(l.flow.is_finite() && (0.0..=cfg.experts as f32 + 1e-4).contains(&l.balance));
     let grads = l.total.backward().unwrap();
     let vars = model.trainable_vars();
     assert_eq!(
@@ -188,7 +209,9 @@ fn act_shapes_save_load_identical_and_config_mismatch() {
     let cfg = ForceVlaConfig::tiny();
     let model = ForceVlaModel::new(&cfg, &data.stats(&cfg.isr), &Device::Cpu).unwrap();
     let (b, _) = batch(&model, &data, 2);
-    let eps = Tensor::randn(0f32, 1.0, (2, cfg.isr.expert.horizon, 7), &Device::Cpu).unwrap();
+    let eps =
+        hire_isr::synthetic::randn(102, 0f32, 1.0, (2, cfg.isr.expert.horizon, 7), &Device::Cpu)
+            .unwrap();
     let (a, cce) = model.act(&b.history, &b.inputs, &eps).unwrap();
     assert_eq!(a.dims(), &[2, cfg.isr.expert.horizon, 7]);
     assert_eq!(cce.dims(), &[2, 32]);

@@ -95,7 +95,7 @@ fn projector_shapes_and_frame_count_check() {
     };
     let enc = TaVlaProjector::new(&p, vb, 32).unwrap();
     let h = |t: usize| HistoryTensors {
-        wrench: Tensor::randn(0f32, 1.0, (3, t, 6), &Device::Cpu).unwrap(),
+        wrench: hire_isr::synthetic::randn(101, 0f32, 1.0, (3, t, 6), &Device::Cpu).unwrap(),
         t_rel: Tensor::zeros((3, t), DType::F32, &Device::Cpu).unwrap(),
         mask: Tensor::ones((3, t), DType::F32, &Device::Cpu).unwrap(),
     };
@@ -122,8 +122,9 @@ fn ta_vla_model_gives_every_parameter_a_gradient() {
         .unwrap();
     let n = idx.len();
     let noise = FlowNoise {
-        eps: Tensor::randn(0f32, 1.0, (n, cfg.expert.horizon, 7), &Device::Cpu).unwrap(),
-        tau: Tensor::rand(0.01f32, 1.0, n, &Device::Cpu).unwrap(),
+        eps: hire_isr::synthetic::randn(102, 0f32, 1.0, (n, cfg.expert.horizon, 7), &Device::Cpu)
+            .unwrap(),
+        tau: hire_isr::synthetic::uniform(103, 0.01f32, 1.0, n, &Device::Cpu).unwrap(),
     };
     let l = model.loss(&b, &noise).unwrap();
     assert!(l.forecast > 0.0);

@@ -162,3 +162,39 @@ pub fn episode(case: usize, seed: u64) -> Episode {
 pub fn episodes(n: usize, seed0: u64) -> Vec<Episode> {
     (0..n).map(|i| episode(i % 3, seed0 + i as u64)).collect()
 }
+
+/// A seeded tensor of i.i.d. normal draws (`mean`, `std`) of the given shape, for tests.
+///
+/// candle's `Tensor::randn` on the CPU draws from the thread RNG, so a test built on it is
+/// not reproducible; this one is, for a fixed `seed`.
+pub fn randn<S: Into<candle_core::Shape>>(
+    seed: u64,
+    mean: f32,
+    std: f32,
+    shape: S,
+    device: &candle_core::Device,
+) -> candle_core::Result<candle_core::Tensor> {
+    let shape = shape.into();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let normal = Normal::new(mean, std).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
+    let v: Vec<f32> = (0..shape.elem_count())
+        .map(|_| normal.sample(&mut rng))
+        .collect();
+    candle_core::Tensor::from_vec(v, shape, device)
+}
+
+/// A seeded tensor of i.i.d. uniform draws in `[lo, hi)` of the given shape, for tests.
+pub fn uniform<S: Into<candle_core::Shape>>(
+    seed: u64,
+    lo: f32,
+    hi: f32,
+    shape: S,
+    device: &candle_core::Device,
+) -> candle_core::Result<candle_core::Tensor> {
+    let shape = shape.into();
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let v: Vec<f32> = (0..shape.elem_count())
+        .map(|_| rng.random_range(lo..hi))
+        .collect();
+    candle_core::Tensor::from_vec(v, shape, device)
+}

@@ -264,8 +264,9 @@ fn current_wrench_reads_only_the_newest_bin() {
 fn fused_kernels_match_primitive_ops_with_gradients() {
     use candle_core::{Var, D};
     let d = Device::Cpu;
-    let x = Var::from_tensor(&Tensor::randn(0f32, 2.0, (3, 5, 16), &d).unwrap()).unwrap();
-    let w = Tensor::randn(0f32, 1.0, (3, 5, 16), &d).unwrap();
+    let x = Var::from_tensor(&hire_isr::synthetic::randn(101, 0f32, 2.0, (3, 5, 16), &d).unwrap())
+        .unwrap();
+    let w = hire_isr::synthetic::randn(102, 0f32, 1.0, (3, 5, 16), &d).unwrap();
     type F = fn(&Tensor) -> candle_core::Result<Tensor>;
     let pairs: [(&str, F, F); 3] = [
         (
@@ -317,7 +318,8 @@ fn fused_kernels_match_primitive_ops_with_gradients() {
 fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
     use candle_core::{Var, D};
     let d = Device::Cpu;
-    let x = Var::from_tensor(&Tensor::randn(0f32, 1.0, (2, 7, 3), &d).unwrap()).unwrap();
+    let x = Var::from_tensor(&hire_isr::synthetic::randn(103, 0f32, 1.0, (2, 7, 3), &d).unwrap())
+        .unwrap();
     let fused = hire_isr::fused::causal_taps(x.as_tensor(), 4).unwrap();
     let xp = x.as_tensor().pad_with_zeros(1, 3, 0).unwrap();
     let taps: Vec<Tensor> = (0..4).map(|j| xp.narrow(1, j, 7).unwrap()).collect();
@@ -334,7 +336,7 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
             .unwrap(),
         0.0
     );
-    let w = Tensor::randn(0f32, 1.0, (2, 7, 12), &d).unwrap();
+    let w = hire_isr::synthetic::randn(104, 0f32, 1.0, (2, 7, 12), &d).unwrap();
     let ga = (fused * &w).unwrap().sum_all().unwrap().backward().unwrap();
     let gb = (prim * &w).unwrap().sum_all().unwrap().backward().unwrap();
     let e = (ga.get(x.as_tensor()).unwrap() - gb.get(x.as_tensor()).unwrap())
