@@ -38,7 +38,7 @@ pub const METHODS: [&str; 8] = [
     "hire",
 ];
 /// The ablations of HIRE.
-pub const ABLATIONS: [&str; 7] = [
+pub const ABLATIONS: [&str; 8] = [
     "shuffled-history",
     "no-forecast",
     "no-manifold",
@@ -46,6 +46,7 @@ pub const ABLATIONS: [&str; 7] = [
     "vision-only",
     "no-cce",
     "no-wrench-regulation",
+    "no-learned-release",
 ];
 
 /// `[method]`: what a method config is.

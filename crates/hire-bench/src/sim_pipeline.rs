@@ -170,6 +170,35 @@ struct ImeParams {
     /// (a fixed 0.01 made the latch's ρ, up to 2 rad, about 200 and drowned the wrench loss).
     #[serde(default)]
     rho_scale: Option<f64>,
+    /// The IME's learned release request (`hire_ime::network::ImeNetConfig::release_head`):
+    /// a fifth head, trained to say "release" on the last `release_window_s` of every
+    /// demonstrated interval that was released; the executor asks the arbiter to hand back
+    /// after `release_confirm_ticks` such ticks in a row. Off when absent.
+    #[serde(default)]
+    release_head: bool,
+    #[serde(default = "default_release_window_s")]
+    release_window_s: f64,
+    #[serde(default = "default_release_confirm_ticks")]
+    release_confirm_ticks: usize,
+    /// λR of the release head's BCE.
+    #[serde(default = "default_loss_release")]
+    loss_release: f64,
+    /// Weight of the release head's (rare) positive ticks in its BCE.
+    #[serde(default = "default_release_pos_weight")]
+    release_pos_weight: f64,
+}
+
+fn default_release_window_s() -> f64 {
+    ImeNetConfig::default().release_window_s
+}
+fn default_release_confirm_ticks() -> usize {
+    ImeNetConfig::default().release_confirm_ticks
+}
+fn default_loss_release() -> f64 {
+    ime::LossWeights::default().release
+}
+fn default_release_pos_weight() -> f64 {
+    ime::LossWeights::default().release_pos_weight
 }
 
 fn default_true() -> bool {
@@ -243,6 +272,19 @@ fn ime_params(method: &MethodConfig) -> Result<Option<ImeParams>> {
                     ),
                 });
             }
+            for (key, v) in [
+                ("loss_release", p.loss_release),
+                ("release_pos_weight", p.release_pos_weight),
+            ] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(Error::Config {
+                        file: part.site.file.clone(),
+                        message: format!(
+                            "`[policy.executor] {key} = {v}`: expected a finite number ≥ 0"
+                        ),
+                    });
+                }
+            }
             if !(p.transition_boost.is_finite() && p.transition_boost >= 0.0) {
                 return Err(Error::Config {
                     file: part.site.file.clone(),
@@ -299,6 +341,9 @@ fn net_config(p: &ImeParams, transverse_dim: usize, cce_dim: usize) -> Result<Im
         history_steps: p.history_steps,
         cce_dim,
         transverse_dim,
+        release_head: p.release_head,
+        release_window_s: p.release_window_s,
+        release_confirm_ticks: p.release_confirm_ticks,
         ..ImeNetConfig::default()
     })
 }
@@ -415,6 +460,14 @@ impl Trainer for SimTrainer {
         isr_config(method, 0)?;
         if let Some(p) = ime_params(method)? {
             ablation(&p)?;
+            // Sizes and release settings, before hours of ISR training (the manifold's
+            // transverse dimension and the CCE width are only known then; any will do here).
+            net_config(&p, 2, 128)?
+                .validate()
+                .map_err(|e| Error::Config {
+                    file: method.doc.name().to_string(),
+                    message: format!("`[policy.executor]`: {e}"),
+                })?;
         }
         Ok(())
     }
@@ -541,6 +594,8 @@ impl Trainer for SimTrainer {
                 delta_perp: p.loss_perp,
                 wrench: p.loss_wrench,
                 selection: p.loss_selection,
+                release: p.loss_release,
+                release_pos_weight: p.release_pos_weight,
             },
         };
         ime::train::train_ime(&ds, &itcfg, Some(&dir.join("ime")), self.progress)
@@ -786,6 +841,35 @@ mod tests {
             .insert("rho_scale".into(), toml::Value::Float(0.0));
         let e = ime_params(&m).unwrap_err().to_string();
         assert!(e.contains("rho_scale") && e.contains("RMS"), "{e}");
+    }
+
+    #[test]
+    fn release_head_settings_come_from_the_config_and_bad_ones_name_the_key() {
+        let exp = Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"));
+        let mut m = exp.method("hire", None).unwrap();
+        let p = ime_params(&m).unwrap().unwrap();
+        let cfg = net_config(&p, 1, 128).unwrap();
+        assert!(cfg.release_head && cfg.release_window_s > 0.0);
+        let off = exp.method("hire", Some("no-learned-release")).unwrap();
+        assert!(
+            !net_config(&ime_params(&off).unwrap().unwrap(), 1, 128)
+                .unwrap()
+                .release_head
+        );
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params
+            .insert("loss_release".into(), toml::Value::Float(f64::NAN));
+        let e = ime_params(&m).unwrap_err().to_string();
+        assert!(e.contains("loss_release"), "{e}");
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params.remove("loss_release");
+        part.params
+            .insert("release_window_s".into(), toml::Value::Float(0.0));
+        let e = SimTrainer::default().check(&m).unwrap_err().to_string();
+        assert!(
+            e.contains("release_window_s") && e.contains("hire.toml"),
+            "{e}"
+        );
     }
 
     #[test]

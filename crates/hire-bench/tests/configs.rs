@@ -87,6 +87,20 @@ fn ablations_change_what_they_say() {
     assert_eq!(sh.part("resampler").unwrap().type_name, "shuffled");
     let cw = exp.method("hire", Some("current-wrench")).unwrap();
     assert_eq!(cw.part("encoder").unwrap().type_name, "current-wrench");
+    let nr = exp.method("hire", Some("no-learned-release")).unwrap();
+    assert_eq!(
+        nr.part("executor").unwrap().params.get("release_head"),
+        Some(&toml::Value::Boolean(false))
+    );
+    assert_eq!(
+        exp.method("hire", None)
+            .unwrap()
+            .part("executor")
+            .unwrap()
+            .params
+            .get("release_head"),
+        Some(&toml::Value::Boolean(true))
+    );
     let quick = exp.profile("quick").unwrap();
     let paper = exp.profile("paper").unwrap();
     assert_eq!(
@@ -101,7 +115,13 @@ fn ablations_change_what_they_say() {
         20
     );
     assert_eq!(paper.matrix.methods.len(), 8);
-    assert_eq!(paper.matrix.ablations.len(), ABLATIONS.len());
+    // The paper's seven ablations; `no-learned-release` (ours, not the paper's) runs on demand.
+    assert_eq!(paper.matrix.ablations.len(), 7);
+    assert!(paper
+        .matrix
+        .ablations
+        .iter()
+        .all(|a| ABLATIONS.contains(&a.as_str()) && a != "no-learned-release"));
     assert!(quick.profile.demos_per_task < paper.profile.demos_per_task);
 }
 

@@ -218,29 +218,68 @@ fn loss_terms_match_hand_computed_values() {
         delta_perp: Some(z(2)),
         w_ref: Tensor::new(&[[1.0f32, 0.0, 0.0, 0.0, 0.0, 0.0]], &d).unwrap(),
         s_logits: z(6),
+        release_logit: None,
     };
     let tgt = ImeTargetTensors {
         rho: z(1),
         delta_perp: Some(z(2)),
         w_ref: z(6),
         s: z(6),
+        release: None,
     };
     let w = LossWeights {
         rho: 2.0,
         delta_perp: 1.0,
         wrench: 3.0,
         selection: 0.5,
+        release: 4.0,
+        release_pos_weight: 3.0,
     };
     let l = ime_loss(&out, &tgt, &w).unwrap();
-    // ρ: 2 − 0.5 = 1.5; W: 1/6; S: ln 2.
+    // ρ: 2 − 0.5 = 1.5; W: 1/6; S: ln 2; no release head: no release term.
     let want = 2.0 * 1.5 + 3.0 / 6.0 + 0.5 * 2f32.ln();
     let got = l.total.to_scalar::<f32>().unwrap();
     assert!((got - want).abs() < 1e-5, "{got} vs {want}");
+    // Weighted BCE: x = 0, y = 1 weighs w·ln 2; x = 0, y = 0 weighs ln 2; w = 1 is plain BCE.
+    let x = Tensor::new(&[[0.0f32, 0.0]], &d).unwrap();
+    let y = Tensor::new(&[[1.0f32, 0.0]], &d).unwrap();
+    let v = net::loss::weighted_bce_with_logits(&x, &y, 3.0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!((v - 2.0 * 2f32.ln()).abs() < 1e-6, "{v}");
+    let x = Tensor::new(&[[-1.5f32, 2.0, 0.3]], &d).unwrap();
+    let y = Tensor::new(&[[1.0f32, 0.0, 1.0]], &d).unwrap();
+    let a = net::loss::weighted_bce_with_logits(&x, &y, 1.0).unwrap();
+    let b = bce_with_logits(&x, &y).unwrap();
+    let diff = (a - b).unwrap().abs().unwrap().to_scalar::<f32>().unwrap();
+    assert!(diff < 1e-6, "{diff}");
+    // With the release head: logit 2 against label 1 → 3·ln(1 + e^-2) (positive weight 3),
+    // weighted by λR = 4.
+    let out_r = net::ImeOutputs {
+        release_logit: Some(Tensor::new(&[[2.0f32]], &d).unwrap()),
+        ..out.clone()
+    };
+    let tgt_r = ImeTargetTensors {
+        release: Some(Tensor::new(&[[1.0f32]], &d).unwrap()),
+        ..tgt.clone()
+    };
+    let l = ime_loss(&out_r, &tgt_r, &w).unwrap();
+    let want_r = want + 4.0 * 3.0 * (1.0 + (-2f32).exp()).ln();
+    let got = l.total.to_scalar::<f32>().unwrap();
+    assert!((got - want_r).abs() < 1e-5, "{got} vs {want_r}");
+    // A head without its target (or the reverse) is a config mismatch, not a silent zero.
+    assert!(ime_loss(&out_r, &tgt, &w).is_err());
+    assert!(ime_loss(&out, &tgt_r, &w).is_err());
 }
 
 #[test]
 fn one_backward_pass_reaches_every_parameter() {
     every_parameter_gets_a_gradient(&tiny_cfg());
+    every_parameter_gets_a_gradient(&ImeNetConfig {
+        release_head: true,
+        ..tiny_cfg()
+    });
 }
 
 #[test]
@@ -690,4 +729,158 @@ fn transition_boost_weighs_only_transition_samples() {
     bad.weight = f32::NAN;
     let e = plain.push(bad).unwrap_err().to_string();
     assert!(e.contains("weight"), "{e}");
+}
+
+#[test]
+fn release_labels_mark_the_end_of_released_intervals_only() {
+    use net::dataset::release_labels;
+    let t: Vec<f64> = (0..12).map(|k| k as f64 * 0.02).collect();
+    let l = release_labels(&t, 0.24, 0.07, true);
+    // 0.24 − 0.07 = 0.17: ticks at 0.18, 0.20, 0.22.
+    assert_eq!(l.iter().filter(|b| **b).count(), 3);
+    assert!(l[9] && l[10] && l[11] && !l[8]);
+    assert!(release_labels(&t, 0.24, 0.07, false).iter().all(|b| !b));
+
+    // In a dataset: the label is the last target value, 1 only on the released interval's
+    // last ticks (the synthetic episode stops at its interval's end unless it runs on).
+    let cfg = ImeNetConfig {
+        release_head: true,
+        release_window_s: 0.07,
+        ..tiny_cfg()
+    };
+    let manifold = |iv: &ContactInterval| {
+        Ok(Box::new(Plane {
+            origin: iv.entry.tcp_pose.translation.vector,
+        }) as Box<dyn InteractionManifold>)
+    };
+    let mut released = episode(0, &cfg);
+    released.meta.duration_s = 1.5;
+    let open = episode(1, &cfg);
+    let ds = ImeDataset::from_episodes(&cfg, &[released, open], &manifold, &|_, _| vec![0.0; 6])
+        .unwrap();
+    let labels: Vec<f32> = ds
+        .samples()
+        .iter()
+        .map(|s| *s.target.last().unwrap())
+        .collect();
+    assert_eq!(ds.samples()[0].target.len(), cfg.output_dim());
+    assert_eq!(
+        &labels[..12],
+        &[0., 0., 0., 0., 0., 0., 0., 0., 0., 1., 1., 1.]
+    );
+    assert!(labels[12..].iter().all(|l| *l == 0.0));
+    let (_, _, _, tgt) = ds.batch(&[10, 20], &Device::Cpu).unwrap();
+    let r: Vec<f32> = tgt
+        .release
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert_eq!(r, vec![1.0, 0.0]);
+}
+
+#[test]
+fn trained_release_head_requests_release_after_confirmation_and_never_without_it() {
+    let cfg = ImeNetConfig {
+        release_head: true,
+        release_window_s: 0.07,
+        release_confirm_ticks: 2,
+        ..tiny_cfg()
+    };
+    let manifold = |iv: &ContactInterval| {
+        Ok(Box::new(Plane {
+            origin: iv.entry.tcp_pose.translation.vector,
+        }) as Box<dyn InteractionManifold>)
+    };
+    let eps: Vec<Episode> = (0..6)
+        .map(|s| {
+            let mut e = episode(s, &cfg);
+            e.meta.duration_s = 1.0;
+            e
+        })
+        .collect();
+    let ds = ImeDataset::from_episodes(&cfg, &eps, &manifold, &|_, _| vec![0.0; 6]).unwrap();
+    let tcfg = ImeTrainConfig {
+        steps: 300,
+        batch_size: 16,
+        lr: 3e-3,
+        warmup: 10,
+        checkpoint_every: 0,
+        ..ImeTrainConfig::default()
+    };
+    let trained = net::train::train_ime(&ds, &tcfg, None, false).unwrap();
+    // The head separates the last 3 ticks from the rest (teacher-forced windows).
+    let idx: Vec<usize> = (0..12).collect();
+    let (img, hist, cce, _) = ds.batch(&idx, &Device::Cpu).unwrap();
+    let logits: Vec<f32> = trained
+        .model
+        .net
+        .forward(&img, &hist, &cce)
+        .unwrap()
+        .release_logit
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .to_vec1()
+        .unwrap();
+    assert!(logits[..7].iter().all(|l| *l < 0.0), "{logits:?}");
+    assert!(logits[10..].iter().all(|l| *l > 0.0), "{logits:?}");
+
+    // Closed over the executor: the request comes once two ticks in a row say release.
+    let ep = &eps[0];
+    let entry = ep.intervals[0].entry.clone();
+    let mut ex = net::ImeExecutor::new(trained.model, factory(), ImeAblation::default());
+    ex.begin(
+        &entry,
+        &Cce {
+            t: Instant::ZERO,
+            data: vec![0.0; 6],
+        },
+    )
+    .unwrap();
+    let log = WrenchLog::default();
+    let mut asked = Vec::new();
+    for s in &ep.executor {
+        let o = ex
+            .step(&ExecutorInput {
+                t: s.state.t,
+                wrist: s.wrist.as_ref(),
+                state: &s.state,
+                log: &log,
+                entry: &entry,
+                cce: &Cce::default(),
+                chunk: None,
+            })
+            .unwrap();
+        asked.push(o.request_release);
+    }
+    let first = asked.iter().position(|a| *a).expect("a release request");
+    assert!(
+        logits[first] > 0.0 && logits[first - 1] > 0.0,
+        "{first}: {logits:?}"
+    );
+    assert!(asked[..first].iter().all(|a| !a));
+    // A new interval starts the confirmation over.
+    ex.begin(
+        &entry,
+        &Cce {
+            t: Instant::ZERO,
+            data: vec![0.0; 6],
+        },
+    )
+    .unwrap();
+    let s = &ep.executor[11];
+    let o = ex
+        .step(&ExecutorInput {
+            t: s.state.t,
+            wrist: s.wrist.as_ref(),
+            state: &s.state,
+            log: &log,
+            entry: &entry,
+            cce: &Cce::default(),
+            chunk: None,
+        })
+        .unwrap();
+    assert!(!o.request_release, "one tick is not a confirmed release");
 }

@@ -56,6 +56,16 @@ pub struct ImeNetConfig {
     pub rho_scale: f64,
     /// Scale of δ⊥ (m).
     pub delta_perp_scale: f64,
+    /// A fifth head, a release logit: the executor asks the arbiter to hand authority back
+    /// when it says "release" for `release_confirm_ticks` ticks in a row (DESIGN.md §4: "an
+    /// executor can also request release"). Off by default, so checkpoints written before it
+    /// existed load unchanged; `configs/hire.toml` turns it on.
+    pub release_head: bool,
+    /// The release target is 1 on the ticks of the last `release_window_s` seconds of a
+    /// demonstrated interval that ended before its episode did, 0 elsewhere (s).
+    pub release_window_s: f64,
+    /// Consecutive ticks with release logit > 0 before the executor requests release.
+    pub release_confirm_ticks: usize,
 }
 
 impl Default for ImeNetConfig {
@@ -77,6 +87,9 @@ impl Default for ImeNetConfig {
             rotation_scale: 0.5,
             rho_scale: 0.01,
             delta_perp_scale: 0.003,
+            release_head: false,
+            release_window_s: 0.2,
+            release_confirm_ticks: 3,
         }
     }
 }
@@ -118,16 +131,29 @@ impl ImeNetConfig {
                 return Err(format!("`{k}` must be a finite positive number, got {v}"));
             }
         }
+        if self.release_head {
+            if !(self.release_window_s.is_finite() && self.release_window_s > 0.0) {
+                return Err(format!(
+                    "`release_window_s` must be a positive number of seconds, got {}",
+                    self.release_window_s
+                ));
+            }
+            if self.release_confirm_ticks == 0 {
+                return Err("`release_confirm_ticks` must be at least 1".into());
+            }
+        }
         Ok(())
     }
 
-    /// Width of the raw output vector: ρ (1) + δ⊥ + W_ref (6) + S logits (6).
+    /// Width of the raw output vector: ρ (1) + δ⊥ + W_ref (6) + S logits (6) + the release
+    /// logit (1, with `release_head`).
     pub fn output_dim(&self) -> usize {
-        1 + self.transverse_dim + 12
+        1 + self.transverse_dim + 12 + usize::from(self.release_head)
     }
 }
 
-/// Weights of `λρ SmoothL1(ρ) + λ⊥ SmoothL1(δ⊥) + λW MSE(W) + λS BCE(S)`.
+/// Weights of `λρ SmoothL1(ρ) + λ⊥ SmoothL1(δ⊥) + λW MSE(W) + λS BCE(S)` (`+ λR BCE(R)`
+/// with the release head).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct LossWeights {
@@ -139,6 +165,12 @@ pub struct LossWeights {
     pub wrench: f64,
     /// λS.
     pub selection: f64,
+    /// λR, the release head's BCE (used only with `release_head`).
+    pub release: f64,
+    /// Weight of the release head's positive ticks in its BCE. Release ticks are rare (on the
+    /// latch 10 of ≈ 200 per interval), and a head fit to that prior stays below the 0.5
+    /// threshold everywhere; 10 puts the threshold near even odds at that rate.
+    pub release_pos_weight: f64,
 }
 
 impl Default for LossWeights {
@@ -148,6 +180,8 @@ impl Default for LossWeights {
             delta_perp: 1.0,
             wrench: 0.5,
             selection: 0.2,
+            release: 0.2,
+            release_pos_weight: 10.0,
         }
     }
 }

@@ -36,7 +36,8 @@ pub struct ImeSample {
     pub history: Vec<f32>,
     /// CCE values.
     pub cce: Vec<f32>,
-    /// `[ρ, δ⊥..., W (6), S (6)]` normalized targets.
+    /// `[ρ, δ⊥..., W (6), S (6)]` normalized targets, then the release label (0/1) with the
+    /// release head.
     pub target: Vec<f32>,
     /// Sampling weight in training (finite, ≥ 0; 1 = ordinary): see
     /// [`ImeDataset::with_transition_boost`].
@@ -83,7 +84,18 @@ pub fn transition_ticks(targets: &[ImeTarget]) -> Vec<bool> {
         .collect()
 }
 
-/// Normalize a physical target into the network's output layout.
+/// Release labels of an interval's ticks at times `t` (s): 1 in the last `window_s` before the
+/// interval's `end` when the interval was released before its episode ended (`released`), 0
+/// otherwise. An interval still open when the episode stopped was never released, so none of
+/// its ticks is a release tick.
+pub fn release_labels(t: &[f64], end_s: f64, window_s: f64, released: bool) -> Vec<bool> {
+    t.iter()
+        .map(|ti| released && *ti >= end_s - window_s)
+        .collect()
+}
+
+/// Normalize a physical target into the network's output layout, without the release label
+/// (which is not part of the command; [`ImeDataset`] appends it with the release head).
 pub fn normalize_target(cfg: &ImeNetConfig, t: &ImeTarget) -> Vec<f32> {
     let mut v = Vec::with_capacity(cfg.output_dim());
     v.push((t.rho_rel / cfg.rho_scale) as f32);
@@ -225,14 +237,33 @@ impl ImeDataset {
                 .map(|(_, k)| extract_target(&ep.executor[*k].expert, manifold.as_ref(), rho_entry))
                 .collect();
             let transition = transition_ticks(&targets);
+            let times: Vec<f64> = feats
+                .iter()
+                .map(|(_, k)| ep.executor[*k].state.t.as_secs_f64())
+                .collect();
+            // Released before the episode stopped: the recording goes on after the interval
+            // (an interval still open at the end closes at the episode's last instant).
+            let released = j + 1 < ep.intervals.len()
+                || interval.end.as_secs_f64() < ep.meta.duration_s - 1e-3
+                || ep.reasoner.last().is_some_and(|r| r.obs.t > interval.end);
+            let release = release_labels(
+                &times,
+                interval.end.as_secs_f64(),
+                cfg.release_window_s,
+                released,
+            );
             for (n, (_, k)) in feats.iter().enumerate() {
                 let s = &ep.executor[*k];
                 let history = history_window(feats[..=n].iter().map(|(f, _)| f), t_len);
+                let mut target = normalize_target(cfg, &targets[n]);
+                if cfg.release_head {
+                    target.push(if release[n] { 1.0 } else { 0.0 });
+                }
                 self.samples.push(ImeSample {
                     image: image_chw(cfg, s.wrist.as_ref())?,
                     history,
                     cce: variants[rng.random_range(0..variants.len())].clone(),
-                    target: normalize_target(cfg, &targets[n]),
+                    target,
                     weight: if transition[n] {
                         1.0 + self.transition_boost
                     } else {
@@ -328,6 +359,11 @@ impl ImeDataset {
             },
             w_ref: tgt.narrow(1, 1 + d, 6)?,
             s: tgt.narrow(1, 7 + d, 6)?,
+            release: if c.release_head {
+                Some(tgt.narrow(1, 13 + d, 1)?)
+            } else {
+                None
+            },
         };
         Ok((img, hist, cce, targets))
     }

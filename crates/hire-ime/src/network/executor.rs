@@ -1,4 +1,6 @@
-//! The 50 Hz IME [`Executor`]: wrist image + `H^E` + latched CCE → raw `U = (ρ, δ⊥, W_ref, S)`.
+//! The 50 Hz IME [`Executor`]: wrist image + `H^E` + latched CCE → raw `U = (ρ, δ⊥, W_ref, S)`,
+//! and, with the release head, a request to hand authority back once the network has said
+//! "release" on `release_confirm_ticks` consecutive ticks.
 //!
 //! The runtime projects the raw command with the manifold's [`hire_core::Projector`] (the
 //! Clarabel QP) and embeds it; this executor never sends anything to a robot itself.
@@ -28,6 +30,8 @@ struct Interval {
     /// The last `history_steps` feature rows of `H^E`, oldest first.
     window: VecDeque<[f32; PHYS_FEATURES]>,
     cce: Tensor,
+    /// Consecutive ticks whose release logit was > 0.
+    release_run: usize,
 }
 
 /// HIRE's executor around a trained [`ImeNet`].
@@ -62,7 +66,12 @@ impl ImeExecutor {
         &self.model.net
     }
 
-    fn tick(&mut self, input: &ExecutorInput<'_>) -> std::result::Result<ImeCommand, NetError> {
+    /// One tick: the raw command, and whether the release head asks for release (it said
+    /// "release" on `release_confirm_ticks` ticks in a row).
+    fn tick(
+        &mut self,
+        input: &ExecutorInput<'_>,
+    ) -> std::result::Result<(ImeCommand, bool), NetError> {
         let cfg = self.model.net.config().clone();
         let iv = self.active.as_mut().ok_or_else(|| {
             NetError::Input("IME step before begin(): no contact interval is active".into())
@@ -100,6 +109,19 @@ impl ImeExecutor {
         };
         let w: Vec<f32> = out.w_ref.flatten_all()?.to_vec1()?;
         let sl: Vec<f32> = out.s_logits.flatten_all()?.to_vec1()?;
+        let release = match &out.release_logit {
+            Some(r) => {
+                let logit = r.flatten_all()?.to_vec1::<f32>()?[0];
+                // NaN compares false: a broken output never releases.
+                if logit > 0.0 {
+                    iv.release_run += 1;
+                } else {
+                    iv.release_run = 0;
+                }
+                iv.release_run >= cfg.release_confirm_ticks.max(1)
+            }
+            None => false,
+        };
         let mut cmd = ImeCommand {
             rho: iv.rho_entry + rho * cfg.rho_scale,
             delta_perp: DVector::from_iterator(
@@ -120,7 +142,7 @@ impl ImeExecutor {
             cmd.s = [false; 6];
             cmd.w_ref = Vector6::zeros();
         }
-        Ok(cmd)
+        Ok((cmd, release))
     }
 }
 
@@ -158,6 +180,7 @@ impl Executor for ImeExecutor {
                 manifold,
                 window: VecDeque::with_capacity(cfg.history_steps.max(1) + 1),
                 cce,
+                release_run: 0,
             })
         };
         self.active = Some(run()?);
@@ -165,10 +188,10 @@ impl Executor for ImeExecutor {
     }
 
     fn step(&mut self, input: &ExecutorInput<'_>) -> Result<ExecutorOutput> {
-        let cmd = self.tick(input)?;
+        let (cmd, request_release) = self.tick(input)?;
         Ok(ExecutorOutput {
             command: ExecutorCommand::Manifold(cmd),
-            request_release: false,
+            request_release,
         })
     }
 }

@@ -1,5 +1,5 @@
-//! The IME loss `λρ SmoothL1(ρ) + λ⊥ SmoothL1(δ⊥) + λW MSE(W) + λS BCE(S)` on normalized
-//! quantities, built from differentiable primitives.
+//! The IME loss `λρ SmoothL1(ρ) + λ⊥ SmoothL1(δ⊥) + λW MSE(W) + λS BCE(S)` (`+ λR BCE(R)` with
+//! the release head) on normalized quantities, built from differentiable primitives.
 
 use super::config::LossWeights;
 use super::model::ImeOutputs;
@@ -16,6 +16,8 @@ pub struct ImeTargetTensors {
     pub w_ref: Tensor,
     /// `[B, 6]` of 0/1.
     pub s: Tensor,
+    /// `[B, 1]` of 0/1, with the release head.
+    pub release: Option<Tensor>,
 }
 
 /// The loss terms (scalars) and their weighted sum.
@@ -31,6 +33,8 @@ pub struct ImeLoss {
     pub wrench: Tensor,
     /// BCE on S.
     pub selection: Tensor,
+    /// BCE on the release logit (0 without the release head).
+    pub release: Tensor,
 }
 
 /// Mean SmoothL1 (β = 1): `0.5 d²` for `|d| < 1`, `|d| − 0.5` otherwise.
@@ -55,6 +59,22 @@ pub fn bce_with_logits(logits: &Tensor, target: &Tensor) -> Result<Tensor> {
     ((relu - xy)? + soft)?.mean_all()
 }
 
+/// Mean binary cross-entropy with logits, positives weighted by `pos_weight` (PyTorch's
+/// `BCEWithLogitsLoss(pos_weight=…)`): `w·y·softplus(−x) + (1 − y)·softplus(x)`, with
+/// `softplus(x) = max(x, 0) + log(1 + e^{−|x|})` and `softplus(−x) = softplus(x) − x`.
+/// `pos_weight = 1` is [`bce_with_logits`].
+pub fn weighted_bce_with_logits(
+    logits: &Tensor,
+    target: &Tensor,
+    pos_weight: f64,
+) -> Result<Tensor> {
+    let sp = (logits.relu()? + ((logits.abs()?.neg()?.exp()? + 1.0)?).log()?)?;
+    let sp_neg = (&sp - logits)?;
+    let pos = ((target * sp_neg)? * pos_weight)?;
+    let neg = (target.affine(-1.0, 1.0)? * sp)?;
+    (pos + neg)?.mean_all()
+}
+
 /// The weighted IME loss.
 pub fn ime_loss(out: &ImeOutputs, tgt: &ImeTargetTensors, w: &LossWeights) -> Result<ImeLoss> {
     let rho = smooth_l1(&out.rho, &tgt.rho)?;
@@ -64,13 +84,23 @@ pub fn ime_loss(out: &ImeOutputs, tgt: &ImeTargetTensors, w: &LossWeights) -> Re
     };
     let wrench = mse(&out.w_ref, &tgt.w_ref)?;
     let selection = bce_with_logits(&out.s_logits, &tgt.s)?;
-    let total = ((((&rho * w.rho)? + (&delta_perp * w.delta_perp)?)? + (&wrench * w.wrench)?)?
-        + (&selection * w.selection)?)?;
+    let release = match (&out.release_logit, &tgt.release) {
+        (Some(p), Some(t)) => weighted_bce_with_logits(p, t, w.release_pos_weight)?,
+        (None, None) => Tensor::zeros((), rho.dtype(), rho.device())?,
+        _ => candle_core::bail!(
+            "the release head and its target must both be present or both absent \
+             (network and dataset built from different configs)"
+        ),
+    };
+    let total = (((((&rho * w.rho)? + (&delta_perp * w.delta_perp)?)? + (&wrench * w.wrench)?)?
+        + (&selection * w.selection)?)?
+        + (&release * w.release)?)?;
     Ok(ImeLoss {
         total,
         rho,
         delta_perp,
         wrench,
         selection,
+        release,
     })
 }

@@ -8,9 +8,11 @@
 //!    ([`targets::extract_target`]), normalized by the config's physical scales.
 //! 2. [`train::train_ime`] fits [`model::ImeNet`] with AdamW on [`loss::ime_loss`] and writes
 //!    checkpoints atomically ([`checkpoint`]); an interrupted run resumes from the last one.
-//! 3. [`executor::ImeExecutor`] runs at 50 Hz in contact: one GRU step per tick (hidden state
-//!    carried), the CNN on the wrist view, FiLM by the latched CCE, and returns the raw
-//!    `U = (ρ, δ⊥, W_ref, S)` that the runtime projects with the Clarabel QP.
+//! 3. [`executor::ImeExecutor`] runs at 50 Hz in contact: the GRU over the last
+//!    `history_steps` ticks (from a zero state, as in training), the CNN on the wrist view,
+//!    FiLM by the latched CCE, and returns the raw `U = (ρ, δ⊥, W_ref, S)` that the runtime
+//!    projects with the Clarabel QP; with `release_head`, also a release request learned from
+//!    the end of each demonstrated interval.
 
 pub mod checkpoint;
 pub mod config;

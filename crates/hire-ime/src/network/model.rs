@@ -1,11 +1,13 @@
 //! The IME network: wrist view → small CNN, motion–wrench history `H^E` → GRU, fusion
-//! conditioned on the latched CCE by FiLM, and heads for ρ, δ⊥, W_ref and S.
+//! conditioned on the latched CCE by FiLM, and heads for ρ, δ⊥, W_ref and S (and, by config,
+//! a release logit).
 //!
 //! Shapes (batch `B`, history `T`, defaults in brackets):
 //! - wrist image `[B, C, S, S]` ([B, 2, 48, 48]); channels as the camera gives them.
 //! - history `[B, T, 12]` ([B, 25, 12]): normalized wrench (6) then relative motion (6).
 //! - CCE `[B, cce_dim]` ([B, 128]).
-//! - outputs, all normalized: `rho [B, 1]`, `delta_perp [B, d⊥]`, `w_ref [B, 6]`, `s_logits [B, 6]`.
+//! - outputs, all normalized: `rho [B, 1]`, `delta_perp [B, d⊥]`, `w_ref [B, 6]`, `s_logits [B, 6]`,
+//!   `release_logit [B, 1]` (with `release_head`).
 //!
 //! At run time the executor reruns the GRU over the last `T` ticks every tick
 //! ([`ImeNet::gru_over`]), from a zero state as in training, so run-time and training inputs
@@ -33,6 +35,8 @@ pub struct ImeOutputs {
     pub w_ref: Tensor,
     /// Selection logits, `[B, 6]` (S = logit > 0).
     pub s_logits: Tensor,
+    /// Release logit, `[B, 1]` (release = logit > 0); only with `release_head`.
+    pub release_logit: Option<Tensor>,
 }
 
 struct SmallCnn {
@@ -233,6 +237,7 @@ pub struct ImeNet {
     head_dp: Option<Linear>,
     head_w: Linear,
     head_s: Linear,
+    head_release: Option<Linear>,
 }
 
 impl ImeNet {
@@ -268,6 +273,11 @@ impl ImeNet {
             },
             head_w: linear(h, 6, vb.pp("head_w"))?,
             head_s: linear(h, 6, vb.pp("head_s"))?,
+            head_release: if cfg.release_head {
+                Some(linear(h, 1, vb.pp("head_release"))?)
+            } else {
+                None
+            },
             cfg: cfg.clone(),
         })
     }
@@ -316,6 +326,11 @@ impl ImeNet {
             delta_perp: self.head_dp.as_ref().map(|l| l.forward(&x)).transpose()?,
             w_ref: self.head_w.forward(&x)?,
             s_logits: self.head_s.forward(&x)?,
+            release_logit: self
+                .head_release
+                .as_ref()
+                .map(|l| l.forward(&x))
+                .transpose()?,
         })
     }
 
