@@ -78,6 +78,38 @@ fn factory() -> hire_core::ManifoldFactory {
     })
 }
 
+/// The plane manifold of a demonstrated interval, at its contact entry.
+fn interval_plane(iv: &ContactInterval) -> hire_core::Result<Box<dyn InteractionManifold>> {
+    Ok(Box::new(Plane {
+        origin: iv.entry.tcp_pose.translation.vector,
+    }))
+}
+
+/// A zero CCE of `n` values.
+fn zero_cce(n: usize) -> Cce {
+    Cce {
+        t: Instant::ZERO,
+        data: vec![0.0; n],
+    }
+}
+
+/// One executor tick on a recorded sample (no wrench log, no chunk).
+fn step_on(
+    ex: &mut net::ImeExecutor,
+    s: &ExecutorSample,
+    entry: &ContactEntry,
+) -> hire_core::Result<hire_core::ExecutorOutput> {
+    ex.step(&ExecutorInput {
+        t: s.state.t,
+        wrist: s.wrist.as_ref(),
+        state: &s.state,
+        log: &WrenchLog::default(),
+        entry,
+        cce: &Cce::default(),
+        chunk: None,
+    })
+}
+
 /// A synthetic episode: one contact interval in which the expert presses with a force that
 /// depends on the CCE class and moves sideways with the wrist image brightness.
 fn episode(seed: u64, cfg: &ImeNetConfig) -> Episode {
@@ -143,16 +175,9 @@ fn episode(seed: u64, cfg: &ImeNetConfig) -> Episode {
 
 fn dataset(cfg: &ImeNetConfig, n: u64) -> ImeDataset {
     let eps: Vec<Episode> = (0..n).map(|s| episode(s, cfg)).collect();
-    ImeDataset::from_episodes(
-        cfg,
-        &eps,
-        &|iv: &ContactInterval| {
-            Ok(Box::new(Plane {
-                origin: iv.entry.tcp_pose.translation.vector,
-            }) as Box<dyn InteractionManifold>)
-        },
-        &|ep: &Episode, _| vec![(ep.meta.seed % 2) as f32; 6],
-    )
+    ImeDataset::from_episodes(cfg, &eps, &interval_plane, &|ep: &Episode, _| {
+        vec![(ep.meta.seed % 2) as f32; 6]
+    })
     .unwrap()
 }
 
@@ -410,30 +435,12 @@ fn executor_matches_the_training_forward_on_every_tick() {
         .unwrap();
     let mut ex = net::ImeExecutor::new(m, factory(), ImeAblation::default());
     let entry = ep.intervals[0].entry.clone();
-    ex.begin(
-        &entry,
-        &Cce {
-            t: Instant::ZERO,
-            data: vec![0.0; 6],
-        },
-    )
-    .unwrap();
-    let log = WrenchLog::default();
+    ex.begin(&entry, &zero_cce(6)).unwrap();
     // Every tick, past the first `history_steps` too: the executor's input is the training
     // window (a GRU state carried over the whole interval would drift from it there).
     assert!(ep.executor.len() > 2 * cfg.history_steps);
     for (k, s) in ep.executor.iter().enumerate() {
-        let out = ex
-            .step(&ExecutorInput {
-                t: s.state.t,
-                wrist: s.wrist.as_ref(),
-                state: &s.state,
-                log: &log,
-                entry: &entry,
-                cce: &Cce::default(),
-                chunk: None,
-            })
-            .unwrap();
+        let out = step_on(&mut ex, s, &entry).unwrap();
         let ExecutorCommand::Manifold(cmd) = out.command else {
             panic!("manifold command expected")
         };
@@ -483,18 +490,7 @@ fn training_reduces_the_loss_and_ablations_apply() {
     )
     .unwrap();
     let s = &ep.executor[0];
-    let log = WrenchLog::default();
-    let o = ex
-        .step(&ExecutorInput {
-            t: s.state.t,
-            wrist: s.wrist.as_ref(),
-            state: &s.state,
-            log: &log,
-            entry: &entry,
-            cce: &Cce::default(),
-            chunk: None,
-        })
-        .unwrap();
+    let o = step_on(&mut ex, s, &entry).unwrap();
     let ExecutorCommand::Manifold(cmd) = o.command else {
         panic!()
     };
@@ -523,14 +519,7 @@ fn bad_inputs_are_errors_not_panics() {
         .err()
         .unwrap();
     assert!(err.to_string().contains("cce_dim"), "{err}");
-    ex.begin(
-        &entry,
-        &Cce {
-            t: Instant::ZERO,
-            data: vec![0.0; 6],
-        },
-    )
-    .unwrap();
+    ex.begin(&entry, &zero_cce(6)).unwrap();
     let state = RobotState::at_rest(Instant::ZERO, Pose::identity());
     let img = Image::zeros("wrist", 48, 48, 2);
     let log = WrenchLog::default();
@@ -620,11 +609,7 @@ fn cce_variants_are_drawn_per_sample_seeded_and_one_variant_is_the_plain_dataset
         ..tiny_cfg()
     };
     let eps: Vec<Episode> = (0..3).map(|s| episode(s, &cfg)).collect();
-    let manifold = |iv: &ContactInterval| {
-        Ok(Box::new(Plane {
-            origin: iv.entry.tcp_pose.translation.vector,
-        }) as Box<dyn InteractionManifold>)
-    };
+    let manifold = interval_plane;
     let build = |seed: u64, k: usize| {
         let mut ds = ImeDataset::new(cfg.clone());
         for ep in &eps {
@@ -704,11 +689,7 @@ fn transition_boost_weighs_only_transition_samples() {
         s.expert.wrench_target = Vector6::zeros();
         s.expert.force_axes = [false; 6];
     }
-    let manifold = |iv: &ContactInterval| {
-        Ok(Box::new(Plane {
-            origin: iv.entry.tcp_pose.translation.vector,
-        }) as Box<dyn InteractionManifold>)
-    };
+    let manifold = interval_plane;
     let mut plain = ImeDataset::new(cfg.clone());
     let mut boosted = ImeDataset::new(cfg.clone()).with_transition_boost(3.0);
     for ep in [&steady, &unloads] {
@@ -748,11 +729,7 @@ fn release_labels_mark_the_end_of_released_intervals_only() {
         release_window_s: 0.07,
         ..tiny_cfg()
     };
-    let manifold = |iv: &ContactInterval| {
-        Ok(Box::new(Plane {
-            origin: iv.entry.tcp_pose.translation.vector,
-        }) as Box<dyn InteractionManifold>)
-    };
+    let manifold = interval_plane;
     let mut released = episode(0, &cfg);
     released.meta.duration_s = 1.5;
     let open = episode(1, &cfg);
@@ -788,11 +765,7 @@ fn trained_release_head_requests_release_after_confirmation_and_never_without_it
         release_confirm_ticks: 2,
         ..tiny_cfg()
     };
-    let manifold = |iv: &ContactInterval| {
-        Ok(Box::new(Plane {
-            origin: iv.entry.tcp_pose.translation.vector,
-        }) as Box<dyn InteractionManifold>)
-    };
+    let manifold = interval_plane;
     let eps: Vec<Episode> = (0..6)
         .map(|s| {
             let mut e = episode(s, &cfg);
@@ -831,28 +804,10 @@ fn trained_release_head_requests_release_after_confirmation_and_never_without_it
     let ep = &eps[0];
     let entry = ep.intervals[0].entry.clone();
     let mut ex = net::ImeExecutor::new(trained.model, factory(), ImeAblation::default());
-    ex.begin(
-        &entry,
-        &Cce {
-            t: Instant::ZERO,
-            data: vec![0.0; 6],
-        },
-    )
-    .unwrap();
-    let log = WrenchLog::default();
+    ex.begin(&entry, &zero_cce(6)).unwrap();
     let mut asked = Vec::new();
     for s in &ep.executor {
-        let o = ex
-            .step(&ExecutorInput {
-                t: s.state.t,
-                wrist: s.wrist.as_ref(),
-                state: &s.state,
-                log: &log,
-                entry: &entry,
-                cce: &Cce::default(),
-                chunk: None,
-            })
-            .unwrap();
+        let o = step_on(&mut ex, s, &entry).unwrap();
         asked.push(o.request_release);
     }
     let first = asked.iter().position(|a| *a).expect("a release request");
@@ -862,25 +817,8 @@ fn trained_release_head_requests_release_after_confirmation_and_never_without_it
     );
     assert!(asked[..first].iter().all(|a| !a));
     // A new interval starts the confirmation over.
-    ex.begin(
-        &entry,
-        &Cce {
-            t: Instant::ZERO,
-            data: vec![0.0; 6],
-        },
-    )
-    .unwrap();
+    ex.begin(&entry, &zero_cce(6)).unwrap();
     let s = &ep.executor[11];
-    let o = ex
-        .step(&ExecutorInput {
-            t: s.state.t,
-            wrist: s.wrist.as_ref(),
-            state: &s.state,
-            log: &log,
-            entry: &entry,
-            cce: &Cce::default(),
-            chunk: None,
-        })
-        .unwrap();
+    let o = step_on(&mut ex, s, &entry).unwrap();
     assert!(!o.request_release, "one tick is not a confirmed release");
 }
