@@ -1,7 +1,8 @@
 //! How far a trained IME's commands land from the expert's on demonstrations, teacher-forced
 //! (the demo's own states and wrenches feed `H^E`): per contact interval, the mean predicted
 //! and target reference wrench along the task normal (N, task frame) and the progress error
-//! (rad or m), over the first 0.2 s after onset and over the whole interval.
+//! (rad or m), over the first 0.2 s after onset and over the whole interval, and when the
+//! executor first asked for release (with the release head) against the interval's length.
 //!
 //! `cargo run --release -p hire-examples --example ime_offline -- <method> <task> <checkpoint> <demo-dir> [ablation] [episodes]`
 //!
@@ -63,7 +64,7 @@ fn main() -> Result<()> {
         .context("the method has no executor")?;
     let (_, eps) = hire_sim::dataset::read_dataset(std::path::Path::new(&a[4]))
         .with_context(|| format!("demos {}", a[4]))?;
-    println!("episode interval | ticks | W_n pred / target, first 0.2 s (N) | W_n pred / target, all (N) | |Δρ| mean");
+    println!("episode interval | ticks | W_n pred / target, first 0.2 s (N) | W_n pred / target, all (N) | |Δρ| mean | first release request (time since onset) of the interval's length");
     for (e, ep) in eps.iter().take(n_eps).enumerate() {
         let log = ep.wrench_log();
         for (j, iv) in ep.intervals.iter().enumerate() {
@@ -92,6 +93,7 @@ fn main() -> Result<()> {
             parts.executor.begin(&iv.entry, &cce)?;
             let mut wrist = None;
             let (mut early, mut all, mut drho) = (Vec::new(), Vec::new(), Vec::new());
+            let mut released_at: Option<f64> = None;
             for s in ep.executor.iter().filter(|s| s.interval == j) {
                 if s.wrist.is_some() && !no_image {
                     wrist = s.wrist.clone();
@@ -111,6 +113,10 @@ fn main() -> Result<()> {
                     chunk: None,
                 };
                 let out = parts.executor.step(&input)?;
+                let since = s.state.t.as_secs_f64() - iv.start.as_secs_f64();
+                if out.request_release && released_at.is_none() {
+                    released_at = Some(since);
+                }
                 let ExecutorCommand::Manifold(c) = out.command else {
                     continue;
                 };
@@ -119,8 +125,8 @@ fn main() -> Result<()> {
                 if ticks {
                     let f = s.state.wrench_tcp.force();
                     println!(
-                        "  t+{:.2} W_n {:.2}/{:.2} rho {:.3}/{:.3} S_n {}/{} f=({:.1},{:.1},{:.1})",
-                        s.state.t.as_secs_f64() - iv.start.as_secs_f64(),
+                        "  t+{:.2} W_n {:.2}/{:.2} rho {:.3}/{:.3} S_n {}/{} f=({:.1},{:.1},{:.1}){}",
+                        since,
                         c.w_ref[2],
                         tgt.w_ref[2],
                         c.rho - rho_entry,
@@ -129,7 +135,8 @@ fn main() -> Result<()> {
                         tgt.s[2] as u8,
                         f.x,
                         f.y,
-                        f.z
+                        f.z,
+                        if out.request_release { " release" } else { "" }
                     );
                 }
                 if s.state.t.as_secs_f64() - iv.start.as_secs_f64() < 0.2 {
@@ -146,13 +153,15 @@ fn main() -> Result<()> {
             };
             let norm = cce.data.iter().map(|x| x * x).sum::<f32>().sqrt();
             println!(
-                "{e} {j} | cce {norm:.2} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.4}",
+                "{e} {j} | cce {norm:.2} | {} | {:.2} / {:.2} | {:.2} / {:.2} | {:.4} | release asked at {} of {:.2} s",
                 all.len(),
                 mean(&early, 0),
                 mean(&early, 1),
                 mean(&all, 0),
                 mean(&all, 1),
-                drho.iter().sum::<f64>() / drho.len().max(1) as f64
+                drho.iter().sum::<f64>() / drho.len().max(1) as f64,
+                released_at.map_or("never".to_string(), |t| format!("{t:.2} s")),
+                iv.end.as_secs_f64() - iv.start.as_secs_f64()
             );
         }
     }

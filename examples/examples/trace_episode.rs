@@ -107,10 +107,15 @@ impl Executor for TracedExec {
             ),
             ExecutorCommand::Hybrid(h) => format!("HYB {:?}", h.pose_target.translation.vector),
         };
-        self.log
-            .lock()
-            .unwrap()
-            .push(format!("  ex t={} {s}", input.t));
+        self.log.lock().unwrap().push(format!(
+            "  ex t={} {s}{}",
+            input.t,
+            if out.request_release {
+                " RELEASE-REQUEST"
+            } else {
+                ""
+            }
+        ));
         Ok(out)
     }
 }

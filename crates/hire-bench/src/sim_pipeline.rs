@@ -180,6 +180,11 @@ struct ImeParams {
     release_window_s: f64,
     #[serde(default = "default_release_confirm_ticks")]
     release_confirm_ticks: usize,
+    /// Seed of the IME's initialization, CCE-variant draws and batch sampling; absent: the
+    /// cell's seed. Set it to measure how much an IME result owes to its draw with the
+    /// reasoner held fixed (the ISR trains with the cell's seed either way).
+    #[serde(default)]
+    ime_seed: Option<u64>,
     /// λR of the release head's BCE.
     #[serde(default = "default_loss_release")]
     loss_release: f64,
@@ -557,6 +562,7 @@ impl Trainer for SimTrainer {
             Some(s) => s,
             None => rho_rms(&episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
         };
+        let ime_seed = p.ime_seed.unwrap_or(seed);
         let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone())
             .with_transition_boost(p.transition_boost);
         let mut delays = vec![0.0];
@@ -577,7 +583,7 @@ impl Trainer for SimTrainer {
                     }
                 })
                 .collect();
-            ds.add_episode_with_cce_variants(ep, &manifold_for, &|_, j| cces[j].clone(), seed)
+            ds.add_episode_with_cce_variants(ep, &manifold_for, &|_, j| cces[j].clone(), ime_seed)
                 .map_err(|e| step_err("train IME")(e.to_string()))?;
         }
         let itcfg = ImeTrainConfig {
@@ -587,7 +593,7 @@ impl Trainer for SimTrainer {
             warmup: (ime_steps / 10).max(1),
             weight_decay: b.weight_decay,
             grad_clip: b.grad_clip,
-            seed,
+            seed: ime_seed,
             checkpoint_every: (ime_steps / 4).max(1),
             loss: ime::LossWeights {
                 rho: p.loss_rho,

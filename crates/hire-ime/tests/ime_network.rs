@@ -766,20 +766,33 @@ fn trained_release_head_requests_release_after_confirmation_and_never_without_it
         ..tiny_cfg()
     };
     let manifold = interval_plane;
+    // As on the latch: the expert unloads over the last ticks (the sensed force falls with
+    // its reference), then the recording goes on after the release.
     let eps: Vec<Episode> = (0..6)
         .map(|s| {
             let mut e = episode(s, &cfg);
             e.meta.duration_s = 1.0;
+            for x in e.executor.iter_mut().skip(8) {
+                x.expert.wrench_target = Vector6::zeros();
+                x.expert.force_axes = [false; 6];
+                x.state.wrench_tcp.v[2] = 0.0;
+            }
             e
         })
         .collect();
     let ds = ImeDataset::from_episodes(&cfg, &eps, &manifold, &|_, _| vec![0.0; 6]).unwrap();
+    // A quarter of these ticks are release ticks: no positive weighting needed.
     let tcfg = ImeTrainConfig {
-        steps: 300,
+        steps: 600,
         batch_size: 16,
-        lr: 3e-3,
+        lr: 1e-2,
         warmup: 10,
         checkpoint_every: 0,
+        loss: LossWeights {
+            release: 1.0,
+            release_pos_weight: 1.0,
+            ..LossWeights::default()
+        },
         ..ImeTrainConfig::default()
     };
     let trained = net::train::train_ime(&ds, &tcfg, None, false).unwrap();
@@ -821,4 +834,58 @@ fn trained_release_head_requests_release_after_confirmation_and_never_without_it
     let s = &ep.executor[11];
     let o = step_on(&mut ex, s, &entry).unwrap();
     assert!(!o.request_release, "one tick is not a confirmed release");
+}
+
+#[test]
+fn the_release_head_leaves_the_command_heads_as_they_were() {
+    let cfg = tiny_cfg();
+    let with = ImeNetConfig {
+        release_head: true,
+        ..cfg.clone()
+    };
+    let ds = dataset(&cfg, 2);
+    let ds_r = dataset(&with, 2);
+    let idx: Vec<usize> = (0..ds.len()).collect();
+    let (img, hist, cce, _) = ds.batch(&idx, &Device::Cpu).unwrap();
+    let a = net::train::build(&cfg, 9, &Device::Cpu).unwrap();
+    let b = net::train::build(&with, 9, &Device::Cpu).unwrap();
+    let oa = a.net.forward(&img, &hist, &cce).unwrap();
+    let ob = b.net.forward(&img, &hist, &cce).unwrap();
+    let v = |t: &Tensor| -> Vec<f32> { t.flatten_all().unwrap().to_vec1().unwrap() };
+    // Per-name initialization: the extra head changes no other parameter.
+    assert_eq!(v(&oa.rho), v(&ob.rho));
+    assert_eq!(v(&oa.w_ref), v(&ob.w_ref));
+    assert_eq!(v(&oa.s_logits), v(&ob.s_logits));
+    // Stop-gradient: the release term sends nothing into the trunk.
+    let (img, hist, cce, tgt) = ds_r.batch(&idx, &Device::Cpu).unwrap();
+    let out = b.net.forward(&img, &hist, &cce).unwrap();
+    let only_release = LossWeights {
+        rho: 0.0,
+        delta_perp: 0.0,
+        wrench: 0.0,
+        selection: 0.0,
+        release: 1.0,
+        release_pos_weight: 10.0,
+    };
+    let l = ime_loss(&out, &tgt, &only_release).unwrap();
+    let grads = l.total.backward().unwrap();
+    let data = b.varmap.data().lock().unwrap();
+    for (name, var) in data.iter() {
+        let g = grads
+            .get(var.as_tensor())
+            .map(|g| {
+                g.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            })
+            .unwrap_or(0.0);
+        if name.starts_with("head_release") {
+            assert!(g > 0.0, "{name} gets no gradient from its own loss");
+        } else {
+            assert_eq!(g, 0.0, "the release loss reaches {name}");
+        }
+    }
 }

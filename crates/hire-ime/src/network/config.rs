@@ -58,8 +58,9 @@ pub struct ImeNetConfig {
     pub delta_perp_scale: f64,
     /// A fifth head, a release logit: the executor asks the arbiter to hand authority back
     /// when it says "release" for `release_confirm_ticks` ticks in a row (DESIGN.md §4: "an
-    /// executor can also request release"). Off by default, so checkpoints written before it
-    /// existed load unchanged; `configs/hire.toml` turns it on.
+    /// executor can also request release"). It reads the fused features without training
+    /// them (stop-gradient), so the other heads learn as without it. Off by default, so
+    /// checkpoints written before it existed load unchanged; `configs/hire.toml` turns it on.
     pub release_head: bool,
     /// The release target is 1 on the ticks of the last `release_window_s` seconds of a
     /// demonstrated interval that ended before its episode did, 0 elsewhere (s).

@@ -326,10 +326,13 @@ impl ImeNet {
             delta_perp: self.head_dp.as_ref().map(|l| l.forward(&x)).transpose()?,
             w_ref: self.head_w.forward(&x)?,
             s_logits: self.head_s.forward(&x)?,
+            // The release head reads the trunk without training it: its (rare, weighted)
+            // targets do not pull the features the command heads use (they meet only in the
+            // global gradient-norm clip), and an untrained network commands as one without it.
             release_logit: self
                 .head_release
                 .as_ref()
-                .map(|l| l.forward(&x))
+                .map(|l| l.forward(&x.detach()))
                 .transpose()?,
         })
     }

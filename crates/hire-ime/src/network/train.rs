@@ -26,8 +26,17 @@ pub struct ImeModel {
     pub varmap: VarMap,
 }
 
-/// Re-initialize every parameter from a seeded generator, in name order: weights uniform in
-/// `±1/√fan_in` (PyTorch's default bound), biases zero.
+/// FNV-1a of a parameter name: a hash that is the same on every platform and toolchain.
+fn name_hash(name: &str) -> u64 {
+    name.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
+        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
+    })
+}
+
+/// Re-initialize every parameter from a seeded generator: weights uniform in `±1/√fan_in`
+/// (PyTorch's default bound), biases zero. Each parameter draws from its own stream, seeded by
+/// `(seed, name)`, so a head added by config (the release head) leaves every other
+/// parameter's initial value as it was.
 pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), NetError> {
     let data = varmap
         .data()
@@ -35,8 +44,8 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), NetError> {
         .map_err(|_| NetError::Config("parameter store lock poisoned".into()))?;
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     for name in names {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ name_hash(name));
         let var = &data[name];
         let dims = var.dims().to_vec();
         let n: usize = dims.iter().product();
