@@ -62,6 +62,9 @@ fn main() -> Result<()> {
         .executor
         .take()
         .context("the method has no executor")?;
+    let net_meta =
+        hire_ime::network::checkpoint::read_meta(&std::path::Path::new(&a[3]).join("ime"))?;
+    let parts_cfg = &net_meta.net;
     let (_, eps) = hire_sim::dataset::read_dataset(std::path::Path::new(&a[4]))
         .with_context(|| format!("demos {}", a[4]))?;
     println!("episode interval | ticks | W_n pred / target, first 0.2 s (N) | W_n pred / target, all (N) | |Δρ| mean | first release request (time since onset) of the interval's length");
@@ -120,7 +123,13 @@ fn main() -> Result<()> {
                 let ExecutorCommand::Manifold(c) = out.command else {
                     continue;
                 };
-                let tgt = extract_target(&s.expert, manifold.as_ref(), rho_entry);
+                let origin = hire_ime::network::targets::rho_origin(
+                    parts_cfg,
+                    manifold.as_ref(),
+                    rho_entry,
+                    &s.state.tcp_pose,
+                );
+                let tgt = extract_target(&s.expert, manifold.as_ref(), origin);
                 let pair = (c.w_ref[2], tgt.w_ref[2]);
                 if ticks {
                     let f = s.state.wrench_tcp.force();
@@ -130,7 +139,7 @@ fn main() -> Result<()> {
                         c.w_ref[2],
                         tgt.w_ref[2],
                         c.rho - rho_entry,
-                        tgt.rho_rel,
+                        origin + tgt.rho_rel - rho_entry,
                         c.s[2] as u8,
                         tgt.s[2] as u8,
                         f.x,
@@ -143,7 +152,7 @@ fn main() -> Result<()> {
                     early.push(pair);
                 }
                 all.push(pair);
-                drho.push((c.rho - (rho_entry + tgt.rho_rel)).abs());
+                drho.push((c.rho - (origin + tgt.rho_rel)).abs());
             }
             let mean = |v: &[(f64, f64)], k: usize| {
                 v.iter()

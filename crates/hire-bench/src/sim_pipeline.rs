@@ -180,6 +180,11 @@ struct ImeParams {
     release_window_s: f64,
     #[serde(default = "default_release_confirm_ticks")]
     release_confirm_ticks: usize,
+    /// What the IME's progress target is measured from: `"entry"` (ρ* − ρ at contact entry,
+    /// the default) or `"current"` (ρ* − ρ of the measured pose at the tick: the command's
+    /// lead over the robot).
+    #[serde(default)]
+    rho_reference: Option<String>,
     /// Seed of the IME's initialization, CCE-variant draws and batch sampling; absent: the
     /// cell's seed. Set it to measure how much an IME result owes to its draw with the
     /// reasoner held fixed (the ISR trains with the cell's seed either way).
@@ -346,6 +351,18 @@ fn net_config(p: &ImeParams, transverse_dim: usize, cce_dim: usize) -> Result<Im
         history_steps: p.history_steps,
         cce_dim,
         transverse_dim,
+        rho_reference: match p.rho_reference.as_deref() {
+            None | Some("entry") => ime::RhoReference::Entry,
+            Some("current") => ime::RhoReference::Current,
+            Some(other) => {
+                return Err(Error::Step {
+                    step: "train IME",
+                    message: format!(
+                        "`[policy.executor] rho_reference = \"{other}\"`: expected \"entry\" or \"current\""
+                    ),
+                })
+            }
+        },
         release_head: p.release_head,
         release_window_s: p.release_window_s,
         release_confirm_ticks: p.release_confirm_ticks,
@@ -407,9 +424,11 @@ fn interval_cce(
         .unwrap_or_default()
 }
 
-/// The RMS (m or rad) of the IME's progress target `ρ* − ρ_entry` over every executor sample
-/// of `episodes`, floored at 1e-4; `None` without executor samples.
+/// The RMS (m or rad) of the IME's progress target `ρ* − ρ_ref` (`ρ_ref` per `cfg`'s
+/// `rho_reference`) over every executor sample of `episodes`, floored at 1e-4; `None` without
+/// executor samples.
 fn rho_rms(
+    cfg: &ImeNetConfig,
     episodes: &[Episode],
     manifold_for: &ime::dataset::IntervalManifold<'_>,
 ) -> Result<Option<f64>> {
@@ -419,7 +438,9 @@ fn rho_rms(
             let m = manifold_for(iv)?;
             let rho_entry = m.chart(&iv.entry.tcp_pose).0;
             for s in ep.executor.iter().filter(|s| s.interval == j) {
-                let r = ime::targets::extract_target(&s.expert, m.as_ref(), rho_entry).rho_rel;
+                let origin =
+                    ime::targets::rho_origin(cfg, m.as_ref(), rho_entry, &s.state.tcp_pose);
+                let r = ime::targets::extract_target(&s.expert, m.as_ref(), origin).rho_rel;
                 if r.is_finite() {
                     sum += r * r;
                     n += 1;
@@ -560,7 +581,7 @@ impl Trainer for SimTrainer {
         let mut net_cfg = net_config(&p, dim, cce_dim)?;
         net_cfg.rho_scale = match p.rho_scale {
             Some(s) => s,
-            None => rho_rms(&episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
+            None => rho_rms(&net_cfg, &episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
         };
         let ime_seed = p.ime_seed.unwrap_or(seed);
         let mut ds = ime::dataset::ImeDataset::new(net_cfg.clone())

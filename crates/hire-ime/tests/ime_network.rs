@@ -417,7 +417,36 @@ fn save_load_gives_identical_outputs_and_mismatch_is_explained() {
 
 #[test]
 fn executor_matches_the_training_forward_on_every_tick() {
-    let cfg = tiny_cfg();
+    executor_matches_training(&tiny_cfg());
+    executor_matches_training(&ImeNetConfig {
+        rho_reference: net::RhoReference::Current,
+        ..tiny_cfg()
+    });
+}
+
+#[test]
+fn current_reference_makes_the_target_the_lead_over_the_measured_pose() {
+    let cfg = ImeNetConfig {
+        rho_reference: net::RhoReference::Current,
+        ..tiny_cfg()
+    };
+    // The synthetic expert commands 1 mm below the measured pose at every tick: the lead is
+    // −1 mm throughout, while the progress since entry grows by 0.5 mm a tick.
+    let ds = dataset(&cfg, 1);
+    for s in ds.samples() {
+        assert!(
+            (s.target[0] as f64 * cfg.rho_scale + 0.001).abs() < 1e-9,
+            "{}",
+            s.target[0]
+        );
+    }
+    let entry = dataset(&tiny_cfg(), 1);
+    let last = entry.samples().last().unwrap().target[0] as f64 * cfg.rho_scale;
+    assert!((last - (-0.0005 * 11.0 - 0.001)).abs() < 1e-9, "{last}");
+}
+
+fn executor_matches_training(cfg: &ImeNetConfig) {
+    let cfg = cfg.clone();
     let ep = episode(2, &cfg);
     let ds = dataset(&cfg, 3); // episode 2's samples are the last 12
     let m = net::train::build(&cfg, 7, &Device::Cpu).unwrap();
@@ -444,7 +473,11 @@ fn executor_matches_the_training_forward_on_every_tick() {
         let ExecutorCommand::Manifold(cmd) = out.command else {
             panic!("manifold command expected")
         };
-        let rho_rel = (cmd.rho - 0.0) / cfg.rho_scale;
+        let origin = match cfg.rho_reference {
+            net::RhoReference::Entry => 0.0,
+            net::RhoReference::Current => s.state.tcp_pose.translation.vector.z - 0.2,
+        };
+        let rho_rel = (cmd.rho - origin) / cfg.rho_scale;
         assert!(
             (rho_rel as f32 - batch_out[k]).abs() < 1e-4,
             "tick {k}: {rho_rel} vs {}",

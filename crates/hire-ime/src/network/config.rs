@@ -19,6 +19,20 @@ pub enum VisualEncoder {
     None,
 }
 
+/// What the progress target ρ is measured from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum RhoReference {
+    /// `ρ* − ρ(contact entry)`: progress since onset.
+    #[default]
+    Entry,
+    /// `ρ* − ρ(measured TCP pose at the tick)`: the lead of the command over the robot. The
+    /// robot's own progress is in `H^E` (its motion relative to the entry), so with `Entry`
+    /// the network must reproduce it and add a lead that is a few percent of it (on the latch
+    /// ≈ 0.08 rad of up to 2 rad); here the lead is the whole target.
+    Current,
+}
+
 /// Sizes and scales of the IME network. All scales are SI: they map physical quantities to
 /// order-one network values (`x / scale`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -52,8 +66,10 @@ pub struct ImeNetConfig {
     pub position_scale: f64,
     /// Rotation scale (rad) for relative motion inputs.
     pub rotation_scale: f64,
-    /// Scale of `ρ − ρ_entry` (m or rad, per manifold).
+    /// Scale of the ρ target `ρ* − ρ_ref` (m or rad, per manifold).
     pub rho_scale: f64,
+    /// What `ρ_ref` is: the contact entry's chart value or the measured pose's.
+    pub rho_reference: RhoReference,
     /// Scale of δ⊥ (m).
     pub delta_perp_scale: f64,
     /// A fifth head, a release logit: the executor asks the arbiter to hand authority back
@@ -87,6 +103,7 @@ impl Default for ImeNetConfig {
             position_scale: 0.01,
             rotation_scale: 0.5,
             rho_scale: 0.01,
+            rho_reference: RhoReference::Entry,
             delta_perp_scale: 0.003,
             release_head: false,
             release_window_s: 0.2,

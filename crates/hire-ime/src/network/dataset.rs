@@ -9,7 +9,7 @@ use super::config::ImeNetConfig;
 use super::features::{history_window, image_chw, phys_features};
 use super::loss::ImeTargetTensors;
 use super::model::PHYS_FEATURES;
-use super::targets::{extract_target, ImeTarget};
+use super::targets::{extract_target, rho_origin, ImeTarget};
 use super::NetError;
 use candle_core::{Device, Tensor};
 use hire_core::dataset::{ContactInterval, Episode};
@@ -234,7 +234,11 @@ impl ImeDataset {
                 .collect();
             let targets: Vec<ImeTarget> = feats
                 .iter()
-                .map(|(_, k)| extract_target(&ep.executor[*k].expert, manifold.as_ref(), rho_entry))
+                .map(|(_, k)| {
+                    let s = &ep.executor[*k];
+                    let origin = rho_origin(cfg, manifold.as_ref(), rho_entry, &s.state.tcp_pose);
+                    extract_target(&s.expert, manifold.as_ref(), origin)
+                })
                 .collect();
             let transition = transition_ticks(&targets);
             let times: Vec<f64> = feats

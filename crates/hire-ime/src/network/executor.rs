@@ -13,6 +13,7 @@
 use super::config::{ImeAblation, ImeNetConfig};
 use super::features::{history_window, image_chw, phys_features};
 use super::model::{ImeNet, PHYS_FEATURES};
+use super::targets::rho_origin;
 use super::train::ImeModel;
 use super::NetError;
 use candle_core::{Device, Tensor};
@@ -123,7 +124,12 @@ impl ImeExecutor {
             None => false,
         };
         let mut cmd = ImeCommand {
-            rho: iv.rho_entry + rho * cfg.rho_scale,
+            rho: rho_origin(
+                &cfg,
+                iv.manifold.as_ref(),
+                iv.rho_entry,
+                &input.state.tcp_pose,
+            ) + rho * cfg.rho_scale,
             delta_perp: DVector::from_iterator(
                 dp.len(),
                 dp.iter().map(|x| *x as f64 * cfg.delta_perp_scale),

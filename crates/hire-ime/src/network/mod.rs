@@ -24,7 +24,9 @@ pub mod model;
 pub mod targets;
 pub mod train;
 
-pub use config::{ImeAblation, ImeNetConfig, ImeTrainConfig, LossWeights, VisualEncoder};
+pub use config::{
+    ImeAblation, ImeNetConfig, ImeTrainConfig, LossWeights, RhoReference, VisualEncoder,
+};
 pub use executor::ImeExecutor;
 pub use model::{ImeNet, ImeOutputs};
 

@@ -2,13 +2,14 @@
 //! chart, `(ρ*, δ⊥*)`, its reference wrench re-expressed in the manifold's task frame, `W*`,
 //! and its selection mapped onto task axes, `S*`.
 
-use hire_core::{HybridCommand, ImeCommand, InteractionManifold};
+use super::config::{ImeNetConfig, RhoReference};
+use hire_core::{HybridCommand, ImeCommand, InteractionManifold, Pose};
 use nalgebra::{DVector, Matrix3, Vector6};
 
 /// One target, in physical units, in the manifold's chart and task frame.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ImeTarget {
-    /// ρ* − ρ_entry (m or rad).
+    /// ρ* − ρ_ref (m or rad; `ρ_ref` per [`rho_origin`]).
     pub rho_rel: f64,
     /// δ⊥* (m).
     pub delta_perp: DVector<f64>,
@@ -18,7 +19,23 @@ pub struct ImeTarget {
     pub s: [bool; 6],
 }
 
-/// Map an expert command through `manifold` (ρ_entry = chart of the contact-entry pose).
+/// The chart value `ρ_ref` that the ρ target and command are relative to at a tick with
+/// measured TCP pose `tcp_pose` (world frame): `rho_entry` (the contact entry's chart value)
+/// or the chart value of `tcp_pose`, per [`ImeNetConfig::rho_reference`].
+pub fn rho_origin(
+    cfg: &ImeNetConfig,
+    manifold: &dyn InteractionManifold,
+    rho_entry: f64,
+    tcp_pose: &Pose,
+) -> f64 {
+    match cfg.rho_reference {
+        RhoReference::Entry => rho_entry,
+        RhoReference::Current => manifold.chart(tcp_pose).0,
+    }
+}
+
+/// Map an expert command through `manifold`, ρ relative to `rho_entry` (the chart value of
+/// the contact-entry pose, or the tick's [`rho_origin`]).
 ///
 /// The wrench is rotated from the expert's force frame into the task frame at ρ* (both are
 /// taken about the TCP, so no moment shift). A task axis is selected when the expert's selected
