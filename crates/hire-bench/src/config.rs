@@ -37,8 +37,8 @@ pub const METHODS: [&str; 8] = [
     "force-policy",
     "hire",
 ];
-/// The ablations of HIRE.
-pub const ABLATIONS: [&str; 8] = [
+/// The ablations of HIRE, then its variants (overlays that add or reparameterize a part).
+pub const ABLATIONS: [&str; 9] = [
     "shuffled-history",
     "no-forecast",
     "no-manifold",
@@ -46,7 +46,8 @@ pub const ABLATIONS: [&str; 8] = [
     "vision-only",
     "no-cce",
     "no-wrench-regulation",
-    "no-learned-release",
+    "learned-release",
+    "lead-rho",
 ];
 
 /// `[method]`: what a method config is.

@@ -876,13 +876,24 @@ mod tests {
         let mut m = exp.method("hire", None).unwrap();
         let p = ime_params(&m).unwrap().unwrap();
         let cfg = net_config(&p, 1, 128).unwrap();
-        assert!(cfg.release_head && cfg.release_window_s > 0.0);
-        let off = exp.method("hire", Some("no-learned-release")).unwrap();
-        assert!(
-            !net_config(&ime_params(&off).unwrap().unwrap(), 1, 128)
-                .unwrap()
-                .release_head
-        );
+        assert!(!cfg.release_head && cfg.rho_reference == ime::RhoReference::Entry);
+        let on = exp.method("hire", Some("learned-release")).unwrap();
+        let on = net_config(&ime_params(&on).unwrap().unwrap(), 1, 128).unwrap();
+        assert!(on.release_head && on.release_window_s > 0.0);
+        let lead = exp.method("hire", Some("lead-rho")).unwrap();
+        let lead = net_config(&ime_params(&lead).unwrap().unwrap(), 1, 128).unwrap();
+        assert_eq!(lead.rho_reference, ime::RhoReference::Current);
+        let mut bad = m.clone();
+        bad.parts
+            .get_mut("executor")
+            .unwrap()
+            .params
+            .insert("rho_reference".into(), toml::Value::String("now".into()));
+        let e = net_config(&ime_params(&bad).unwrap().unwrap(), 1, 128)
+            .err()
+            .unwrap()
+            .to_string();
+        assert!(e.contains("rho_reference") && e.contains("current"), "{e}");
         let part = m.parts.get_mut("executor").unwrap();
         part.params
             .insert("loss_release".into(), toml::Value::Float(f64::NAN));
@@ -892,6 +903,11 @@ mod tests {
         part.params.remove("loss_release");
         part.params
             .insert("release_window_s".into(), toml::Value::Float(0.0));
+        // Checked only where the head is on.
+        assert!(SimTrainer::default().check(&m).is_ok());
+        let part = m.parts.get_mut("executor").unwrap();
+        part.params
+            .insert("release_head".into(), toml::Value::Boolean(true));
         let e = SimTrainer::default().check(&m).unwrap_err().to_string();
         assert!(
             e.contains("release_window_s") && e.contains("hire.toml"),

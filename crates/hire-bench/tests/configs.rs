@@ -87,10 +87,15 @@ fn ablations_change_what_they_say() {
     assert_eq!(sh.part("resampler").unwrap().type_name, "shuffled");
     let cw = exp.method("hire", Some("current-wrench")).unwrap();
     assert_eq!(cw.part("encoder").unwrap().type_name, "current-wrench");
-    let nr = exp.method("hire", Some("no-learned-release")).unwrap();
+    let lr = exp.method("hire", Some("learned-release")).unwrap();
     assert_eq!(
-        nr.part("executor").unwrap().params.get("release_head"),
-        Some(&toml::Value::Boolean(false))
+        lr.part("executor").unwrap().params.get("release_head"),
+        Some(&toml::Value::Boolean(true))
+    );
+    let lead = exp.method("hire", Some("lead-rho")).unwrap();
+    assert_eq!(
+        lead.part("executor").unwrap().params.get("rho_reference"),
+        Some(&toml::Value::String("current".into()))
     );
     assert_eq!(
         exp.method("hire", None)
@@ -99,7 +104,7 @@ fn ablations_change_what_they_say() {
             .unwrap()
             .params
             .get("release_head"),
-        Some(&toml::Value::Boolean(true))
+        Some(&toml::Value::Boolean(false))
     );
     let quick = exp.profile("quick").unwrap();
     let paper = exp.profile("paper").unwrap();
@@ -115,13 +120,13 @@ fn ablations_change_what_they_say() {
         20
     );
     assert_eq!(paper.matrix.methods.len(), 8);
-    // The paper's seven ablations; `no-learned-release` (ours, not the paper's) runs on demand.
+    // The paper's seven ablations; our variants (`learned-release`, `lead-rho`) run on demand.
     assert_eq!(paper.matrix.ablations.len(), 7);
     assert!(paper
         .matrix
         .ablations
         .iter()
-        .all(|a| ABLATIONS.contains(&a.as_str()) && a != "no-learned-release"));
+        .all(|a| ABLATIONS[..7].contains(&a.as_str())));
     assert!(quick.profile.demos_per_task < paper.profile.demos_per_task);
 }
 
