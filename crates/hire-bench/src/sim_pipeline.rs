@@ -190,6 +190,10 @@ struct ImeParams {
     /// reasoner held fixed (the ISR trains with the cell's seed either way).
     #[serde(default)]
     ime_seed: Option<u64>,
+    /// Dwell augmentation of the IME's training data (`ImeNetConfig::dwell_ticks`): extra
+    /// dwell lengths (50 Hz ticks) before each demonstrated final transition. Empty: off.
+    #[serde(default)]
+    dwell_ticks: Vec<usize>,
     /// λR of the release head's BCE.
     #[serde(default = "default_loss_release")]
     loss_release: f64,
@@ -363,6 +367,7 @@ fn net_config(p: &ImeParams, transverse_dim: usize, cce_dim: usize) -> Result<Im
                 })
             }
         },
+        dwell_ticks: p.dwell_ticks.clone(),
         release_head: p.release_head,
         release_window_s: p.release_window_s,
         release_confirm_ticks: p.release_confirm_ticks,

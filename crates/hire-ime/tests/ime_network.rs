@@ -922,3 +922,55 @@ fn the_release_head_leaves_the_command_heads_as_they_were() {
         }
     }
 }
+
+#[test]
+fn dwell_augmentation_stretches_the_state_before_the_final_unload() {
+    use net::dataset::final_transition_start;
+    assert_eq!(
+        final_transition_start(&[false, true, false, true, true]),
+        Some(3)
+    );
+    assert_eq!(final_transition_start(&[true, true]), Some(0));
+    assert_eq!(final_transition_start(&[true, false]), None);
+    assert_eq!(final_transition_start(&[]), None);
+
+    // history_steps = 5: the dwell of 8 completes the unload when the window fills (d = 5).
+    let cfg = ImeNetConfig {
+        dwell_ticks: vec![8],
+        ..tiny_cfg()
+    };
+    // Unloads over its last 3 ticks (9, 10, 11), then the recording goes on: released.
+    let mut ep = episode(1, &cfg);
+    ep.meta.duration_s = 1.0;
+    for s in ep.executor.iter_mut().skip(9) {
+        s.expert.wrench_target = Vector6::zeros();
+        s.expert.force_axes = [false; 6];
+    }
+    let manifold = interval_plane;
+    let mut ds = ImeDataset::new(cfg.clone());
+    ds.add_episode(&ep, &manifold, &|_, _| vec![0.0; 6])
+        .unwrap();
+    assert_eq!(ds.len(), 12 + 8);
+    let plain = &ds.samples()[..12];
+    let dwell = &ds.samples()[12..];
+    // Dwell tick d holds tick 8's row d times after ticks 0..=8, with the target of unload
+    // tick 9 + ⌊min(d, 5)·2/5⌋: from d = 5 on (held rows only) the last unload target.
+    let row = |s: &net::dataset::ImeSample, i: usize| s.history[i * 12..(i + 1) * 12].to_vec();
+    let t = cfg.history_steps;
+    let hold = row(&plain[8], t - 1);
+    for (d, s) in dwell.iter().enumerate() {
+        let d = d + 1;
+        for i in 0..d.min(t) {
+            assert_eq!(row(s, t - 1 - i), hold, "dwell {d}, row {i}");
+        }
+        let j = 9 + d.min(t) * 2 / t;
+        assert_eq!(s.target, plain[j].target, "dwell {d} takes unload tick {j}");
+    }
+    // Not released (the episode stops with the interval): no dwell samples.
+    let mut open = ep.clone();
+    open.meta.duration_s = 0.24;
+    let mut ds = ImeDataset::new(cfg);
+    ds.add_episode(&open, &manifold, &|_, _| vec![0.0; 6])
+        .unwrap();
+    assert_eq!(ds.len(), 12);
+}

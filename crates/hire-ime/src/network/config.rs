@@ -83,6 +83,17 @@ pub struct ImeNetConfig {
     pub release_window_s: f64,
     /// Consecutive ticks with release logit > 0 before the executor requests release.
     pub release_confirm_ticks: usize,
+    /// Dwell augmentation (training data only; empty = off). For every released demo
+    /// interval that ends in a transition run (an unload), and each `m` here, the ticks of
+    /// a stretched copy are added in which the robot dwelt `m` more ticks in the state just
+    /// before the transition (that `H^E` row repeated) while the expert's transition went on:
+    /// dwell tick `d` takes the target of transition tick `⌊min(d, s)·(L−1)/s⌋` of `L`, with
+    /// `s = min(m, history_steps)` (a window of held rows only looks the same however long
+    /// the dwell, so the transition is complete when the window is full). Why: in
+    /// closed loop an IME that has not started to unload stays in the pre-transition state
+    /// (on the latch: pressing at the end-stop), a history no demo holds; there it should
+    /// unload, not wait for a force drop that only its own unloading would cause.
+    pub dwell_ticks: Vec<usize>,
 }
 
 impl Default for ImeNetConfig {
@@ -108,6 +119,7 @@ impl Default for ImeNetConfig {
             release_head: false,
             release_window_s: 0.2,
             release_confirm_ticks: 3,
+            dwell_ticks: Vec::new(),
         }
     }
 }

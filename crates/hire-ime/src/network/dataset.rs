@@ -94,6 +94,16 @@ pub fn release_labels(t: &[f64], end_s: f64, window_s: f64, released: bool) -> V
         .collect()
 }
 
+/// The first tick of the run of transition ticks that ends an interval, if its last tick is
+/// a transition tick (an interval that ends in an unload).
+pub fn final_transition_start(transition: &[bool]) -> Option<usize> {
+    if !*transition.last()? {
+        return None;
+    }
+    let steady = transition.iter().rposition(|t| !t);
+    Some(steady.map_or(0, |k| k + 1))
+}
+
 /// Normalize a physical target into the network's output layout, without the release label
 /// (which is not part of the command; [`ImeDataset`] appends it with the release head).
 pub fn normalize_target(cfg: &ImeNetConfig, t: &ImeTarget) -> Vec<f32> {
@@ -274,6 +284,37 @@ impl ImeDataset {
                         1.0
                     },
                 });
+            }
+            // Dwell augmentation (ImeNetConfig::dwell_ticks).
+            let ku = final_transition_start(&transition);
+            if let (true, Some(ku)) = (released, ku.filter(|k| *k >= 1)) {
+                let (hold, k_hold) = feats[ku - 1];
+                let image = image_chw(cfg, ep.executor[k_hold].wrist.as_ref())?;
+                let run = feats.len() - ku;
+                for &m in cfg.dwell_ticks.iter().filter(|m| **m > 0) {
+                    // A window of only held rows looks the same however long the dwell:
+                    // the transition completes when the window fills (or at `m`).
+                    let span = m.min(t_len);
+                    for d in 1..=m {
+                        let rows: Vec<&[f32; PHYS_FEATURES]> = feats[..ku]
+                            .iter()
+                            .map(|(f, _)| f)
+                            .chain(std::iter::repeat_n(&hold, d))
+                            .collect();
+                        let j = ku + d.min(span) * (run - 1) / span;
+                        let mut target = normalize_target(cfg, &targets[j]);
+                        if cfg.release_head {
+                            target.push(if release[j] { 1.0 } else { 0.0 });
+                        }
+                        self.samples.push(ImeSample {
+                            image: image.clone(),
+                            history: history_window(rows.into_iter(), t_len),
+                            cce: variants[rng.random_range(0..variants.len())].clone(),
+                            target,
+                            weight: 1.0 + self.transition_boost,
+                        });
+                    }
+                }
             }
         }
         Ok(())
