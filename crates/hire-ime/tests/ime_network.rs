@@ -85,6 +85,18 @@ fn interval_plane(iv: &ContactInterval) -> hire_core::Result<Box<dyn Interaction
     }))
 }
 
+/// The L1 norm of `var`'s gradient in `grads` (0 when it has none).
+fn grad_l1(grads: &candle_core::backprop::GradStore, var: &candle_core::Var) -> f32 {
+    grads.get(var.as_tensor()).map_or(0.0, |g| {
+        g.abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    })
+}
+
 /// A zero CCE of `n` values.
 fn zero_cce(n: usize) -> Cce {
     Cce {
@@ -344,19 +356,7 @@ fn every_parameter_gets_a_gradient(cfg: &ImeNetConfig) {
     let data = m.varmap.data().lock().unwrap();
     let mut missing = vec![];
     for (name, var) in data.iter() {
-        let g = grads.get(var.as_tensor());
-        let nz = g
-            .map(|g| {
-                g.abs()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-                    > 0.0
-            })
-            .unwrap_or(false);
-        if !nz {
+        if grad_l1(&grads, var) == 0.0 {
             missing.push(name.clone());
         }
     }
@@ -904,17 +904,7 @@ fn the_release_head_leaves_the_command_heads_as_they_were() {
     let grads = l.total.backward().unwrap();
     let data = b.varmap.data().lock().unwrap();
     for (name, var) in data.iter() {
-        let g = grads
-            .get(var.as_tensor())
-            .map(|g| {
-                g.abs()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-            })
-            .unwrap_or(0.0);
+        let g = grad_l1(&grads, var);
         if name.starts_with("head_release") {
             assert!(g > 0.0, "{name} gets no gradient from its own loss");
         } else {
