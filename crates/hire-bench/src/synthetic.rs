@@ -44,12 +44,7 @@ struct Stream(u64);
 impl Stream {
     fn new(key: &str) -> Self {
         // FNV-1a of the key, then SplitMix64.
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-        for b in key.bytes() {
-            h ^= u64::from(b);
-            h = h.wrapping_mul(0x0100_0000_01b3);
-        }
-        Stream(h)
+        Stream(hire_core::hash::fnv1a(key.as_bytes()))
     }
     fn next_u64(&mut self) -> u64 {
         self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);

@@ -22,6 +22,7 @@ pub mod config;
 pub mod dataset;
 pub mod error;
 pub mod frames;
+pub mod hash;
 pub mod history;
 pub mod observation;
 pub mod policy;

@@ -357,14 +357,7 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
 }
 
 /// FNV-1a hash (64 bit): stable across runs and platforms.
-pub fn fnv1a(bytes: &[u8]) -> u64 {
-    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
-    for b in bytes {
-        h ^= *b as u64;
-        h = h.wrapping_mul(0x0100_0000_01b3);
-    }
-    h
-}
+pub use hire_core::hash::fnv1a;
 
 /// All trainable variables with their names, sorted by name.
 pub fn named_vars(varmap: &VarMap) -> Vec<(String, candle_core::Var)> {

@@ -174,13 +174,8 @@ pub fn randn<S: Into<candle_core::Shape>>(
     shape: S,
     device: &candle_core::Device,
 ) -> candle_core::Result<candle_core::Tensor> {
-    let shape = shape.into();
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let normal = Normal::new(mean, std).map_err(|e| candle_core::Error::Msg(e.to_string()))?;
-    let v: Vec<f32> = (0..shape.elem_count())
-        .map(|_| normal.sample(&mut rng))
-        .collect();
-    candle_core::Tensor::from_vec(v, shape, device)
+    seeded_tensor(seed, shape, device, |rng| normal.sample(rng))
 }
 
 /// A seeded tensor of i.i.d. uniform draws in `[lo, hi)` of the given shape, for tests.
@@ -191,10 +186,18 @@ pub fn uniform<S: Into<candle_core::Shape>>(
     shape: S,
     device: &candle_core::Device,
 ) -> candle_core::Result<candle_core::Tensor> {
+    seeded_tensor(seed, shape, device, |rng| rng.random_range(lo..hi))
+}
+
+/// A tensor of the given shape filled, in order, by `draw` from a generator seeded by `seed`.
+fn seeded_tensor<S: Into<candle_core::Shape>>(
+    seed: u64,
+    shape: S,
+    device: &candle_core::Device,
+    mut draw: impl FnMut(&mut ChaCha8Rng) -> f32,
+) -> candle_core::Result<candle_core::Tensor> {
     let shape = shape.into();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let v: Vec<f32> = (0..shape.elem_count())
-        .map(|_| rng.random_range(lo..hi))
-        .collect();
+    let v: Vec<f32> = (0..shape.elem_count()).map(|_| draw(&mut rng)).collect();
     candle_core::Tensor::from_vec(v, shape, device)
 }

@@ -76,7 +76,8 @@ pub struct ImeNetConfig {
     /// when it says "release" for `release_confirm_ticks` ticks in a row (DESIGN.md §4: "an
     /// executor can also request release"). It reads the fused features without training
     /// them (stop-gradient), so the other heads learn as without it. Off by default, so
-    /// checkpoints written before it existed load unchanged; `configs/hire.toml` turns it on.
+    /// checkpoints written before it existed load unchanged; the `learned-release` variant
+    /// (`configs/ablations/learned-release.toml`) turns it on.
     pub release_head: bool,
     /// The release target is 1 on the ticks of the last `release_window_s` seconds of a
     /// demonstrated interval that ended before its episode did, 0 elsewhere (s).

@@ -124,6 +124,16 @@ pub fn normalize_target(cfg: &ImeNetConfig, t: &ImeTarget) -> Vec<f32> {
     v
 }
 
+/// A sample's full target: the normalized command target, then the release label with the
+/// release head.
+fn sample_target(cfg: &ImeNetConfig, t: &ImeTarget, release: bool) -> Vec<f32> {
+    let mut v = normalize_target(cfg, t);
+    if cfg.release_head {
+        v.push(if release { 1.0 } else { 0.0 });
+    }
+    v
+}
+
 impl ImeDataset {
     /// An empty dataset.
     pub fn new(cfg: ImeNetConfig) -> Self {
@@ -269,15 +279,11 @@ impl ImeDataset {
             for (n, (_, k)) in feats.iter().enumerate() {
                 let s = &ep.executor[*k];
                 let history = history_window(feats[..=n].iter().map(|(f, _)| f), t_len);
-                let mut target = normalize_target(cfg, &targets[n]);
-                if cfg.release_head {
-                    target.push(if release[n] { 1.0 } else { 0.0 });
-                }
                 self.samples.push(ImeSample {
                     image: image_chw(cfg, s.wrist.as_ref())?,
                     history,
                     cce: variants[rng.random_range(0..variants.len())].clone(),
-                    target,
+                    target: sample_target(cfg, &targets[n], release[n]),
                     weight: if transition[n] {
                         1.0 + self.transition_boost
                     } else {
@@ -302,15 +308,11 @@ impl ImeDataset {
                             .chain(std::iter::repeat_n(&hold, d))
                             .collect();
                         let j = ku + d.min(span) * (run - 1) / span;
-                        let mut target = normalize_target(cfg, &targets[j]);
-                        if cfg.release_head {
-                            target.push(if release[j] { 1.0 } else { 0.0 });
-                        }
                         self.samples.push(ImeSample {
                             image: image.clone(),
                             history: history_window(rows.into_iter(), t_len),
                             cce: variants[rng.random_range(0..variants.len())].clone(),
-                            target,
+                            target: sample_target(cfg, &targets[j], release[j]),
                             weight: 1.0 + self.transition_boost,
                         });
                     }

@@ -26,13 +26,6 @@ pub struct ImeModel {
     pub varmap: VarMap,
 }
 
-/// FNV-1a of a parameter name: a hash that is the same on every platform and toolchain.
-fn name_hash(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
 /// Re-initialize every parameter from a seeded generator: weights uniform in `±1/√fan_in`
 /// (PyTorch's default bound), biases zero. Each parameter draws from its own stream, seeded by
 /// `(seed, name)`, so a head added by config (the release head) leaves every other
@@ -45,7 +38,7 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<(), NetError> {
     let mut names: Vec<&String> = data.keys().collect();
     names.sort();
     for name in names {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ name_hash(name));
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ hire_core::hash::fnv1a(name.as_bytes()));
         let var = &data[name];
         let dims = var.dims().to_vec();
         let n: usize = dims.iter().product();
