@@ -13,7 +13,6 @@ use crate::common::{
     base_isr_config, load_isr_reasoner, need_samples, split_params, table, table_of,
     train_isr_model, validated, BackboneParams, BACKBONE_KEYS,
 };
-use crate::error::Error;
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
 use candle_core::{Module, Tensor, D};
 use candle_nn::VarBuilder;
@@ -239,7 +238,9 @@ hire_core::register_history_encoder!(
     "ta-vla-projector",
     "TA-VLA: each of the last T wrench frames → Linear–swish–Linear → one prefix token",
     |part, ctx| {
-        let p: TaVlaProjectorParams = part.params()?;
+        let mut p: TaVlaProjectorParams = part.params()?;
+        (p.force_scale, p.moment_scale) =
+            hire_isr::encoder::resolved_scales(part, ctx, p.force_scale, p.moment_scale);
         Ok(Box::new(
             TaVlaProjector::new(&p, ctx.vb.clone(), ctx.out_dim)
                 .map_err(|e| part.error(format!("cannot build the encoder: {e}")))?,
@@ -315,14 +316,6 @@ pub fn ta_vla_config(
     Ok(cfg)
 }
 
-fn with_scales(mut cfg: IsrConfig, force: f64, moment: f64) -> IsrConfig {
-    cfg.encoder
-        .insert("force_scale".into(), toml::Value::Float(force));
-    cfg.encoder
-        .insert("moment_scale".into(), toml::Value::Float(moment));
-    cfg
-}
-
 /// `ta-vla`: a short effort (wrench) history in the VLA prefix.
 ///
 /// Follows Zhang et al., "TA-VLA: Elucidating the Design Space of Torque-aware
@@ -343,23 +336,11 @@ impl BaselineMethod for TaVlaMethod {
         let cfg = ta_vla_config(req.parts, req.seed)?;
         let data = need_samples(req.episodes, "ta-vla")?;
         let norm = data.stats(&cfg);
-        let cfg = with_scales(cfg, norm.force_scale, norm.moment_scale);
         Ok(train_isr_model(&cfg, req, req.budget.steps, &data, &norm)?)
     }
 
     fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {
         let cfg = ta_vla_config(req.parts, req.seed)?;
-        let meta = hire_isr::checkpoint::read_meta(&req.dir.join(crate::common::ISR_DIR))
-            .map_err(Error::from)?;
-        let scale = |k: &str| meta.model.encoder.get(k).and_then(|v| v.as_float());
-        let (Some(f), Some(m)) = (scale("force_scale"), scale("moment_scale")) else {
-            return Err(Error::checkpoint(
-                req.dir,
-                "the ta-vla checkpoint has no projector normalization scales",
-            )
-            .into());
-        };
-        let cfg = with_scales(cfg, f, m);
         Ok(LoadedPolicy {
             reasoner: Box::new(load_isr_reasoner(req.dir, &cfg, req.seed)?),
             executor: None,

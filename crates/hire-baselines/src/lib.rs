@@ -1,5 +1,5 @@
 //! `hire-baselines`: the comparison policies of the HIRE paper, each a registered
-//! [`method::BaselineMethod`] assembled from the shared parts of `hire-isr` and `hire-ime`.
+//! [`hire_core::method::Method`] assembled from the shared parts of `hire-isr` and `hire-ime`.
 //!
 //! | method | module | force input | fusion point |
 //! |---|---|---|---|
@@ -24,6 +24,8 @@ pub mod method;
 pub mod rdp;
 
 pub use error::{Error, Result};
+/// Register a method: [`hire_core::register_method!`], re-exported for the baselines.
+pub use hire_core::register_method;
 pub use method::{BaselineMethod, Budget, LoadRequest, LoadedPolicy, MethodPlugin, TrainRequest};
 
 #[doc(hidden)]

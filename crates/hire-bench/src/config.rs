@@ -63,6 +63,10 @@ pub struct MethodMeta {
     /// The paper it follows, if a baseline.
     #[serde(default)]
     pub reference: Option<String>,
+    /// Position in tables and in `--methods all` (smaller first; the paper's order); methods
+    /// without one follow, by name.
+    #[serde(default)]
+    pub rank: Option<u32>,
 }
 
 /// `[ablation]`: what an overlay changes.
@@ -75,6 +79,10 @@ pub struct AblationMeta {
     pub display: String,
     /// What is removed or changed, and which paper question it tests.
     pub summary: String,
+    /// Position in tables and in `--ablations all` (smaller first); overlays without one
+    /// follow, by name.
+    #[serde(default)]
+    pub rank: Option<u32>,
 }
 
 /// `[train]`: the training budget, identical across methods unless a method says otherwise.
@@ -470,7 +478,38 @@ impl Experiment {
         ProfileConfig::from_doc(&doc)
     }
 
-    /// Method (or ablation) names that have a config file, sorted.
+    /// Every method with a config file (`hire.toml`, `baselines/*.toml`), in table order:
+    /// by `[method] rank`, then by name. The configs directory is the list.
+    pub fn methods(&self) -> Result<Vec<String>> {
+        self.ranked(false)
+    }
+
+    /// Every ablation or variant overlay (`ablations/*.toml`), in table order: by
+    /// `[ablation] rank`, then by name.
+    pub fn ablations(&self) -> Result<Vec<String>> {
+        self.ranked(true)
+    }
+
+    fn ranked(&self, ablations: bool) -> Result<Vec<String>> {
+        let mut out = Vec::new();
+        for name in self.known(ablations) {
+            let cfg = if ablations {
+                self.method("hire", Some(&name))?
+            } else {
+                self.method(&name, None)?
+            };
+            let rank = if ablations {
+                cfg.ablation.as_ref().and_then(|a| a.rank)
+            } else {
+                cfg.meta.rank
+            };
+            out.push((rank.unwrap_or(u32::MAX), name));
+        }
+        out.sort();
+        Ok(out.into_iter().map(|(_, n)| n).collect())
+    }
+
+    /// Method (or ablation) names that have a config file, sorted by name.
     pub fn known(&self, ablations: bool) -> Vec<String> {
         let dir = if ablations {
             self.dir.join("ablations")

@@ -28,12 +28,12 @@
 //! assert_eq!((again.ran, again.skipped), (0, 2));
 //! ```
 
-pub mod baselines;
 pub mod cell;
 pub mod config;
 pub mod error;
 pub mod interop;
 pub mod matrix;
+pub mod method;
 pub mod metrics;
 pub mod perturb;
 pub mod pipeline;

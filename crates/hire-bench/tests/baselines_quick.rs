@@ -72,9 +72,10 @@ fn demos(root: &Path) {
 fn train_and_roll_out(method: &str, demos: &Path, work: &Path, episode_s: f64) {
     hire_bench::link_plugins();
     let cfg = tiny(method);
+    let reasoner = &cfg.parts["reasoner"].type_name;
     assert!(
-        hire_bench::baselines::is_baseline(&cfg),
-        "{method} is not a plugin"
+        hire_baselines::MethodPlugin::names().contains(&reasoner.as_str()),
+        "{method}'s reasoner `{reasoner}` is not a registered method"
     );
     let trainer = SimTrainer { progress: false };
     trainer.check(&cfg).unwrap();

@@ -11,7 +11,8 @@
 //! 5. The 1 kHz [`HybridController`] turns the hybrid command into a [`BackendCommand`], which
 //!    [`Limits::clamp`] bounds before any backend sees it.
 //!
-//! Every part is a plugin found by name from TOML ([`registry`], [`config`]).
+//! Every part is a plugin found by name from TOML ([`registry`], [`config`]), and so is every
+//! method that trains them ([`method`]).
 //!
 //! Units are SI (m, rad, s, N, N·m); every wrench and twist carries its [`Frame`]; poses are
 //! `world ← tcp` unless stated otherwise; time is [`Instant`], µs since episode start.
@@ -24,6 +25,7 @@ pub mod error;
 pub mod frames;
 pub mod hash;
 pub mod history;
+pub mod method;
 pub mod observation;
 pub mod policy;
 pub mod registry;
@@ -48,7 +50,7 @@ pub use policy::{
 pub use time::{Instant, Rate};
 pub use traits::{
     AuthorityArbiter, FrictionCone, HistoryEncoder, HistoryTensors, HybridController,
-    InteractionManifold, ManifoldConstraints, Resampler,
+    InteractionManifold, ManifoldConstraints, ProjectionKind, Resampler,
 };
 pub use wrench_log::{WrenchLog, WrenchSample, DEFAULT_WRENCH_LOG_CAPACITY};
 

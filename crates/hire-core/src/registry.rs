@@ -187,12 +187,36 @@ macro_rules! declare_registry {
     };
 }
 
-/// What a history encoder is built with: where its parameters live and the width to project to.
+/// The wrench normalization of a dataset: what a history encoder divides forces and moments by
+/// (computed from the training demonstrations and stored with every checkpoint).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WrenchScales {
+    /// Force scale (N).
+    pub force_n: f64,
+    /// Moment scale (N·m).
+    pub moment_nm: f64,
+}
+
+impl Default for WrenchScales {
+    /// 10 N and 1 N·m: the order of the simulated tasks' contact wrenches.
+    fn default() -> Self {
+        WrenchScales {
+            force_n: 10.0,
+            moment_nm: 1.0,
+        }
+    }
+}
+
+/// What a history encoder is built with: where its parameters live, the width to project to
+/// and the dataset's wrench scales. An encoder's own `force_scale` / `moment_scale` parameters,
+/// where it has them, override `scales`.
 pub struct EncoderCtx<'a> {
     /// Parameter store (named `vb.pp(...)` paths become checkpoint keys).
     pub vb: candle_nn::VarBuilder<'a>,
     /// Width of the tokens the backbone expects (`W_O` output size).
     pub out_dim: usize,
+    /// The training data's wrench normalization.
+    pub scales: WrenchScales,
 }
 
 declare_registry! {

@@ -122,6 +122,18 @@ pub struct ManifoldConstraints {
     pub friction: Option<FrictionCone>,
 }
 
+/// How a raw command is made feasible on a manifold (see `hire_ime::projection`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ProjectionKind {
+    /// The weighted-norm projection onto the coupled constraints (ρ interval, δ⊥ ball,
+    /// wrench box, zero cone of unselected axes, friction cone): a small conic QP.
+    #[default]
+    Qp,
+    /// Independent per-axis clamps: for charts whose constraints are all boxes (the
+    /// `cartesian` chart of the no-manifold ablation).
+    Box,
+}
+
 /// A local interaction geometry: chart `pose → (ρ, δ⊥)`, its inverse `embed`, the task frame
 /// that gives meaning to `W_ref` and `S`, and the constraints on commands.
 ///
@@ -140,6 +152,11 @@ pub trait InteractionManifold: Send + Sync {
     fn task_frame(&self, rho: f64) -> Isometry3<f64>;
     /// Constraints on commands.
     fn constraints(&self) -> ManifoldConstraints;
+    /// Which projection makes commands feasible here: a property of the geometry, so an
+    /// executor never asks for a manifold by name. Default: the QP.
+    fn projection(&self) -> ProjectionKind {
+        ProjectionKind::Qp
+    }
 }
 
 /// The 1 kHz controller: turns the current hybrid command into a backend command.

@@ -12,11 +12,12 @@
 //! 4. The [`arbiter`] decides from contact evidence who commands the robot.
 //!
 //! The learned IME network (wrist CNN + GRU + FiLM heads, targets, training, the 50 Hz
-//! executor) is [`network`]; everything else here is plain math with no model weights.
+//! executor) is [`network`]; [`method`] registers HIRE itself (ISR + IME) as the method of
+//! reasoner type `isr`. Everything else here is plain math with no model weights.
 //!
 //! Registered plugins: manifolds `surface`, `insertion`, `rotation`, `cartesian`; controllers
 //! `selection-hybrid`, `impedance`; arbiters `contact-hysteresis`, `always-reasoner`,
-//! `always-both`.
+//! `always-both`; the method `isr` (HIRE).
 //!
 //! Units are SI (m, rad, s, N, N·m); poses are world ← tcp; wrenches in a task frame are the
 //! wrench *exerted on the environment*.
@@ -66,6 +67,7 @@ pub mod error;
 pub mod fit;
 mod geometry;
 pub mod manifolds;
+pub mod method;
 pub mod network;
 pub mod projection;
 
@@ -73,7 +75,7 @@ pub use arbiter::{AlwaysBoth, AlwaysReasoner, ContactHysteresis, HysteresisParam
 pub use controller::{Impedance, ImpedanceParams, SelectionHybrid, SelectionHybridParams};
 pub use error::{Error, Result};
 pub use manifolds::{Cartesian, Insertion, Rotation, Surface};
-pub use projection::{projector_for, BoxProjector, QpConfig, QpProjector};
+pub use projection::{projector_for, BoxProjector, ManifoldProjector, QpConfig, QpProjector};
 
 /// Referenced by `hire_bench::link_plugins` so this crate's plugin registrations are linked in.
 pub fn link() {}

@@ -395,11 +395,33 @@ fn tensor_err(part: &hire_core::config::PartConfig, e: candle_core::Error) -> hi
     part.error(format!("cannot build the encoder: {e}"))
 }
 
+/// The wrench scales an encoder normalizes with: its own `force_scale` / `moment_scale` where
+/// the config sets them, else the dataset's (from the build context).
+pub fn resolved_scales(
+    part: &hire_core::config::PartConfig,
+    ctx: &hire_core::registry::EncoderCtx<'_>,
+    force_scale: f64,
+    moment_scale: f64,
+) -> (f64, f64) {
+    let pick = |key: &str, own: f64, data: f64| {
+        if part.params.contains_key(key) {
+            own
+        } else {
+            data
+        }
+    };
+    (
+        pick("force_scale", force_scale, ctx.scales.force_n),
+        pick("moment_scale", moment_scale, ctx.scales.moment_nm),
+    )
+}
+
 hire_core::register_history_encoder!(
     "force-perceiver",
     "HIRE: normalize, time-encode, causal conv, K masked cross-attention queries, W_O",
     |part, ctx| {
-        let p: ForcePerceiverParams = part.params()?;
+        let mut p: ForcePerceiverParams = part.params()?;
+        (p.force_scale, p.moment_scale) = resolved_scales(part, ctx, p.force_scale, p.moment_scale);
         p.validate().map_err(|m| part.error(m))?;
         Ok(Box::new(
             ForcePerceiver::new(&p, ctx.vb.clone(), ctx.out_dim)
@@ -411,7 +433,8 @@ hire_core::register_history_encoder!(
     "current-wrench",
     "one token from the newest wrench bin (2-layer MLP)",
     |part, ctx| {
-        let p: CurrentWrenchParams = part.params()?;
+        let mut p: CurrentWrenchParams = part.params()?;
+        (p.force_scale, p.moment_scale) = resolved_scales(part, ctx, p.force_scale, p.moment_scale);
         Ok(Box::new(
             CurrentWrench::new(&p, ctx.vb.clone(), ctx.out_dim).map_err(|e| tensor_err(part, e))?,
         ))

@@ -57,6 +57,7 @@ pub mod expert;
 pub mod fused;
 pub mod model;
 pub mod nn;
+pub mod params;
 pub mod perf;
 pub mod reasoner;
 pub mod resample;

@@ -244,6 +244,14 @@ impl Default for NormStats {
 }
 
 impl NormStats {
+    /// The wrench scales every history encoder is built with.
+    pub fn wrench_scales(&self) -> hire_core::registry::WrenchScales {
+        hire_core::registry::WrenchScales {
+            force_n: self.force_scale,
+            moment_nm: self.moment_scale,
+        }
+    }
+
     /// Check lengths and positivity.
     pub fn validate(&self) -> Result<()> {
         let ok = self.force_scale > 0.0
@@ -356,25 +364,13 @@ impl IsrModel {
             },
         )?;
         let width = backbone.width();
-        let mut epart = cfg.part("encoder", file)?;
-        if matches!(
-            epart.type_name.as_str(),
-            "force-perceiver" | "current-wrench" | "none"
-        ) {
-            epart
-                .params
-                .entry("force_scale")
-                .or_insert(toml::Value::Float(norm.force_scale));
-            epart
-                .params
-                .entry("moment_scale")
-                .or_insert(toml::Value::Float(norm.moment_scale));
-        }
+        let epart = cfg.part("encoder", file)?;
         let encoder = HistoryEncoderPlugin::build(
             &epart,
             &EncoderCtx {
                 vb: vb.pp("encoder"),
                 out_dim: width,
+                scales: norm.wrench_scales(),
             },
         )?;
         if encoder.token_dim() != width {

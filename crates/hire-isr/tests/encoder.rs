@@ -209,7 +209,15 @@ fn registry_builds_all_three_encoders() {
         let vm = VarMap::new();
         let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
         let part = PartConfig::parse(&format!("type = \"{name}\"")).unwrap();
-        let enc = HistoryEncoderPlugin::build(&part, &EncoderCtx { vb, out_dim: 32 }).unwrap();
+        let enc = HistoryEncoderPlugin::build(
+            &part,
+            &EncoderCtx {
+                vb,
+                out_dim: 32,
+                scales: Default::default(),
+            },
+        )
+        .unwrap();
         assert_eq!(enc.num_tokens(), k);
         assert_eq!(
             enc.forward(&h, false).unwrap().dims(),
@@ -220,9 +228,16 @@ fn registry_builds_all_three_encoders() {
     let vm = VarMap::new();
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let part = PartConfig::parse("type = \"force-perceiver\"\ndim = 30\nheads = 4").unwrap();
-    let err = HistoryEncoderPlugin::build(&part, &EncoderCtx { vb, out_dim: 32 })
-        .err()
-        .unwrap();
+    let err = HistoryEncoderPlugin::build(
+        &part,
+        &EncoderCtx {
+            vb,
+            out_dim: 32,
+            scales: Default::default(),
+        },
+    )
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("divisible"), "{err}");
 }
 
@@ -232,7 +247,11 @@ fn current_wrench_reads_only_the_newest_bin() {
     let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
     let enc = HistoryEncoderPlugin::build(
         &PartConfig::parse("type = \"current-wrench\"").unwrap(),
-        &EncoderCtx { vb, out_dim: 16 },
+        &EncoderCtx {
+            vb,
+            out_dim: 16,
+            scales: Default::default(),
+        },
     )
     .unwrap();
     let a = history(1, 20, 0, 0.0);

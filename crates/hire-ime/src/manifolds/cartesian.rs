@@ -77,7 +77,8 @@ impl Cartesian {
     }
 }
 
-super::linear_chart_manifold!(Cartesian, "cartesian");
+// Every constraint of this chart is a box: per-axis clamps are its exact projection.
+super::linear_chart_manifold!(Cartesian, "cartesian", hire_core::ProjectionKind::Box);
 
 fn build(
     part: &PartConfig,

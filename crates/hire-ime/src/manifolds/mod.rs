@@ -127,6 +127,9 @@ where
 /// `constraints: ManifoldConstraints` (δ⊥ ∈ R²).
 macro_rules! linear_chart_manifold {
     ($ty:ty, $name:expr) => {
+        super::linear_chart_manifold!($ty, $name, hire_core::ProjectionKind::Qp);
+    };
+    ($ty:ty, $name:expr, $projection:expr) => {
         impl InteractionManifold for $ty {
             fn name(&self) -> &str {
                 $name
@@ -145,6 +148,9 @@ macro_rules! linear_chart_manifold {
             }
             fn constraints(&self) -> ManifoldConstraints {
                 self.constraints.clone()
+            }
+            fn projection(&self) -> hire_core::ProjectionKind {
+                $projection
             }
         }
     };

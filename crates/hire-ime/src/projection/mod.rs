@@ -46,7 +46,11 @@ mod qp;
 pub use boxed::BoxProjector;
 pub use qp::{QpConfig, QpProjector};
 
-use hire_core::{ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector};
+// `ManifoldProjector` (below) dispatches per tick on the manifold's `projection()`.
+
+use hire_core::{
+    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, ProjectionKind, Projector,
+};
 use nalgebra::{DVector, Vector6};
 
 /// Magnitude that replaces ±∞ in raw commands (SI units).
@@ -207,13 +211,67 @@ pub fn satisfies(
     finite && rho_ok && d_ok && w_ok && f_ok
 }
 
-/// The projector a manifold needs: [`BoxProjector`] for `cartesian` (the no-manifold ablation),
-/// [`QpProjector`] with `config` for every other manifold.
+/// The projector a manifold asks for ([`InteractionManifold::projection`]): [`BoxProjector`]
+/// for box-only charts (`cartesian`, the no-manifold ablation), [`QpProjector`] with `config`
+/// for every other manifold.
 pub fn projector_for(manifold: &dyn InteractionManifold, config: &QpConfig) -> Box<dyn Projector> {
-    if manifold.name() == "cartesian" {
-        Box::new(BoxProjector::new())
-    } else {
-        Box::new(QpProjector::new(config.clone()))
+    match manifold.projection() {
+        ProjectionKind::Box => Box::new(BoxProjector::new()),
+        ProjectionKind::Qp => Box::new(QpProjector::new(config.clone())),
+    }
+}
+
+/// A projector for an executor whose manifold is only known at each contact onset: each tick
+/// goes to the projector the tick's manifold asks for ([`InteractionManifold::projection`]), or
+/// always to the [`BoxProjector`] when built with [`ManifoldProjector::boxed`] (the
+/// `box-clamp` setting).
+pub struct ManifoldProjector {
+    qp: QpProjector,
+    boxed: BoxProjector,
+    force_box: bool,
+}
+
+impl ManifoldProjector {
+    /// Per-manifold dispatch, the QP with `config`.
+    pub fn new(config: QpConfig) -> Self {
+        ManifoldProjector {
+            qp: QpProjector::new(config),
+            boxed: BoxProjector::new(),
+            force_box: false,
+        }
+    }
+
+    /// Box clamps on every manifold.
+    pub fn boxed() -> Self {
+        ManifoldProjector {
+            force_box: true,
+            ..Self::new(QpConfig::default())
+        }
+    }
+}
+
+impl Projector for ManifoldProjector {
+    fn project(
+        &mut self,
+        raw: &ImeCommand,
+        manifold: &dyn InteractionManifold,
+        limits: &Limits,
+        dt: f64,
+    ) -> hire_core::Projection {
+        if self.force_box || manifold.projection() == ProjectionKind::Box {
+            self.boxed.project(raw, manifold, limits, dt)
+        } else {
+            self.qp.project(raw, manifold, limits, dt)
+        }
+    }
+
+    fn begin(&mut self, start: &ImeCommand) {
+        self.qp.begin(start);
+        self.boxed.begin(start);
+    }
+
+    fn failures(&self) -> u64 {
+        self.qp.failures() + self.boxed.failures()
     }
 }
 

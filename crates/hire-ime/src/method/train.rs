@@ -1,0 +1,185 @@
+//! Training HIRE: the ISR first, then the IME on CCEs computed by the trained ISR.
+//!
+//! # How it works
+//! 1. The budget's steps are split: `(1 − executor_share)` (at most 90 % to the IME) train the
+//!    ISR under `<dir>/isr`, the rest the IME under `<dir>/ime`; both resume from periodic
+//!    checkpoints.
+//! 2. For every demonstrated contact interval the trained ISR computes the CCE at its last
+//!    decision before onset, as demonstrated and after each of `cce_delays_s` of extra free-space
+//!    wait ([`super::cce`]); `cce = "zero"` gives zeros.
+//! 3. The task's manifold is instantiated at each interval's entry; the expert's commands become
+//!    targets through its chart ([`crate::network::targets`]), the progress target scaled by its
+//!    RMS over the demos unless `rho_scale` is set.
+//! 4. The IME trains with its own learning rate (1e-3) and warm-up (10 % of its steps).
+
+use super::cce::interval_cce;
+use super::config::ImeParams;
+use crate::network::{self as ime, ImeNetConfig, ImeTrainConfig};
+use candle_core::Device;
+use hire_core::config::PartConfig;
+use hire_core::dataset::{ContactInterval, Episode};
+use hire_core::method::TrainRequest;
+use hire_core::registry::ManifoldPlugin;
+use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner};
+
+/// Sub-directories of HIRE's checkpoint dir.
+pub const ISR_DIR: &str = "isr";
+/// The IME's checkpoint sub-directory.
+pub const IME_DIR: &str = "ime";
+
+/// Optimizer steps of the ISR and of the IME for a budget of `steps` (both ≥ 1; the IME gets
+/// none without an executor).
+pub fn split_steps(steps: usize, executor_share: f64, has_executor: bool) -> (usize, usize) {
+    let share = if has_executor {
+        executor_share.clamp(0.0, 0.9)
+    } else {
+        0.0
+    };
+    let isr = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
+    (isr, steps.saturating_sub(isr).max(1))
+}
+
+/// Train (or resume) the ISR of `cfg` on `data` for `steps` steps under `req.dir/isr`.
+pub fn train_isr(
+    cfg: &IsrConfig,
+    req: &TrainRequest<'_>,
+    steps: usize,
+    data: &IsrDataset,
+) -> hire_core::Result<IsrModel> {
+    let b = &req.budget;
+    let tcfg = hire_isr::TrainConfig {
+        steps,
+        batch_size: b.batch_size,
+        lr: b.learning_rate,
+        weight_decay: b.weight_decay,
+        warmup_steps: b.warmup_steps,
+        grad_clip: b.grad_clip,
+        seed: req.seed,
+        checkpoint_every: (steps / 4).max(1),
+        progress: req.progress,
+        ..hire_isr::TrainConfig::default()
+    };
+    let device = Device::Cpu;
+    let dir = req.dir.join(ISR_DIR);
+    // An interrupted run left periodic checkpoints: go on from the last one.
+    let mut trainer = if dir.join(hire_isr::checkpoint::CONFIG_FILE).exists() {
+        hire_isr::Trainer::resume(&dir, Some(cfg), Some(tcfg), &device)?
+    } else {
+        let model = IsrModel::new(cfg, &data.stats(cfg), &device)?;
+        hire_isr::Trainer::new(model, tcfg)?
+    };
+    trainer.train(data, Some(&dir))?;
+    Ok(trainer.into_model())
+}
+
+/// The RMS (m or rad) of the IME's progress target `ρ* − ρ_ref` (`ρ_ref` per `cfg`'s
+/// `rho_reference`) over every executor sample of `episodes`, floored at 1e-4; `None` without
+/// executor samples.
+pub fn rho_rms(
+    cfg: &ImeNetConfig,
+    episodes: &[Episode],
+    manifold_for: &ime::dataset::IntervalManifold<'_>,
+) -> hire_core::Result<Option<f64>> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for ep in episodes {
+        for (j, iv) in ep.intervals.iter().enumerate() {
+            let m = manifold_for(iv)?;
+            let rho_entry = m.chart(&iv.entry.tcp_pose).0;
+            for s in ep.executor.iter().filter(|s| s.interval == j) {
+                let origin =
+                    ime::targets::rho_origin(cfg, m.as_ref(), rho_entry, &s.state.tcp_pose);
+                let r = ime::targets::extract_target(&s.expert, m.as_ref(), origin).rho_rel;
+                if r.is_finite() {
+                    sum += r * r;
+                    n += 1;
+                }
+            }
+        }
+    }
+    Ok((n > 0).then(|| (sum / n as f64).sqrt().max(1e-4)))
+}
+
+/// The task's `[policy.manifold.<task>]`, or an error saying it is needed.
+pub fn manifold_part<'a>(
+    manifold: Option<&'a PartConfig>,
+    executor: Option<&PartConfig>,
+    task: &str,
+) -> hire_core::Result<&'a PartConfig> {
+    manifold.ok_or_else(|| {
+        let msg = format!(
+            "`[policy.manifold.{task}]` is missing: which manifold the executor uses on this task"
+        );
+        match executor {
+            Some(p) => p.error(msg),
+            None => hire_core::Error::invalid("HIRE config", msg),
+        }
+    })
+}
+
+/// Train the IME of `p` for `steps` steps on the demos of `req`, with CCEs from `reasoner`.
+pub fn train_ime(
+    p: &ImeParams,
+    req: &TrainRequest<'_>,
+    steps: usize,
+    mut reasoner: IsrReasoner,
+    cce_dim: usize,
+) -> hire_core::Result<()> {
+    let executor = req.parts.get("executor");
+    let mpart = manifold_part(req.manifold, executor, req.task)?;
+    let probe = req
+        .episodes
+        .iter()
+        .flat_map(|e| e.intervals.iter())
+        .next()
+        .ok_or_else(|| {
+            hire_core::Error::invalid(
+                "HIRE training data",
+                format!("the {} demos have no contact interval", req.task),
+            )
+        })?;
+    let dim = ManifoldPlugin::build(mpart, &probe.entry)?.transverse_dim();
+    let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(mpart, &iv.entry);
+    let mut net_cfg = p.net_config(dim, cce_dim);
+    net_cfg.rho_scale = match p.rho_scale {
+        Some(s) => s,
+        None => rho_rms(&net_cfg, req.episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
+    };
+    let ime_seed = p.ime_seed.unwrap_or(req.seed);
+    let no_cce = p.ablation().no_cce;
+    let mut ds =
+        ime::dataset::ImeDataset::new(net_cfg.clone()).with_transition_boost(p.transition_boost);
+    let mut delays = vec![0.0];
+    delays.extend(p.cce_delays_s.iter().copied().filter(|d| *d > 0.0));
+    for ep in req.episodes {
+        let log = ep.wrench_log();
+        let cces: Vec<Vec<Vec<f32>>> = ep
+            .intervals
+            .iter()
+            .map(|iv| {
+                if no_cce {
+                    vec![vec![0.0; cce_dim]]
+                } else {
+                    delays
+                        .iter()
+                        .map(|d| interval_cce(&mut reasoner, ep, &log, iv, *d))
+                        .collect()
+                }
+            })
+            .collect();
+        ds.add_episode_with_cce_variants(ep, &manifold_for, &|_, j| cces[j].clone(), ime_seed)?;
+    }
+    let b = &req.budget;
+    let itcfg = ImeTrainConfig {
+        steps,
+        batch_size: b.batch_size,
+        lr: 1e-3,
+        warmup: (steps / 10).max(1),
+        weight_decay: b.weight_decay,
+        grad_clip: b.grad_clip,
+        seed: ime_seed,
+        checkpoint_every: (steps / 4).max(1),
+        loss: p.loss_weights(),
+    };
+    ime::train::train_ime(&ds, &itcfg, Some(&req.dir.join(IME_DIR)), req.progress)?;
+    Ok(())
+}

@@ -1,0 +1,167 @@
+//! From a method's `[policy.*]` parts to an [`IsrConfig`]: the backbone keys every ISR-backbone
+//! method shares (HIRE and the baselines built on the same backbone get the same sizes from the
+//! same keys), HIRE's own reasoner keys, and the resampler and encoder parts.
+//!
+//! ```
+//! use hire_core::config::PartConfig;
+//! use hire_isr::params::{isr_config, BackboneParams};
+//! let reasoner = PartConfig::parse(
+//!     "type = \"isr\"\nwidth = 64\nlayers = 2\nheads = 4\nimage_size = 48\npatch = 12\n\
+//!      max_words = 8\nvocab = 256\nchunk = 10\nflow_steps = 4\nexpert_layers = 1\n\
+//!      forecast_weight = 0.1",
+//! ).unwrap();
+//! let cfg = isr_config(&reasoner, None, None, 7).unwrap();
+//! assert_eq!((cfg.expert.horizon, cfg.seed), (10, 7));
+//! assert!((cfg.forecast.lambda - 0.1).abs() < 1e-12);
+//! let bad = PartConfig::parse("type = \"isr\"\nwidht = 64").unwrap();
+//! assert!(isr_config(&bad, None, None, 0).unwrap_err().to_string().contains("widht"));
+//! ```
+
+use crate::IsrConfig;
+use hire_core::config::PartConfig;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+/// Keys of `[policy.reasoner]` that size the shared backbone and action expert.
+pub const BACKBONE_KEYS: [&str; 11] = [
+    "window_s",
+    "width",
+    "layers",
+    "heads",
+    "image_size",
+    "patch",
+    "max_words",
+    "vocab",
+    "chunk",
+    "flow_steps",
+    "expert_layers",
+];
+
+fn default_window() -> f64 {
+    20.0
+}
+
+/// The backbone and action-expert sizes every ISR-backbone method shares with HIRE
+/// (`configs/hire.toml` `[policy.reasoner]`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BackboneParams {
+    /// Causal wrench-history window the ISR data pipeline resamples (s).
+    #[serde(default = "default_window")]
+    pub window_s: f64,
+    /// Backbone width `D`.
+    pub width: usize,
+    /// Backbone transformer layers.
+    pub layers: usize,
+    /// Backbone heads.
+    pub heads: usize,
+    /// Image side (pixels).
+    pub image_size: usize,
+    /// Patch side (pixels).
+    pub patch: usize,
+    /// Instruction words.
+    pub max_words: usize,
+    /// Hashed vocabulary.
+    pub vocab: usize,
+    /// Chunk length `H` (actions at 10 Hz).
+    pub chunk: usize,
+    /// Euler steps at inference.
+    pub flow_steps: usize,
+    /// Action-expert layers.
+    pub expert_layers: usize,
+}
+
+/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ForecastParams {
+    /// Future 25 Hz samples `H_F` the head predicts.
+    #[serde(default = "default_forecast_horizon")]
+    pub forecast_horizon: usize,
+    /// Hidden width of the head.
+    #[serde(default = "default_forecast_hidden")]
+    pub forecast_hidden: usize,
+    /// `λ_F`; 0 disables the head.
+    #[serde(default)]
+    pub forecast_weight: f64,
+}
+
+fn default_forecast_horizon() -> usize {
+    10
+}
+fn default_forecast_hidden() -> usize {
+    256
+}
+
+/// Split a part's parameters into the shared backbone keys (`B`) and the method's own (`M`);
+/// both are deserialized with `deny_unknown_fields`, so a typo names its file and key.
+pub fn split_params<B: DeserializeOwned, M: DeserializeOwned>(
+    part: &PartConfig,
+    base_keys: &[&str],
+) -> hire_core::Result<(B, M)> {
+    let mut a = part.clone();
+    let mut b = part.clone();
+    a.params.retain(|k, _| base_keys.contains(&k));
+    b.params.retain(|k, _| !base_keys.contains(&k));
+    Ok((a.params()?, b.params()?))
+}
+
+/// A TOML table from text (static, known-good snippets).
+pub fn table(text: &str) -> toml::Table {
+    text.parse().unwrap_or_default()
+}
+
+/// A part as a table with its `type` (for an [`IsrConfig`] part slot).
+pub fn table_of(part: &PartConfig) -> toml::Table {
+    let mut t = part.params.clone();
+    t.insert("type".into(), toml::Value::String(part.type_name.clone()));
+    t
+}
+
+/// The [`IsrConfig`] of the shared sizes, before the method's force input is chosen
+/// (`small-transformer` backbone, default observation views/channels, default resampler and
+/// encoder).
+pub fn base_isr_config(p: &BackboneParams, seed: u64) -> IsrConfig {
+    let mut cfg = IsrConfig {
+        window_s: p.window_s,
+        seed,
+        ..IsrConfig::default()
+    };
+    cfg.backbone = table(&format!(
+        "type = \"small-transformer\"\nwidth = {}\nlayers = {}\nheads = {}",
+        p.width, p.layers, p.heads
+    ));
+    cfg.obs.image_size = p.image_size;
+    cfg.obs.patch = p.patch;
+    cfg.obs.max_words = p.max_words;
+    cfg.obs.vocab = p.vocab;
+    cfg.expert.horizon = p.chunk;
+    cfg.expert.flow_steps = p.flow_steps;
+    cfg.expert.layers = p.expert_layers;
+    cfg
+}
+
+/// HIRE's ISR from its `[policy.reasoner]` (backbone keys + [`ForecastParams`]) and, when the
+/// config has them, its `[policy.resampler]` and `[policy.encoder]`; validated, an error
+/// naming the reasoner part's file.
+pub fn isr_config(
+    reasoner: &PartConfig,
+    resampler: Option<&PartConfig>,
+    encoder: Option<&PartConfig>,
+    seed: u64,
+) -> hire_core::Result<IsrConfig> {
+    let (b, p): (BackboneParams, ForecastParams) = split_params(reasoner, &BACKBONE_KEYS)?;
+    let mut cfg = base_isr_config(&b, seed);
+    if let Some(r) = resampler {
+        cfg.resampler = table_of(r);
+    }
+    if let Some(e) = encoder {
+        cfg.encoder = table_of(e);
+    }
+    cfg.forecast.horizon = p.forecast_horizon;
+    cfg.forecast.hidden = p.forecast_hidden;
+    cfg.forecast.lambda = p.forecast_weight;
+    cfg.validate()
+        .map_err(|e| reasoner.error(format!("gives an invalid ISR: {e}")))?;
+    Ok(cfg)
+}
