@@ -2,7 +2,7 @@
 
 mod common;
 
-use hire_bench::config::{Experiment, ABLATIONS, METHODS, TASKS};
+use hire_bench::config::{Experiment, TASKS};
 use std::path::Path;
 
 #[test]
@@ -52,20 +52,85 @@ fn every_config_parses() {
                     exp.method("hire", Some(a)).unwrap();
                 }
             }
+            "shared" => {
+                // Blocks other configs lay underneath: not a method, never loaded alone.
+                assert!(
+                    ["common", "backbone", "reasoner-only"].contains(&stem.as_str()),
+                    "{}",
+                    f.display()
+                );
+            }
             other => panic!("unexpected config {} in `{other}`", f.display()),
         }
         checked += 1;
     }
+    let (methods, ablations) = (exp.methods().unwrap(), exp.ablations().unwrap());
     assert_eq!(
         checked,
-        1 + (METHODS.len() - 1) + ABLATIONS.len() + 2,
+        methods.len() + ablations.len() + 2 + 3,
         "{files:?}"
     );
-    let mut known = exp.known(false);
-    known.sort();
-    let mut want: Vec<String> = METHODS.iter().map(|s| s.to_string()).collect();
-    want.sort();
-    assert_eq!(known, want);
+}
+
+#[test]
+fn the_configs_dir_is_the_list_in_the_papers_order() {
+    hire_bench::link_plugins();
+    let exp = Experiment::new(common::configs_dir());
+    assert_eq!(
+        exp.methods().unwrap(),
+        [
+            "vision-only",
+            "naive-force",
+            "ta-vla",
+            "forcevla",
+            "fm-vla",
+            "rdp",
+            "force-policy",
+            "hire"
+        ]
+    );
+    let ablations = exp.ablations().unwrap();
+    assert_eq!(
+        ablations[..7],
+        [
+            "shuffled-history",
+            "no-forecast",
+            "no-manifold",
+            "current-wrench",
+            "vision-only",
+            "no-cce",
+            "no-wrench-regulation"
+        ]
+    );
+    // Every method's reasoner type is a registered method: the registry trains it.
+    let registered = hire_core::method::MethodPlugin::names();
+    for m in exp.methods().unwrap() {
+        let cfg = exp.method(&m, None).unwrap();
+        let r = &cfg.parts["reasoner"].type_name;
+        assert!(
+            registered.contains(&r.as_str()),
+            "{m}: `{r}` is not registered"
+        );
+    }
+}
+
+#[test]
+fn shared_blocks_are_defined_once_and_reach_every_method() {
+    let exp = Experiment::new(common::configs_dir());
+    let hire = exp.method("hire", None).unwrap();
+    for m in exp.methods().unwrap() {
+        let cfg = exp.method(&m, None).unwrap();
+        assert_eq!(cfg.limits, hire.limits, "{m}: limits");
+        assert_eq!(cfg.train.batch_size, hire.train.batch_size, "{m}: budget");
+        assert!(
+            cfg.doc
+                .source_of("policy.limits.max_wrench")
+                .ends_with("shared/common.toml"),
+            "{m}"
+        );
+        let width = cfg.doc.source_of("policy.reasoner.width");
+        assert!(width.ends_with("shared/backbone.toml"), "{m}: {width}");
+    }
 }
 
 #[test]
@@ -126,7 +191,7 @@ fn ablations_change_what_they_say() {
         .matrix
         .ablations
         .iter()
-        .all(|a| ABLATIONS[..7].contains(&a.as_str())));
+        .all(|a| exp.ablations().unwrap()[..7].contains(a)));
     assert!(quick.profile.demos_per_task < paper.profile.demos_per_task);
 }
 
@@ -138,6 +203,14 @@ fn errors_name_the_file_and_the_key() {
     std::fs::create_dir_all(d.join("profiles")).unwrap();
     let hire = std::fs::read_to_string(common::configs_dir().join("hire.toml")).unwrap();
     std::fs::write(d.join("hire.toml"), &hire).unwrap();
+    std::fs::create_dir_all(d.join("shared")).unwrap();
+    for f in ["common.toml", "backbone.toml"] {
+        std::fs::copy(
+            common::configs_dir().join("shared").join(f),
+            d.join("shared").join(f),
+        )
+        .unwrap();
+    }
     let exp = Experiment::new(d);
     std::fs::write(d.join("ablations/typo.toml"), "extends = \"../hire.toml\"\n[ablation]\nname = \"typo\"\ndisplay = \"x\"\nsummary = \"x\"\n[train]\nbatch_sise = 4\n").unwrap();
     let e = exp.method("hire", Some("typo")).unwrap_err().to_string();
@@ -180,11 +253,11 @@ fn registry_parts_name_linked_plugins_with_valid_parameters() {
     hire_bench::link_plugins();
     let exp = Experiment::new(common::configs_dir());
     let mut cfgs = vec![];
-    for m in METHODS {
-        cfgs.push(exp.method(m, None).unwrap());
+    for m in exp.methods().unwrap() {
+        cfgs.push(exp.method(&m, None).unwrap());
     }
-    for a in ABLATIONS {
-        cfgs.push(exp.method("hire", Some(a)).unwrap());
+    for a in exp.ablations().unwrap() {
+        cfgs.push(exp.method("hire", Some(&a)).unwrap());
     }
     for c in &cfgs {
         let done = hire_bench::config::check_plugins(c)
