@@ -173,6 +173,23 @@ fn expand(list: &[String], all: &[&str]) -> Vec<String> {
     }
 }
 
+/// `--methods` as method names (`all`: every known method). The one place the CLI reads the
+/// method list.
+fn expand_methods(list: &[String]) -> Vec<String> {
+    expand(list, &METHODS)
+}
+
+/// `--ablations` as ablation names (`all`: every known ablation; `none` dropped). The one
+/// place the CLI reads the ablation list.
+fn expand_ablations(list: &[String]) -> Vec<String> {
+    expand(list, &ABLATIONS)
+}
+
+/// `--tasks` as task names (`all`: every task).
+fn expand_tasks(list: &[String]) -> Vec<String> {
+    expand(list, &TASKS)
+}
+
 fn load_profile(g: &Global, exp: &Experiment) -> Result<ProfileConfig> {
     exp.profile(&g.profile)
         .with_context(|| format!("loading profile `{}` (from --profile)", g.profile))
@@ -182,6 +199,20 @@ fn out_dir(g: &Global, profile: &ProfileConfig) -> PathBuf {
     g.out
         .clone()
         .unwrap_or_else(|| PathBuf::from("runs").join(&profile.profile.name))
+}
+
+/// `--seed`, else the profile's first seed.
+fn seed_of(g: &Global, p: &ProfileConfig) -> u64 {
+    g.seed.unwrap_or(p.profile.seeds[0])
+}
+
+/// The pipeline runner of the profile, working under `<out>/work`.
+fn runner_for(g: &Global, exp: &Experiment, p: &ProfileConfig) -> Result<pipeline::PipelineRunner> {
+    Ok(pipeline::default_runner(
+        exp.clone(),
+        p.profile.clone(),
+        out_dir(g, p).join("work"),
+    )?)
 }
 
 fn main() -> std::process::ExitCode {
@@ -208,59 +239,9 @@ fn run(cli: Cli) -> Result<()> {
             hire_bench::link_plugins();
             print!("{}", hire_core::registry::listing());
         }
-        Command::Demos { tasks, record } => {
-            hire_bench::interop::cli::check_record(record.as_deref())?;
-            let p = load_profile(g, &exp)?;
-            let tasks = if tasks.is_empty() {
-                expand(&["all".into()], &TASKS)
-            } else {
-                expand(tasks, &TASKS)
-            };
-            let runner = pipeline::default_runner(
-                exp.clone(),
-                p.profile.clone(),
-                out_dir(g, &p).join("work"),
-            )?;
-            let mut dirs = vec![];
-            for t in tasks {
-                let dir = runner.run_demos(&t, g.seed.unwrap_or(p.profile.seeds[0]))?;
-                println!("demos for {t}: {}", dir.display());
-                dirs.push((t, dir));
-            }
-            if let Some(r) = record {
-                println!(
-                    "{}",
-                    hire_bench::interop::cli::record_demos(&exp, &dirs, r)?
-                );
-            }
-        }
-        Command::Train(one) | Command::Eval(one) => {
-            let p = load_profile(g, &exp)?;
-            let method = exp.method(&one.method, one.ablation.as_deref())?;
-            let cell = Cell::new(
-                &one.method,
-                one.ablation.as_deref(),
-                &one.task,
-                g.seed.unwrap_or(p.profile.seeds[0]),
-            );
-            let runner = pipeline::default_runner(
-                exp.clone(),
-                p.profile.clone(),
-                out_dir(g, &p).join("work"),
-            )?;
-            if matches!(cli.command, Command::Train(_)) {
-                let dir = runner.run_train(&cell, &method)?;
-                println!("checkpoint of {}: {}", cell.id(), dir.display());
-            } else {
-                let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
-                println!(
-                    "{}: {} rollouts, {} decisions",
-                    cell.id(),
-                    r.episodes.len(),
-                    r.decisions.len()
-                );
-            }
-        }
+        Command::Demos { tasks, record } => demos(g, &exp, tasks, record.as_deref())?,
+        Command::Train(one) => train(g, &exp, one)?,
+        Command::Eval(one) => eval(g, &exp, one)?,
         Command::Matrix(m) => run_matrix(g, &exp, m)?,
         Command::Merge { inputs } => {
             let Some(out) = &g.out else {
@@ -272,33 +253,7 @@ fn run(cli: Cli) -> Result<()> {
         Command::Report {
             results,
             report_dir,
-        } => {
-            let results = match (results, &g.out) {
-                (Some(r), _) => r.clone(),
-                (None, Some(o)) => o.clone(),
-                (None, None) => out_dir(g, &load_profile(g, &exp)?),
-            };
-            let dir = report_dir.clone().unwrap_or_else(|| results.join("report"));
-            let (report, files) = hire_bench::report::write_report(&results, &dir, Some(&exp))?;
-            for f in &files {
-                println!("wrote {}", f.display());
-            }
-            println!(
-                "report of {} cells ({} missing), profile {}, runner {}: {} Table I entries, {} Fig. 3 bars, {} Table II rows, {} Table III rows, {} Fig. 5 traces",
-                report.meta.cells,
-                report.meta.missing_cells.len(),
-                report.meta.profiles.join(","),
-                report.meta.runners.join(","),
-                report.table1.len(),
-                report.fig3.len(),
-                report.table2.len(),
-                report.table3.len(),
-                report.fig5.len()
-            );
-            if report.synthetic() {
-                eprintln!("note: results come from the synthetic runner; the numbers mean nothing");
-            }
-        }
+        } => report(g, &exp, results.as_ref(), report_dir.as_ref())?,
         Command::Episode {
             backend,
             method,
@@ -306,135 +261,278 @@ fn run(cli: Cli) -> Result<()> {
             task,
             checkpoint,
         } => {
-            let p = load_profile(g, &exp)?;
-            let spec = hire_robot::BackendSpec::parse(backend)?;
-            let task = match (task, backend.strip_prefix("sim:")) {
-                (Some(t), _) => t.clone(),
-                (None, Some(t)) => t.to_string(),
-                (None, None) => bail!("--task is needed with backend `{backend}`: which task's manifold the executor uses"),
+            let one = EpisodeArgs {
+                backend,
+                method,
+                ablation: ablation.as_deref(),
+                task: task.as_deref(),
+                checkpoint: checkpoint.as_ref(),
             };
-            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
-            let cell = Cell::new(method, ablation.as_deref(), &task, seed);
-            let cfg = exp.method(method, ablation.as_deref())?;
-            let ckpt = checkpoint.clone().unwrap_or_else(|| {
-                out_dir(g, &p)
-                    .join("work")
-                    .join("checkpoints")
-                    .join(cell.id())
-            });
-            if !ckpt.join(".done").exists() && checkpoint.is_none() {
-                bail!(
-                    "no trained checkpoint at {}: run `hire-bench train --method {method} --task {task}` first, or pass --checkpoint",
-                    ckpt.display()
-                );
-            }
-            let mut policy = hire_bench::sim_pipeline::load_policy(&cfg, &task, seed, &ckpt)?;
-            let limits = cfg.limits_for(&task).clone();
-            let mut be = spec.open(seed + hire_bench::sim_pipeline::EVAL_SEED_OFFSET, &limits)?;
-            let mut rt = hire_robot::RuntimeConfig {
-                limits,
-                ..hire_robot::RuntimeConfig::default()
-            };
-            rt.episode.max_duration_s = p.profile.max_episode_s;
-            let rec = hire_robot::run_episode(&mut policy, be.as_mut(), &rt, seed)?;
-            println!(
-                "{} on {}: {:?} after {:.2} s",
-                rec.policy, rec.backend, rec.end, rec.duration_s
-            );
-            for s in &rec.stages {
-                println!(
-                    "  stage {:<12} {}",
-                    s.name,
-                    if s.success { "done" } else { "not reached" }
-                );
-            }
-            for (k, v) in &rec.metrics {
-                println!("  {k} = {v:.3}");
-            }
-            for h in &rec.holds {
-                println!("  hold at {}: {:?} ({})", h.t, h.cause, h.detail);
-            }
-            let dir = out_dir(g, &p).join("episodes");
-            std::fs::create_dir_all(&dir)?;
-            let path = dir.join(format!("{}.json", cell.id()));
-            hire_robot::write_json_atomic(&path, &rec)?;
-            println!("episode record: {}", path.display());
+            episode(g, &exp, &one)?
         }
         Command::ExportLerobot(a) => {
-            let p = load_profile(g, &exp)?;
-            let runner = pipeline::default_runner(
-                exp.clone(),
-                p.profile.clone(),
-                out_dir(g, &p).join("work"),
-            )?;
-            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
-            println!("{}", a.run(&|t| runner.demo_dir(t, seed))?);
+            println!("{}", with_demo_cache(g, &exp, |cache| a.run(cache))?)
         }
         Command::ImportLerobot(a) => {
-            let p = load_profile(g, &exp)?;
-            let runner = pipeline::default_runner(
-                exp.clone(),
-                p.profile.clone(),
-                out_dir(g, &p).join("work"),
-            )?;
-            let seed = g.seed.unwrap_or(p.profile.seeds[0]);
-            println!("{}", a.run(&|t| runner.demo_dir(t, seed))?);
+            println!("{}", with_demo_cache(g, &exp, |cache| a.run(cache))?)
         }
         Command::Run {
             methods,
             ablations,
             record,
-        } => {
-            hire_bench::interop::cli::check_record(record.as_deref())?;
-            // The quickstart: HIRE, one baseline and the Fig. 3 history ablations on every
-            // task of the profile, then the report.
-            let methods = if methods.is_empty() {
-                vec!["hire".into(), "vision-only".into()]
-            } else {
-                methods.clone()
-            };
-            let ablations = if ablations.is_empty() {
-                vec!["shuffled-history".into(), "current-wrench".into()]
-            } else {
-                ablations.clone()
-            };
-            let m = MatrixArgs {
-                methods,
-                tasks: vec![],
-                ablations,
-                seeds: vec![],
-                shard: None,
-                shard_count: None,
-                runner: RunnerKind::Pipeline,
-                dry_run: false,
-            };
-            let matrix_result = run_matrix(g, &exp, &m);
-            let p = load_profile(g, &exp)?;
-            let results = out_dir(g, &p);
-            let dir = results.join("report");
-            let (report, files) = hire_bench::report::write_report(&results, &dir, Some(&exp))?;
-            for f in &files {
-                println!("wrote {}", f.display());
-            }
-            println!(
-                "quickstart report: {} cells, {} Table I entries, {} Fig. 3 bars, {} Table II rows in {}",
-                report.meta.cells,
-                report.table1.len(),
-                report.fig3.len(),
-                report.table2.len(),
-                dir.display()
-            );
-            matrix_result?;
-            if let Some(r) = record {
-                let rec = hire_bench::interop::cli::record_cells(
-                    &exp,
-                    &p.profile,
-                    &results.join("work"),
-                    r,
-                )?;
-                println!("{rec}");
-            }
-        }
+        } => quickstart(g, &exp, methods, ablations, record.as_deref())?,
+    }
+    Ok(())
+}
+
+/// `demos`: generate (or find cached) demonstrations for the tasks, optionally recorded.
+fn demos(
+    g: &Global,
+    exp: &Experiment,
+    tasks: &[String],
+    record: Option<&std::path::Path>,
+) -> Result<()> {
+    hire_bench::interop::cli::check_record(record)?;
+    let p = load_profile(g, exp)?;
+    let tasks = if tasks.is_empty() {
+        expand_tasks(&["all".into()])
+    } else {
+        expand_tasks(tasks)
+    };
+    let runner = runner_for(g, exp, &p)?;
+    let mut dirs = vec![];
+    for t in tasks {
+        let dir = runner.run_demos(&t, seed_of(g, &p))?;
+        println!("demos for {t}: {}", dir.display());
+        dirs.push((t, dir));
+    }
+    if let Some(r) = record {
+        println!("{}", hire_bench::interop::cli::record_demos(exp, &dirs, r)?);
+    }
+    Ok(())
+}
+
+/// The cell of `train`/`eval`, its method config and the runner.
+fn one_cell(
+    g: &Global,
+    exp: &Experiment,
+    one: &One,
+) -> Result<(
+    Cell,
+    hire_bench::config::MethodConfig,
+    pipeline::PipelineRunner,
+)> {
+    let p = load_profile(g, exp)?;
+    let method = exp.method(&one.method, one.ablation.as_deref())?;
+    let cell = Cell::new(
+        &one.method,
+        one.ablation.as_deref(),
+        &one.task,
+        seed_of(g, &p),
+    );
+    let runner = runner_for(g, exp, &p)?;
+    Ok((cell, method, runner))
+}
+
+/// `train`: train one cell, print its checkpoint dir.
+fn train(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
+    let (cell, method, runner) = one_cell(g, exp, one)?;
+    let dir = runner.run_train(&cell, &method)?;
+    println!("checkpoint of {}: {}", cell.id(), dir.display());
+    Ok(())
+}
+
+/// `eval`: run one cell (training it if needed), print its counts.
+fn eval(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
+    let (cell, _, runner) = one_cell(g, exp, one)?;
+    let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
+    println!(
+        "{}: {} rollouts, {} decisions",
+        cell.id(),
+        r.episodes.len(),
+        r.decisions.len()
+    );
+    Ok(())
+}
+
+/// `report`: write the tables and figures of a results dir and print what they hold.
+fn report(
+    g: &Global,
+    exp: &Experiment,
+    results: Option<&PathBuf>,
+    report_dir: Option<&PathBuf>,
+) -> Result<()> {
+    let results = match (results, &g.out) {
+        (Some(r), _) => r.clone(),
+        (None, Some(o)) => o.clone(),
+        (None, None) => out_dir(g, &load_profile(g, exp)?),
+    };
+    let dir = report_dir
+        .cloned()
+        .unwrap_or_else(|| results.join("report"));
+    let (report, files) = hire_bench::report::write_report(&results, &dir, Some(exp))?;
+    for f in &files {
+        println!("wrote {}", f.display());
+    }
+    println!(
+        "report of {} cells ({} missing), profile {}, runner {}: {} Table I entries, {} Fig. 3 bars, {} Table II rows, {} Table III rows, {} Fig. 5 traces",
+        report.meta.cells,
+        report.meta.missing_cells.len(),
+        report.meta.profiles.join(","),
+        report.meta.runners.join(","),
+        report.table1.len(),
+        report.fig3.len(),
+        report.table2.len(),
+        report.table3.len(),
+        report.fig5.len()
+    );
+    if report.synthetic() {
+        eprintln!("note: results come from the synthetic runner; the numbers mean nothing");
+    }
+    Ok(())
+}
+
+/// The arguments of `episode`.
+struct EpisodeArgs<'a> {
+    backend: &'a str,
+    method: &'a str,
+    ablation: Option<&'a str>,
+    task: Option<&'a str>,
+    checkpoint: Option<&'a PathBuf>,
+}
+
+/// `episode`: one rollout of a trained cell on a backend; prints its outcome and writes its
+/// record under `<out>/episodes`.
+fn episode(g: &Global, exp: &Experiment, a: &EpisodeArgs<'_>) -> Result<()> {
+    let (backend, method, ablation) = (a.backend, a.method, a.ablation);
+    let p = load_profile(g, exp)?;
+    let spec = hire_robot::BackendSpec::parse(backend)?;
+    let task = match (a.task, backend.strip_prefix("sim:")) {
+        (Some(t), _) => t.to_string(),
+        (None, Some(t)) => t.to_string(),
+        (None, None) => bail!(
+            "--task is needed with backend `{backend}`: which task's manifold the executor uses"
+        ),
+    };
+    let seed = seed_of(g, &p);
+    let cell = Cell::new(method, ablation, &task, seed);
+    let cfg = exp.method(method, ablation)?;
+    let ckpt = a.checkpoint.cloned().unwrap_or_else(|| {
+        out_dir(g, &p)
+            .join("work")
+            .join("checkpoints")
+            .join(cell.id())
+    });
+    if !ckpt.join(".done").exists() && a.checkpoint.is_none() {
+        bail!(
+            "no trained checkpoint at {}: run `hire-bench train --method {method} --task {task}` first, or pass --checkpoint",
+            ckpt.display()
+        );
+    }
+    let mut policy = hire_bench::sim_pipeline::load_policy(&cfg, &task, seed, &ckpt)?;
+    let limits = cfg.limits_for(&task).clone();
+    let mut be = spec.open(seed + hire_bench::sim_pipeline::EVAL_SEED_OFFSET, &limits)?;
+    let mut rt = hire_robot::RuntimeConfig {
+        limits,
+        ..hire_robot::RuntimeConfig::default()
+    };
+    rt.episode.max_duration_s = p.profile.max_episode_s;
+    let rec = hire_robot::run_episode(&mut policy, be.as_mut(), &rt, seed)?;
+    print_episode(&rec);
+    let dir = out_dir(g, &p).join("episodes");
+    std::fs::create_dir_all(&dir)?;
+    let path = dir.join(format!("{}.json", cell.id()));
+    hire_robot::write_json_atomic(&path, &rec)?;
+    println!("episode record: {}", path.display());
+    Ok(())
+}
+
+/// The outcome, stages, metrics and holds of an episode, one line each.
+fn print_episode(rec: &hire_robot::EpisodeRecord) {
+    println!(
+        "{} on {}: {:?} after {:.2} s",
+        rec.policy, rec.backend, rec.end, rec.duration_s
+    );
+    for s in &rec.stages {
+        println!(
+            "  stage {:<12} {}",
+            s.name,
+            if s.success { "done" } else { "not reached" }
+        );
+    }
+    for (k, v) in &rec.metrics {
+        println!("  {k} = {v:.3}");
+    }
+    for h in &rec.holds {
+        println!("  hold at {}: {:?} ({})", h.t, h.cause, h.detail);
+    }
+}
+
+/// Run `f` with the demo dir of a task under the profile's work dir (`export-lerobot` reads
+/// it, `import-lerobot` writes it).
+fn with_demo_cache(
+    g: &Global,
+    exp: &Experiment,
+    f: impl FnOnce(&dyn Fn(&str) -> PathBuf) -> Result<String>,
+) -> Result<String> {
+    let p = load_profile(g, exp)?;
+    let runner = runner_for(g, exp, &p)?;
+    let seed = seed_of(g, &p);
+    f(&|t| runner.demo_dir(t, seed))
+}
+
+/// `run`, the quickstart: HIRE, one baseline and the Fig. 3 history ablations on every task
+/// of the profile, then the report (written even when some cells failed), then the optional
+/// recording.
+fn quickstart(
+    g: &Global,
+    exp: &Experiment,
+    methods: &[String],
+    ablations: &[String],
+    record: Option<&std::path::Path>,
+) -> Result<()> {
+    hire_bench::interop::cli::check_record(record)?;
+    let methods = if methods.is_empty() {
+        vec!["hire".into(), "vision-only".into()]
+    } else {
+        methods.to_vec()
+    };
+    let ablations = if ablations.is_empty() {
+        vec!["shuffled-history".into(), "current-wrench".into()]
+    } else {
+        ablations.to_vec()
+    };
+    let m = MatrixArgs {
+        methods,
+        tasks: vec![],
+        ablations,
+        seeds: vec![],
+        shard: None,
+        shard_count: None,
+        runner: RunnerKind::Pipeline,
+        dry_run: false,
+    };
+    let matrix_result = run_matrix(g, exp, &m);
+    let p = load_profile(g, exp)?;
+    let results = out_dir(g, &p);
+    let dir = results.join("report");
+    let (report, files) = hire_bench::report::write_report(&results, &dir, Some(exp))?;
+    for f in &files {
+        println!("wrote {}", f.display());
+    }
+    println!(
+        "quickstart report: {} cells, {} Table I entries, {} Fig. 3 bars, {} Table II rows in {}",
+        report.meta.cells,
+        report.table1.len(),
+        report.fig3.len(),
+        report.table2.len(),
+        dir.display()
+    );
+    matrix_result?;
+    if let Some(r) = record {
+        let rec =
+            hire_bench::interop::cli::record_cells(exp, &p.profile, &results.join("work"), r)?;
+        println!("{rec}");
     }
     Ok(())
 }
@@ -444,17 +542,17 @@ fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
     let methods = if m.methods.is_empty() {
         p.matrix.methods.clone()
     } else {
-        expand(&m.methods, &METHODS)
+        expand_methods(&m.methods)
     };
     let tasks = if m.tasks.is_empty() {
         p.matrix.tasks.clone()
     } else {
-        expand(&m.tasks, &TASKS)
+        expand_tasks(&m.tasks)
     };
     let ablations = if m.ablations.is_empty() {
         p.matrix.ablations.clone()
     } else {
-        expand(&m.ablations, &ABLATIONS)
+        expand_ablations(&m.ablations)
     };
     let seeds = if !m.seeds.is_empty() {
         m.seeds.clone()

@@ -7,6 +7,21 @@ use hire_bench::matrix::{self, run_matrix, ShardSpec};
 use hire_bench::report::Report;
 use hire_bench::synthetic::SyntheticRunner;
 use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+/// A temporary dir, the tiny plan, and `<tmp>/out` for its results.
+fn scratch_out() -> (tempfile::TempDir, matrix::Plan, PathBuf) {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    (tmp, tiny_plan(), out)
+}
+
+/// The failed-cell files under `out`.
+fn failed_files(out: &Path) -> usize {
+    std::fs::read_dir(out.join(matrix::FAILED_DIR))
+        .unwrap()
+        .count()
+}
 
 #[test]
 fn two_shards_plus_merge_equal_one_unsharded_run() {
@@ -45,7 +60,7 @@ fn two_shards_plus_merge_equal_one_unsharded_run() {
     assert_eq!(matrix::read_plan(&merged).unwrap(), Some(plan.clone()));
 
     // The reports agree too.
-    let rep = |dir: &std::path::Path| {
+    let rep = |dir: &Path| {
         let rs = matrix::load_results(dir).unwrap();
         Report::build(
             &rs,
@@ -102,21 +117,14 @@ fn every_shard_count_covers_each_cell_once() {
 
 #[test]
 fn an_interrupted_run_resumes_only_the_missing_cells() {
-    let tmp = tempfile::tempdir().unwrap();
-    let plan = tiny_plan();
-    let out = tmp.path().join("out");
+    let (tmp, plan, out) = scratch_out();
     // First run: the runner "dies" after 5 cells; the rest fail.
     let first = Counting::new(Some(5), false);
     let s = run_matrix(&plan, &first, &opts(&out, 2)).unwrap();
     assert_eq!(s.ran, 5);
     assert_eq!(s.failed.len(), 7);
     assert_eq!(matrix::load_results(&out).unwrap().len(), 5);
-    assert_eq!(
-        std::fs::read_dir(out.join(matrix::FAILED_DIR))
-            .unwrap()
-            .count(),
-        7
-    );
+    assert_eq!(failed_files(&out), 7);
 
     // Debris a killed writer could leave: a temp file and a truncated result.
     std::fs::write(out.join("cells/.tmp-deadbeef"), b"{\"cell\":").unwrap();
@@ -131,12 +139,7 @@ fn an_interrupted_run_resumes_only_the_missing_cells() {
     assert_eq!(second.count(), 8);
     assert_eq!((s.ran, s.skipped), (8, 4));
     assert!(s.failed.is_empty());
-    assert_eq!(
-        std::fs::read_dir(out.join(matrix::FAILED_DIR))
-            .unwrap()
-            .count(),
-        0
-    );
+    assert_eq!(failed_files(&out), 0);
 
     // Third run: nothing to do.
     let third = Counting::new(None, false);
@@ -156,9 +159,7 @@ fn an_interrupted_run_resumes_only_the_missing_cells() {
 
 #[test]
 fn a_crash_mid_matrix_leaves_complete_results_and_a_rerun_finishes() {
-    let tmp = tempfile::tempdir().unwrap();
-    let plan = tiny_plan();
-    let out = tmp.path().join("out");
+    let (_tmp, plan, out) = scratch_out();
     let crashing = Counting::new(Some(3), true);
     let caught = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
         run_matrix(&plan, &crashing, &opts(&out, 1))

@@ -69,34 +69,30 @@ fn result(
 }
 
 const LATCH: [&str; 3] = ["contact", "end-stop", "return"];
+
+/// A seen latch rollout that reached `reached` stages, with its angular RMSE (°), radial RMSE
+/// (mm) and contact retention (%).
+fn latch_ep(reached: usize, [angular, radial, retention]: [f64; 3]) -> EpisodeResult {
+    ep(
+        &LATCH,
+        reached,
+        Split::Seen,
+        None,
+        &[
+            (metrics::LATCH_ANGULAR_RMSE_DEG, angular),
+            (metrics::LATCH_RADIAL_RMSE_MM, radial),
+            (metrics::LATCH_CONTACT_RETENTION_PCT, retention),
+        ],
+    )
+}
 const TRANSPARENT: [&str; 2] = ["pick", "place"];
 
 fn fixture() -> Vec<CellResult> {
     let hire_latch = result(
         Cell::new("hire", None, "latch", 0),
         vec![
-            ep(
-                &LATCH,
-                3,
-                Split::Seen,
-                None,
-                &[
-                    (metrics::LATCH_ANGULAR_RMSE_DEG, 10.0),
-                    (metrics::LATCH_RADIAL_RMSE_MM, 1.0),
-                    (metrics::LATCH_CONTACT_RETENTION_PCT, 95.0),
-                ],
-            ),
-            ep(
-                &LATCH,
-                2,
-                Split::Seen,
-                None,
-                &[
-                    (metrics::LATCH_ANGULAR_RMSE_DEG, 20.0),
-                    (metrics::LATCH_RADIAL_RMSE_MM, 2.0),
-                    (metrics::LATCH_CONTACT_RETENTION_PCT, f64::NAN),
-                ],
-            ),
+            latch_ep(3, [10.0, 1.0, 95.0]),
+            latch_ep(2, [20.0, 2.0, f64::NAN]),
             ep(&LATCH, 0, Split::Seen, None, &[]),
         ],
         // class 0: 2 of 3 right, class 1: 1 of 1 -> balanced 5/6.

@@ -244,34 +244,41 @@ impl Table {
         Ok(out)
     }
 
-    /// A string column.
-    pub(crate) fn str(&self, name: &str) -> Result<Vec<String>> {
+    /// Column `name` as arrow arrays of type `A` (`what` names the type in the error), each
+    /// array's rows taken by `rows`.
+    fn typed<A: 'static, T>(
+        &self,
+        name: &str,
+        what: &str,
+        rows: impl Fn(&A) -> Vec<T>,
+    ) -> Result<Vec<T>> {
         let mut out = Vec::with_capacity(self.rows);
         for a in self.columns(name)? {
-            let s = a.as_any().downcast_ref::<StringArray>().ok_or_else(|| {
+            let s = a.as_any().downcast_ref::<A>().ok_or_else(|| {
                 layout(
                     &self.path,
-                    format!("column `{name}` is {}, expected strings", a.data_type()),
+                    format!("column `{name}` is {}, expected {what}", a.data_type()),
                 )
             })?;
-            out.extend(s.iter().map(|x| x.unwrap_or_default().to_string()));
+            out.extend(rows(s));
         }
         Ok(out)
     }
 
+    /// A string column.
+    pub(crate) fn str(&self, name: &str) -> Result<Vec<String>> {
+        self.typed(name, "strings", |s: &StringArray| {
+            s.iter()
+                .map(|x| x.unwrap_or_default().to_string())
+                .collect()
+        })
+    }
+
     /// A binary column (null = empty).
     pub(crate) fn binary(&self, name: &str) -> Result<Vec<Vec<u8>>> {
-        let mut out = Vec::with_capacity(self.rows);
-        for a in self.columns(name)? {
-            let s = a.as_any().downcast_ref::<BinaryArray>().ok_or_else(|| {
-                layout(
-                    &self.path,
-                    format!("column `{name}` is {}, expected binary", a.data_type()),
-                )
-            })?;
-            out.extend(s.iter().map(|x| x.unwrap_or_default().to_vec()));
-        }
-        Ok(out)
+        self.typed(name, "binary", |s: &BinaryArray| {
+            s.iter().map(|x| x.unwrap_or_default().to_vec()).collect()
+        })
     }
 
     /// A numeric column, scalar or list (fixed or variable size, float32/float64/int), as one

@@ -9,7 +9,7 @@
 use super::{Report, FIG3_INPUTS, FIG3_SHUFFLED_AT_TEST};
 use crate::cell::WrenchTrace;
 use crate::{Error, Result};
-use plotters::coord::Shift;
+use plotters::coord::{CoordTranslate, Shift};
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 use plotters::style::{register_font, FontStyle};
@@ -48,6 +48,25 @@ fn perr(path: &Path) -> impl Fn(String) -> Error + '_ {
         path: path.into(),
         message,
     }
+}
+
+/// The series legend both figures draw: upper left, on a translucent white box with a black
+/// border, in the embedded font at `size` px.
+fn legend<'a, DB, CT>(
+    chart: &mut ChartContext<'a, DB, CT>,
+    size: u32,
+) -> std::result::Result<(), DrawingAreaErrorKind<DB::ErrorType>>
+where
+    DB: DrawingBackend + 'a,
+    CT: CoordTranslate,
+{
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .label_font((FONT_FAMILY, size))
+        .draw()
 }
 
 /// Fig. 3: grouped bars of balanced accuracy per task for the four inputs and the
@@ -144,14 +163,7 @@ where
             }))
             .map_err(s)?;
     }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .label_font((FONT_FAMILY, 14))
-        .draw()
-        .map_err(s)?;
+    legend(&mut chart, 14).map_err(s)?;
     let label =
         TextStyle::from((FONT_FAMILY, 17).into_font()).pos(Pos::new(HPos::Center, VPos::Top));
     for (i, t) in tasks.iter().enumerate() {
@@ -252,14 +264,7 @@ where
                         PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2))
                     });
             }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperLeft)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .label_font((FONT_FAMILY, 12))
-                .draw()
-                .map_err(s)?;
+            legend(&mut chart, 12).map_err(s)?;
         }
     }
     Ok(())

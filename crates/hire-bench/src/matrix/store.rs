@@ -1,0 +1,151 @@
+//! The files of an output dir: one JSON result per cell under [`CELLS_DIR`], the plan in
+//! [`PLAN_FILE`], each written atomically ([`write_atomic`]); reading them back, and
+//! recognising a cell that is already finished.
+
+use super::plan::{union_plan, Plan};
+use super::{CELLS_DIR, PLAN_FILE};
+use crate::cell::{Cell, CellResult};
+use crate::{Error, Result};
+use serde::Serialize;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+/// Write `bytes` to `path` atomically: a temporary file in the same directory, flushed and
+/// synced, then renamed over `path`. Readers never see a partial file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+    let mut tmp = tempfile::Builder::new()
+        .prefix(".tmp-")
+        .tempfile_in(dir)
+        .map_err(|e| Error::io("cannot create a temporary file in", dir, e))?;
+    tmp.write_all(bytes)
+        .and_then(|_| tmp.as_file().sync_all())
+        .map_err(|e| Error::io("cannot write", tmp.path().to_path_buf(), e))?;
+    tmp.persist(path)
+        .map_err(|e| Error::io("cannot rename a temporary file to", path, e.error))?;
+    Ok(())
+}
+
+/// Path of a cell's result in an output dir.
+pub fn cell_path(out: &Path, cell: &Cell) -> PathBuf {
+    out.join(CELLS_DIR).join(format!("{}.json", cell.id()))
+}
+
+/// Read one result file.
+pub fn read_result(path: &Path) -> Result<CellResult> {
+    let text = std::fs::read_to_string(path).map_err(|e| Error::io("cannot read", path, e))?;
+    serde_json::from_str(&text).map_err(|source| Error::Json {
+        path: path.into(),
+        what: "cell result",
+        source,
+    })
+}
+
+fn result_files(out: &Path) -> Result<Vec<PathBuf>> {
+    let dir = out.join(CELLS_DIR);
+    if !dir.exists() {
+        return Ok(Vec::new());
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .map_err(|e| Error::io("cannot list", &dir, e))?
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| {
+            p.extension().is_some_and(|e| e == "json")
+                && !p
+                    .file_name()
+                    .is_some_and(|n| n.to_string_lossy().starts_with('.'))
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Every result under `<out>/cells/`, sorted by cell id. A file whose name is not its cell's
+/// id is an error (it would be skipped or duplicated by reruns).
+pub fn load_results(out: &Path) -> Result<Vec<CellResult>> {
+    let mut v = Vec::new();
+    for p in result_files(out)? {
+        let r = read_result(&p)?;
+        let expect = format!("{}.json", r.cell.id());
+        if p.file_name().is_none_or(|n| n.to_string_lossy() != expect) {
+            return Err(Error::Conflict {
+                message: format!(
+                    "{} holds the result of cell {}; it should be named {expect}",
+                    p.display(),
+                    r.cell.id()
+                ),
+            });
+        }
+        v.push(r);
+    }
+    v.sort_by_key(|r| r.cell.id());
+    Ok(v)
+}
+
+/// Read the plan an output dir was written with, if it has one.
+pub fn read_plan(out: &Path) -> Result<Option<Plan>> {
+    let p = out.join(PLAN_FILE);
+    if !p.exists() {
+        return Ok(None);
+    }
+    let text = std::fs::read_to_string(&p).map_err(|e| Error::io("cannot read", &p, e))?;
+    serde_json::from_str(&text)
+        .map(Some)
+        .map_err(|source| Error::Json {
+            path: p,
+            what: "matrix plan",
+            source,
+        })
+}
+
+pub(super) fn write_json<T: Serialize>(path: &Path, v: &T) -> Result<()> {
+    let bytes = serde_json::to_vec_pretty(v).map_err(|source| Error::Json {
+        path: path.into(),
+        what: "JSON value",
+        source,
+    })?;
+    write_atomic(path, &bytes)
+}
+
+/// Record the plan in `out`, refusing to mix experiments: an existing plan must have the same
+/// profile. (A different selection of cells under the same profile is allowed: the plan is
+/// then widened to the union.)
+pub(super) fn record_plan(out: &Path, plan: &Plan) -> Result<()> {
+    let merged = match read_plan(out)? {
+        None => plan.clone(),
+        Some(old) if old.profile != plan.profile => {
+            return Err(Error::Conflict {
+                message: format!(
+                    "{} holds results of profile `{}`, not `{}`: use another --out",
+                    out.display(),
+                    old.profile,
+                    plan.profile
+                ),
+            })
+        }
+        Some(old) => union_plan(&old, plan),
+    };
+    write_json(&out.join(PLAN_FILE), &merged)
+}
+
+/// Whether `out` already holds a finished result for `cell` under `profile`.
+pub(super) fn finished(out: &Path, cell: &Cell, profile: &str) -> Result<bool> {
+    let path = cell_path(out, cell);
+    if !path.exists() {
+        return Ok(false);
+    }
+    match read_result(&path) {
+        Ok(r) if r.cell == *cell && r.provenance.profile == profile => Ok(true),
+        Ok(r) if r.cell == *cell => Err(Error::Conflict {
+            message: format!(
+                "{} was produced with profile `{}`, not `{profile}`: use another --out",
+                path.display(),
+                r.provenance.profile
+            ),
+        }),
+        // A foreign or unreadable file cannot be a result of this cell: run it again.
+        _ => Ok(false),
+    }
+}
