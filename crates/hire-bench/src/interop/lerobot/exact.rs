@@ -38,10 +38,13 @@ fn take_pixels(path: &Path, img: &mut Image, px: &[u8], at: &mut usize) -> Resul
     Ok(())
 }
 
-/// The `(sample JSON, pixels)` rows of a `hire/frames` or `hire/executor` table, by episode.
-fn sample_rows(t: &Table, n: usize) -> Result<Vec<Vec<(String, Vec<u8>)>>> {
+/// One row of a `hire/frames` or `hire/executor` table: the sample's JSON and its pixels.
+type SampleRow = (String, Vec<u8>);
+
+/// The rows of a `hire/frames` or `hire/executor` table, by episode.
+fn sample_rows(t: &Table, n: usize) -> Result<Vec<Vec<SampleRow>>> {
     let ep = t.i64("episode_index")?;
-    let rows: Vec<(String, Vec<u8>)> = t
+    let rows: Vec<SampleRow> = t
         .str("sample")?
         .into_iter()
         .zip(t.binary("pixels")?)
@@ -72,7 +75,7 @@ fn wrench_samples(
 }
 
 /// The reasoner samples of one episode, pixels put back.
-fn reasoner_samples(path: &Path, rows: Vec<(String, Vec<u8>)>) -> Result<Vec<ReasonerSample>> {
+fn reasoner_samples(path: &Path, rows: Vec<SampleRow>) -> Result<Vec<ReasonerSample>> {
     let mut reasoner = Vec::with_capacity(rows.len());
     for (s, px) in rows {
         let mut r: ReasonerSample = from_json(path, "sample", &s)?;
@@ -86,7 +89,7 @@ fn reasoner_samples(path: &Path, rows: Vec<(String, Vec<u8>)>) -> Result<Vec<Rea
 }
 
 /// The executor samples of one episode, wrist pixels put back.
-fn executor_samples(path: &Path, rows: Vec<(String, Vec<u8>)>) -> Result<Vec<ExecutorSample>> {
+fn executor_samples(path: &Path, rows: Vec<SampleRow>) -> Result<Vec<ExecutorSample>> {
     let mut executor = Vec::with_capacity(rows.len());
     for (s, px) in rows {
         let mut x: ExecutorSample = from_json(path, "sample", &s)?;
