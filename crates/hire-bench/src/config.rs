@@ -26,30 +26,6 @@ use std::path::{Path, PathBuf};
 
 /// The three simulated tasks, in the paper's order.
 pub const TASKS: [&str; 3] = ["transparent", "connector", "latch"];
-/// HIRE and the seven baselines, in the paper's order.
-pub const METHODS: [&str; 8] = [
-    "vision-only",
-    "naive-force",
-    "ta-vla",
-    "forcevla",
-    "fm-vla",
-    "rdp",
-    "force-policy",
-    "hire",
-];
-/// The ablations of HIRE, then its variants (overlays that add or reparameterize a part).
-pub const ABLATIONS: [&str; 9] = [
-    "shuffled-history",
-    "no-forecast",
-    "no-manifold",
-    "current-wrench",
-    "vision-only",
-    "no-cce",
-    "no-wrench-regulation",
-    "learned-release",
-    "lead-rho",
-];
-
 /// `[method]`: what a method config is.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

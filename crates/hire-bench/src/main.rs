@@ -3,7 +3,7 @@
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use hire_bench::cell::Cell;
-use hire_bench::config::{Experiment, ProfileConfig, ABLATIONS, METHODS, TASKS};
+use hire_bench::config::{Experiment, ProfileConfig, TASKS};
 use hire_bench::matrix::{self, MatrixOptions, Plan, ShardSpec};
 use hire_bench::pipeline;
 use hire_bench::synthetic::SyntheticRunner;
@@ -173,16 +173,24 @@ fn expand(list: &[String], all: &[&str]) -> Vec<String> {
     }
 }
 
-/// `--methods` as method names (`all`: every known method). The one place the CLI reads the
-/// method list.
-fn expand_methods(list: &[String]) -> Vec<String> {
-    expand(list, &METHODS)
+/// `--methods` as method names (`all`: every method with a config, in table order). The one
+/// place the CLI reads the method list.
+fn expand_methods(list: &[String], exp: &Experiment) -> Result<Vec<String>> {
+    let all = exp.methods()?;
+    Ok(expand(
+        list,
+        &all.iter().map(String::as_str).collect::<Vec<_>>(),
+    ))
 }
 
-/// `--ablations` as ablation names (`all`: every known ablation; `none` dropped). The one
-/// place the CLI reads the ablation list.
-fn expand_ablations(list: &[String]) -> Vec<String> {
-    expand(list, &ABLATIONS)
+/// `--ablations` as ablation names (`all`: every overlay, in table order; `none` dropped). The
+/// one place the CLI reads the ablation list.
+fn expand_ablations(list: &[String], exp: &Experiment) -> Result<Vec<String>> {
+    let all = exp.ablations()?;
+    Ok(expand(
+        list,
+        &all.iter().map(String::as_str).collect::<Vec<_>>(),
+    ))
 }
 
 /// `--tasks` as task names (`all`: every task).
@@ -542,7 +550,7 @@ fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
     let methods = if m.methods.is_empty() {
         p.matrix.methods.clone()
     } else {
-        expand_methods(&m.methods)
+        expand_methods(&m.methods, exp)?
     };
     let tasks = if m.tasks.is_empty() {
         p.matrix.tasks.clone()
@@ -552,7 +560,7 @@ fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
     let ablations = if m.ablations.is_empty() {
         p.matrix.ablations.clone()
     } else {
-        expand_ablations(&m.ablations)
+        expand_ablations(&m.ablations, exp)?
     };
     let seeds = if !m.seeds.is_empty() {
         m.seeds.clone()

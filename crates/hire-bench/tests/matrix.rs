@@ -66,6 +66,7 @@ fn two_shards_plus_merge_equal_one_unsharded_run() {
             &rs,
             matrix::read_plan(dir).unwrap().as_ref(),
             Default::default(),
+            &order(),
             "c",
             "m",
         )
@@ -301,4 +302,12 @@ fn non_finite_values_do_not_break_result_files() {
     )
     .unwrap();
     assert_eq!(again.skipped, 1);
+}
+
+/// The table order of the repository's configs.
+fn order() -> hire_bench::report::Order {
+    hire_bench::report::Order::from_configs(&hire_bench::config::Experiment::new(
+        common::configs_dir(),
+    ))
+    .unwrap()
 }

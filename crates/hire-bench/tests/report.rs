@@ -170,7 +170,7 @@ fn fixture() -> Vec<CellResult> {
 #[test]
 fn table_one_counts_stages_with_wilson_intervals() {
     let rs = fixture();
-    let rep = Report::build(&rs, None, Default::default(), "c", "m");
+    let rep = Report::build(&rs, None, Default::default(), &order(), "c", "m");
     let row = |v: &str, t: &str, s: &str| {
         rep.table1
             .iter()
@@ -204,7 +204,7 @@ fn table_one_counts_stages_with_wilson_intervals() {
 
 #[test]
 fn fig_three_is_balanced_accuracy_per_task() {
-    let rep = Report::build(&fixture(), None, Default::default(), "c", "m");
+    let rep = Report::build(&fixture(), None, Default::default(), &order(), "c", "m");
     let bar = |input: &str| {
         rep.fig3
             .iter()
@@ -247,7 +247,7 @@ fn fig_three_reports_the_ordered_model_shuffled_at_test() {
             predicted,
         })
         .collect();
-    let rep = Report::build(&cells, None, Default::default(), "c", "m");
+    let rep = Report::build(&cells, None, Default::default(), &order(), "c", "m");
     let bar = rep
         .fig3
         .iter()
@@ -273,7 +273,7 @@ fn fig_three_reports_the_ordered_model_shuffled_at_test() {
 
 #[test]
 fn table_two_converts_units_and_counts_rollouts() {
-    let rep = Report::build(&fixture(), None, Default::default(), "c", "m");
+    let rep = Report::build(&fixture(), None, Default::default(), &order(), "c", "m");
     let hire = rep.table2.iter().find(|r| r.variant == "hire").unwrap();
     let (ang, n_ang) = hire.values[0];
     assert!((ang.unwrap() - 15.0).abs() < 1e-9, "mean of 10° and 20°");
@@ -308,7 +308,7 @@ fn table_two_converts_units_and_counts_rollouts() {
 
 #[test]
 fn table_three_counts_unseen_objects() {
-    let rep = Report::build(&fixture(), None, Default::default(), "c", "m");
+    let rep = Report::build(&fixture(), None, Default::default(), &order(), "c", "m");
     assert_eq!(rep.table3.len(), 1);
     let r = &rep.table3[0];
     assert_eq!(
@@ -334,6 +334,7 @@ fn report_states_provenance_and_missing_cells() {
         &rs,
         Some(&plan),
         Default::default(),
+        &order(),
         "deadbeef",
         "here (3 cores)",
     );
@@ -408,4 +409,12 @@ fn the_embedded_font_renders_text() {
     let ink = report::plot::text_ink("Fig. 3 balanced accuracy", 320, 40).unwrap();
     assert!(ink > 100, "only {ink} dark pixels: text did not render");
     assert_eq!(report::plot::text_ink("", 320, 40).unwrap(), 0);
+}
+
+/// The table order of the repository's configs.
+fn order() -> hire_bench::report::Order {
+    hire_bench::report::Order::from_configs(&hire_bench::config::Experiment::new(
+        common::configs_dir(),
+    ))
+    .unwrap()
 }

@@ -45,7 +45,8 @@ use crate::cell::{CellResult, EpisodeResult, Split};
 use crate::config::Experiment;
 use crate::matrix::Plan;
 use crate::{Error, Result};
-use order::{task_order, variant_order};
+use order::task_order;
+pub use order::Order;
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
@@ -140,13 +141,14 @@ impl Report {
         results: &[CellResult],
         plan: Option<&Plan>,
         labels: BTreeMap<String, String>,
+        order: &Order,
         report_commit: &str,
         report_machine: &str,
     ) -> Report {
         let mut results: Vec<&CellResult> = results.iter().collect();
         results.sort_by_key(|r| {
             (
-                variant_order(&r.cell.variant()),
+                order.variant(&r.cell.variant()),
                 task_order(&r.cell.task),
                 r.cell.seed,
             )
@@ -244,10 +246,15 @@ pub fn write_report(
         crate::provenance::hostname(),
         crate::provenance::cores()
     );
+    let order = match exp {
+        Some(e) => Order::from_configs(e)?,
+        None => Order::default(),
+    };
     let report = Report::build(
         &results,
         plan.as_ref(),
         labels,
+        &order,
         &crate::provenance::code_commit(Path::new(".")),
         &machine,
     );
