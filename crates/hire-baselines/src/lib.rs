@@ -22,6 +22,8 @@ pub mod forcevla;
 pub mod isr_family;
 pub mod method;
 pub mod rdp;
+#[cfg(test)]
+mod train_probe;
 
 pub use error::{Error, Result};
 pub use method::{BaselineMethod, Budget, LoadRequest, LoadedPolicy, MethodPlugin, TrainRequest};
