@@ -114,3 +114,15 @@ impl<T> TensorContext<T> for candle_core::Result<T> {
         })
     }
 }
+
+impl From<hire_core::train::Error> for Error {
+    fn from(e: hire_core::train::Error) -> Self {
+        use hire_core::train::Error as K;
+        match e {
+            K::Tensor { context, source } => Error::Tensor { context, source },
+            K::Io { path, source } => Error::Io { path, source },
+            K::Checkpoint { path, message } => Error::Checkpoint { path, message },
+            K::Invalid { what, message } => Error::Invalid { what, message },
+        }
+    }
+}

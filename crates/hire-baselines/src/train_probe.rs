@@ -5,8 +5,8 @@
 //!
 //! `cargo test -p hire-baselines --lib train_probe -- --ignored --nocapture --test-threads 1`
 
+use crate::common::fixtures::{episodes, parts};
 use crate::method::{Budget, MethodPlugin, TrainRequest};
-use crate::rdp::tests::{episodes, parts};
 use candle_core::Device;
 use hire_core::hash::fnv1a;
 use hire_core::Limits;
@@ -15,6 +15,11 @@ use std::path::Path;
 /// FNV-1a over every tensor of every `*.safetensors` under `dir` (sorted by path, then name),
 /// as f32 bits, plus the names and shapes.
 fn tensors_hash(dir: &Path) -> (u64, usize) {
+    tensors_hash_of(dir, |_| true)
+}
+
+/// [`tensors_hash`] over the files `keep` accepts.
+fn tensors_hash_of(dir: &Path, keep: impl Fn(&Path) -> bool) -> (u64, usize) {
     let mut files = Vec::new();
     let mut stack = vec![dir.to_path_buf()];
     while let Some(d) = stack.pop() {
@@ -22,7 +27,7 @@ fn tensors_hash(dir: &Path) -> (u64, usize) {
             let p = e.unwrap().path();
             if p.is_dir() {
                 stack.push(p);
-            } else if p.extension().is_some_and(|x| x == "safetensors") {
+            } else if p.extension().is_some_and(|x| x == "safetensors") && keep(&p) {
                 files.push(p);
             }
         }
@@ -55,7 +60,10 @@ fn tensors_hash(dir: &Path) -> (u64, usize) {
 }
 
 fn losses_line(name: &str, losses: &[f32]) {
-    let bits: Vec<u8> = losses.iter().flat_map(|l| l.to_bits().to_le_bytes()).collect();
+    let bits: Vec<u8> = losses
+        .iter()
+        .flat_map(|l| l.to_bits().to_le_bytes())
+        .collect();
     println!(
         "PROBE {name} losses n={} hash={:016x} first={:?} last={:?}",
         losses.len(),
@@ -139,10 +147,7 @@ fn train_probe_isr() {
         let gn: Vec<f32> = first.iter().map(|l| l.grad_norm as f32).collect();
         losses_line("isr-gradnorm", &gn);
         ckpt_line("isr", dir.path());
-        let more = hire_isr::TrainConfig {
-            steps: 40,
-            ..tcfg
-        };
+        let more = hire_isr::TrainConfig { steps: 40, ..tcfg };
         let mut r =
             hire_isr::Trainer::resume(dir.path(), Some(&cfg), Some(more), &Device::Cpu).unwrap();
         let rest: Vec<f32> = r
@@ -205,6 +210,9 @@ fn train_probe_ime() {
         let a = hire_ime::network::train::train_ime(&ds, &half, Some(dir.path()), false).unwrap();
         losses_line("ime", &a.losses);
         ckpt_line("ime", dir.path());
+        // The weights alone (before the kit, IME checkpoints held no optimizer moments).
+        let (h, n) = tensors_hash_of(dir.path(), |p| p.ends_with("ime.safetensors"));
+        println!("PROBE ime weights tensors={n} hash={h:016x}");
         let b = hire_ime::network::train::train_ime(&ds, &tcfg, Some(dir.path()), false).unwrap();
         losses_line("ime-resumed", &b.losses);
         ckpt_line("ime-resumed", dir.path());

@@ -28,6 +28,7 @@ pub mod observation;
 pub mod policy;
 pub mod registry;
 pub mod time;
+pub mod train;
 pub mod traits;
 pub mod wrench_log;
 

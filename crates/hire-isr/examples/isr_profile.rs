@@ -115,7 +115,7 @@ fn main() -> anyhow::Result<()> {
         time("train: grad norm", 3, || {
             hire_isr::train::grad_norm(&grads, &vars).unwrap()
         });
-        let mut opt = hire_isr::train::AdamW::new(vars.clone(), 0.01)?;
+        let mut opt = hire_isr::train::AdamW::new(vars.clone(), 0.01, hire_isr::train::DECAY)?;
         time("train: adamw step", 3, || {
             opt.step(&grads, 1e-4, 1.0).unwrap()
         });

@@ -97,3 +97,15 @@ impl From<Error> for hire_core::Error {
         }
     }
 }
+
+impl From<hire_core::train::Error> for Error {
+    fn from(e: hire_core::train::Error) -> Self {
+        use hire_core::train::Error as K;
+        match e {
+            K::Tensor { context, source } => Error::Tensor { context, source },
+            K::Io { path, source } => Error::Io { path, source },
+            K::Checkpoint { path, message } => Error::Checkpoint { path, message },
+            K::Invalid { what, message } => Error::Invalid { what, message },
+        }
+    }
+}

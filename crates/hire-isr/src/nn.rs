@@ -360,16 +360,7 @@ pub fn seeded_init(varmap: &VarMap, seed: u64) -> Result<()> {
 pub use hire_core::hash::fnv1a;
 
 /// All trainable variables with their names, sorted by name.
-pub fn named_vars(varmap: &VarMap) -> Vec<(String, candle_core::Var)> {
-    let data = match varmap.data().lock() {
-        Ok(d) => d,
-        Err(p) => p.into_inner(),
-    };
-    let mut v: Vec<(String, candle_core::Var)> =
-        data.iter().map(|(k, v)| (k.clone(), v.clone())).collect();
-    v.sort_by(|a, b| a.0.cmp(&b.0));
-    v
-}
+pub use hire_core::train::named_vars;
 
 /// Total number of scalar parameters in `varmap`.
 pub fn num_params(varmap: &VarMap) -> usize {

@@ -7,19 +7,24 @@
 
 use crate::checkpoint::{self, TrainState};
 use crate::data::IsrDataset;
-use crate::error::TensorContext;
 use crate::expert::ACTION_DIM;
 use crate::model::{FlowNoise, IsrConfig, IsrModel, Losses};
 use crate::{Error, Result};
-use candle_core::backprop::GradStore;
-use candle_core::{Tensor, Var};
+use candle_core::Tensor;
+use hire_core::train::{CosineForm, DecayFilter, Stepper, WarmupCosine};
 use hire_core::Resampler;
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Beta, Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
-use std::collections::HashMap;
 use std::path::Path;
+
+pub use hire_core::train::{grad_norm, AdamW};
+
+/// Weight decay applies to the linear weights (`*.w`) only.
+pub const DECAY: DecayFilter = DecayFilter::Suffix(".w");
+/// The stream of the per-step random numbers (see [`hire_core::train::step_rng`]).
+const STREAM: u64 = 1;
 
 /// Training hyper-parameters.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -65,139 +70,21 @@ impl Default for TrainConfig {
 }
 
 impl TrainConfig {
+    /// The learning-rate schedule.
+    pub fn schedule(&self) -> WarmupCosine {
+        WarmupCosine {
+            peak: self.lr,
+            warmup: self.warmup_steps,
+            total: self.steps,
+            floor: self.min_lr_ratio,
+            form: CosineForm::Offset,
+        }
+    }
+
     /// Learning rate at step `s` (0-based).
     pub fn lr_at(&self, s: usize) -> f64 {
-        if s < self.warmup_steps {
-            return self.lr * (s + 1) as f64 / self.warmup_steps as f64;
-        }
-        let span = self.steps.saturating_sub(self.warmup_steps).max(1) as f64;
-        let u = ((s - self.warmup_steps) as f64 / span).min(1.0);
-        let min = self.lr * self.min_lr_ratio;
-        min + (self.lr - min) * 0.5 * (1.0 + (std::f64::consts::PI * u).cos())
+        self.schedule().lr_at(s)
     }
-}
-
-/// AdamW (decoupled weight decay) whose moments can be saved and restored.
-pub struct AdamW {
-    vars: Vec<(String, Var)>,
-    m: Vec<Tensor>,
-    v: Vec<Tensor>,
-    t: usize,
-    beta1: f64,
-    beta2: f64,
-    eps: f64,
-    weight_decay: f64,
-}
-
-impl AdamW {
-    /// Over named variables (β = 0.9, 0.999; ε = 1e-8).
-    pub fn new(vars: Vec<(String, Var)>, weight_decay: f64) -> Result<Self> {
-        let m = vars
-            .iter()
-            .map(|(_, v)| v.zeros_like())
-            .collect::<candle_core::Result<_>>()?;
-        let v = vars
-            .iter()
-            .map(|(_, v)| v.zeros_like())
-            .collect::<candle_core::Result<_>>()?;
-        Ok(AdamW {
-            vars,
-            m,
-            v,
-            t: 0,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay,
-        })
-    }
-
-    /// One update with learning rate `lr`, gradients multiplied by `grad_scale` (clipping).
-    pub fn step(&mut self, grads: &GradStore, lr: f64, grad_scale: f64) -> Result<()> {
-        self.t += 1;
-        let bc1 = 1.0 - self.beta1.powi(self.t as i32);
-        let bc2 = 1.0 - self.beta2.powi(self.t as i32);
-        for (i, (name, var)) in self.vars.iter().enumerate() {
-            let Some(g) = grads.get(var.as_tensor()) else {
-                continue;
-            };
-            // Detach: gradients computed by backward carry the op graph of the step's forward
-            // pass; moments built from them would keep every step's graph alive (memory grows
-            // by the activations of each step).
-            let g = (g.detach() * grad_scale)?;
-            let m = ((&self.m[i] * self.beta1)? + (&g * (1.0 - self.beta1))?)?;
-            let v = ((&self.v[i] * self.beta2)? + (g.sqr()? * (1.0 - self.beta2))?)?;
-            let upd = ((&m / bc1)? / ((&v / bc2)?.sqrt()? + self.eps)?)?;
-            let decay = if name.ends_with(".w") {
-                1.0 - lr * self.weight_decay
-            } else {
-                1.0
-            };
-            let next = ((var.as_tensor() * decay)? - (upd * lr)?)?;
-            var.set(&next.detach())?;
-            self.m[i] = m.detach();
-            self.v[i] = v.detach();
-        }
-        Ok(())
-    }
-
-    /// Moments as named tensors (`m.<name>`, `v.<name>`) plus the step count `t`.
-    pub fn state(&self) -> Result<HashMap<String, Tensor>> {
-        let mut out = HashMap::new();
-        for (i, (name, _)) in self.vars.iter().enumerate() {
-            out.insert(format!("m.{name}"), self.m[i].clone());
-            out.insert(format!("v.{name}"), self.v[i].clone());
-        }
-        out.insert(
-            "t".into(),
-            Tensor::new(&[self.t as u32], &candle_core::Device::Cpu)?,
-        );
-        Ok(out)
-    }
-
-    /// Restore moments saved by [`AdamW::state`]; `path` names the file in errors.
-    pub fn load_state(&mut self, mut s: HashMap<String, Tensor>, path: &Path) -> Result<()> {
-        let t = s
-            .remove("t")
-            .ok_or_else(|| Error::checkpoint(path, "optimizer state has no step count `t`"))?;
-        self.t = t
-            .flatten_all()?
-            .to_vec1::<u32>()?
-            .first()
-            .copied()
-            .unwrap_or(0) as usize;
-        for (i, (name, var)) in self.vars.iter().enumerate() {
-            for (which, slot) in [("m", &mut self.m[i]), ("v", &mut self.v[i])] {
-                let key = format!("{which}.{name}");
-                let x = s.remove(&key).ok_or_else(|| {
-                    Error::checkpoint(path, format!("optimizer tensor `{key}` is missing"))
-                })?;
-                if x.dims() != var.dims() {
-                    return Err(Error::checkpoint(
-                        path,
-                        format!(
-                            "optimizer tensor `{key}` has shape {:?}, the parameter has {:?}",
-                            x.dims(),
-                            var.dims()
-                        ),
-                    ));
-                }
-                *slot = x.to_device(var.device())?;
-            }
-        }
-        Ok(())
-    }
-}
-
-/// Global L2 norm of the gradients of `vars`.
-pub fn grad_norm(grads: &GradStore, vars: &[(String, Var)]) -> Result<f64> {
-    let mut s = 0.0f64;
-    for (_, v) in vars {
-        if let Some(g) = grads.get(v.as_tensor()) {
-            s += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-        }
-    }
-    Ok(s.sqrt())
 }
 
 /// One step's record.
@@ -219,14 +106,35 @@ pub struct StepLog {
     pub lr: f64,
 }
 
+/// Flow-matching noise for a batch of `b`: `ε ~ N(0, I) [b, H, 7]`, `τ ~ Beta(α, β)` mapped to
+/// `[0.001, 1]`, drawn from `rng` in that order.
+pub fn flow_noise(
+    rng: &mut ChaCha8Rng,
+    b: usize,
+    e: &crate::expert::ExpertConfig,
+    device: &candle_core::Device,
+) -> Result<FlowNoise> {
+    let n = b * e.horizon * ACTION_DIM;
+    let eps: Vec<f32> = (0..n)
+        .map(|_| rng.sample::<f32, _>(StandardNormal))
+        .collect();
+    let beta = Beta::new(e.beta_alpha, e.beta_beta)
+        .map_err(|x| Error::invalid("expert.beta_*", x.to_string()))?;
+    let tau: Vec<f32> = (0..b)
+        .map(|_| (beta.sample(rng) * 0.999 + 0.001) as f32)
+        .collect();
+    Ok(FlowNoise {
+        eps: Tensor::from_vec(eps, (b, e.horizon, ACTION_DIM), device)?,
+        tau: Tensor::from_vec(tau, b, device)?,
+    })
+}
+
 /// Trains an [`IsrModel`] on an [`IsrDataset`].
 pub struct Trainer {
     model: IsrModel,
     resampler: Box<dyn Resampler>,
-    opt: AdamW,
-    vars: Vec<(String, Var)>,
+    stepper: Stepper,
     cfg: TrainConfig,
-    step: usize,
 }
 
 impl Trainer {
@@ -237,14 +145,12 @@ impl Trainer {
         }
         let resampler = model.config().build_resampler()?;
         let vars = crate::nn::named_vars(model.varmap());
-        let opt = AdamW::new(vars.clone(), cfg.weight_decay)?;
+        let stepper = Stepper::new(vars, cfg.schedule(), cfg.weight_decay, DECAY, cfg.grad_clip)?;
         Ok(Trainer {
             model,
             resampler,
-            opt,
-            vars,
+            stepper,
             cfg,
-            step: 0,
         })
     }
 
@@ -265,21 +171,20 @@ impl Trainer {
             )
         })?;
         let mut t = Trainer::new(model, cfg.unwrap_or(state.config))?;
-        let opath = dir.join(checkpoint::OPTIMIZER_FILE);
-        let s = candle_core::safetensors::load(&opath, device)
-            .map_err(|e| Error::checkpoint(&opath, format!("cannot read optimizer state: {e}")))?;
-        t.opt.load_state(s, &opath)?;
-        t.step = state.step;
+        t.stepper
+            .optimizer_mut()
+            .load(&dir.join(checkpoint::OPTIMIZER_FILE))?;
+        t.stepper.set_step(state.step);
         Ok(t)
     }
 
     /// Save model, training state and optimizer moments to `dir` (atomically per file).
     pub fn save(&self, dir: &Path) -> Result<()> {
         let st = TrainState {
-            step: self.step,
+            step: self.step(),
             config: self.cfg.clone(),
         };
-        checkpoint::save(dir, &self.model, Some(st), Some(&self.opt.state()?))
+        checkpoint::save(dir, &self.model, Some(st), Some(self.stepper.optimizer()))
     }
 
     /// The model.
@@ -292,39 +197,16 @@ impl Trainer {
     }
     /// Steps taken so far.
     pub fn step(&self) -> usize {
-        self.step
+        self.stepper.step()
     }
     /// The training config.
     pub fn config(&self) -> &TrainConfig {
         &self.cfg
     }
 
-    fn rng_for(&self, step: usize) -> ChaCha8Rng {
-        ChaCha8Rng::seed_from_u64(
-            self.cfg.seed
-                ^ (step as u64)
-                    .wrapping_mul(0x9E37_79B9_7F4A_7C15)
-                    .wrapping_add(1),
-        )
-    }
-
     /// Flow noise for a batch of `b` (seeded).
     pub fn noise(&self, rng: &mut ChaCha8Rng, b: usize) -> Result<FlowNoise> {
-        let e = &self.model.config().expert;
-        let n = b * e.horizon * ACTION_DIM;
-        let eps: Vec<f32> = (0..n)
-            .map(|_| rng.sample::<f32, _>(StandardNormal))
-            .collect();
-        let beta = Beta::new(e.beta_alpha, e.beta_beta)
-            .map_err(|x| Error::invalid("expert.beta_*", x.to_string()))?;
-        let tau: Vec<f32> = (0..b)
-            .map(|_| (beta.sample(rng) * 0.999 + 0.001) as f32)
-            .collect();
-        let d = self.model.device();
-        Ok(FlowNoise {
-            eps: Tensor::from_vec(eps, (b, e.horizon, ACTION_DIM), d)?,
-            tau: Tensor::from_vec(tau, b, d)?,
-        })
+        flow_noise(rng, b, &self.model.config().expert, self.model.device())
     }
 
     /// One optimizer step on dataset `data`.
@@ -335,7 +217,7 @@ impl Trainer {
                 "no reasoner samples with a target chunk",
             ));
         }
-        let mut rng = self.rng_for(self.step);
+        let mut rng = hire_core::train::step_rng(self.cfg.seed, self.step(), STREAM);
         let idx: Vec<usize> = (0..self.cfg.batch_size)
             .map(|_| rng.random_range(0..data.len()))
             .collect();
@@ -348,26 +230,16 @@ impl Trainer {
         )?;
         let noise = self.noise(&mut rng, idx.len())?;
         let losses: Losses = self.model.loss(&batch, &noise)?;
-        let grads = losses.total.backward().ctx("backward")?;
-        let gn = grad_norm(&grads, &self.vars)?;
-        let scale = if self.cfg.grad_clip > 0.0 && gn > self.cfg.grad_clip {
-            self.cfg.grad_clip / gn
-        } else {
-            1.0
-        };
-        let lr = self.cfg.lr_at(self.step);
-        self.opt.step(&grads, lr, scale)?;
-        let log = StepLog {
-            step: self.step,
-            loss: losses.total.to_scalar::<f32>()?,
+        let s = self.stepper.apply(&losses.total, "training")?;
+        Ok(StepLog {
+            step: s.step,
+            loss: s.loss,
             flow: losses.flow,
             forecast: losses.forecast,
-            grad_norm: gn,
-            clip_scale: scale,
-            lr,
-        };
-        self.step += 1;
-        Ok(log)
+            grad_norm: s.grad_norm,
+            clip_scale: s.clip_scale,
+            lr: s.lr,
+        })
     }
 
     /// Train until `cfg.steps`, checkpointing to `checkpoint_dir` every `checkpoint_every`
@@ -378,28 +250,12 @@ impl Trainer {
         checkpoint_dir: Option<&Path>,
     ) -> Result<Vec<StepLog>> {
         let total = self.cfg.steps;
-        let bar = if self.cfg.progress {
-            let b = indicatif::ProgressBar::new(total as u64);
-            if let Ok(style) = indicatif::ProgressStyle::with_template(
-                "ISR train {bar:30} {pos}/{len} [{elapsed_precise}<{eta_precise}] {msg}",
-            ) {
-                b.set_style(style);
-            }
-            b.set_position(self.step as u64);
-            b
-        } else {
-            indicatif::ProgressBar::hidden()
-        };
+        let bar =
+            hire_core::train::progress_bar("ISR train", total, self.step(), self.cfg.progress);
         let mut logs = Vec::new();
         let mut ema: Option<f32> = None;
-        while self.step < total {
+        while self.step() < total {
             let l = self.train_step(data)?;
-            if !l.loss.is_finite() {
-                return Err(Error::invalid(
-                    "training",
-                    format!("loss became {} at step {}", l.loss, l.step),
-                ));
-            }
             let e = ema.map_or(l.loss, |e| 0.95 * e + 0.05 * l.loss);
             ema = Some(e);
             bar.set_message(format!(
@@ -410,7 +266,7 @@ impl Trainer {
             logs.push(l);
             if let Some(dir) = checkpoint_dir {
                 if self.cfg.checkpoint_every > 0
-                    && self.step.is_multiple_of(self.cfg.checkpoint_every)
+                    && self.step().is_multiple_of(self.cfg.checkpoint_every)
                 {
                     self.save(dir)?;
                 }

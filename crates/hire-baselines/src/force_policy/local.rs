@@ -14,8 +14,8 @@
 //! Linear → ReLU → heads. Loss: `MSE(pose) + MSE(W) + MSE(frame) + BCE(S) + MSE(gripper)`.
 
 use super::frame::{interaction_frame_target, rot_from_6d, rot_to_6d};
+use crate::common::nets::{sigmoid, GruCell};
 use crate::error::{Error, Result};
-use crate::rdp::kit::{sigmoid, GruCell};
 use candle_core::{Device, Module, Tensor};
 use candle_nn::VarBuilder;
 use hire_core::dataset::Episode;

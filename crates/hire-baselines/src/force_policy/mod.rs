@@ -35,15 +35,17 @@
 pub mod frame;
 pub mod local;
 
+use crate::common::checkpoint as ckpt;
+use crate::common::nets::split_steps;
+use crate::common::train::{fit, Schedule};
+use crate::common::{hybrid_parts, TrainLog};
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
-use crate::rdp::kit::{self, Meta, Schedule};
 use candle_core::{DType, Device};
 use candle_nn::{VarBuilder, VarMap};
 use hire_core::config::PartConfig;
 use hire_core::dataset::{ContactInterval, Episode};
 use hire_core::{Reasoner, WrenchLog};
-use hire_isr::train::AdamW;
 use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner};
 use local::{LocalConfig, LocalExecutor, LocalNet, LocalStats};
 use rand::Rng;
@@ -219,10 +221,10 @@ pub fn train(
     episodes: &[Episode],
     dir: &Path,
     progress: bool,
-) -> Result<crate::rdp::TrainLog> {
+) -> Result<TrainLog> {
     let (gcfg, lp) = configs(parts, seed)?;
     let dev = Device::Cpu;
-    let (gsteps, lsteps) = crate::rdp::split_steps(budget.steps, budget.executor_share);
+    let (gsteps, lsteps) = split_steps(budget.steps, budget.executor_share);
     // 1. The global policy (hire-isr's trainer, with its own checkpoint and resume).
     let gdir = dir.join(GLOBAL_DIR);
     let tcfg = hire_isr::TrainConfig {
@@ -281,55 +283,25 @@ pub fn train(
     let (vm, net) = build_local(&lcfg)?;
     let vars = hire_isr::nn::named_vars(&vm);
     let sched = Schedule::fast(budget, lsteps, seed ^ 0xf0, progress);
-    let mut opt = AdamW::new(vars.clone(), sched.weight_decay)?;
-    let (start, st) = match kit::read_meta::<LocalConfig, LocalStats>(dir, LOCAL, LOCAL_FORMAT)? {
-        Some(m) => {
-            kit::check_config(&m.config, &lcfg, &dir.join(format!("{LOCAL}.toml")))?;
-            kit::load_weights(dir, LOCAL, &vars)?;
-            if m.step < sched.steps {
-                kit::load_optimizer(dir, LOCAL, &mut opt)?;
-            }
-            (m.step, m.stats)
-        }
-        None => (0, local::stats(episodes, &items, lcfg.chunk)),
-    };
-    if start >= sched.steps {
-        return Ok(crate::rdp::TrainLog {
-            fast: Vec::new(),
-            slow,
-        });
-    }
     let bs = budget.batch_size.max(1);
-    let fast = kit::run(
+    let (_, fast) = fit(
+        dir,
         LOCAL,
+        LOCAL_FORMAT,
+        &lcfg,
+        || local::stats(episodes, &items, lcfg.chunk),
         &vars,
-        &mut opt,
-        start,
         &sched,
-        |_, rng| {
+        |st, _, rng| {
             let b: Vec<local::Item> = (0..bs)
                 .map(|_| items[rng.random_range(0..items.len())])
                 .collect();
-            let ((h, p, c), t) = local::batch(&lcfg, &st, episodes, &logs, &cces, &b, &dev)?;
+            let ((h, p, c), t) = local::batch(&lcfg, st, episodes, &logs, &cces, &b, &dev)?;
             let o = net.forward(&h, &p, &c).ctx("local forward")?;
             local::loss(&o, &t).ctx("local loss")
         },
-        |step, opt| {
-            kit::save(
-                dir,
-                LOCAL,
-                &vars,
-                Some(opt),
-                &Meta {
-                    format: LOCAL_FORMAT.into(),
-                    step,
-                    config: lcfg.clone(),
-                    stats: st.clone(),
-                },
-            )
-        },
     )?;
-    Ok(crate::rdp::TrainLog { fast, slow })
+    Ok(TrainLog { fast, slow })
 }
 
 /// Load the trained global reasoner and local executor.
@@ -345,16 +317,16 @@ pub fn load(
     let (gcfg, lp) = configs(parts, meta.model.seed)?;
     let global = IsrReasoner::load(&gdir, Some(&gcfg), &dev, seed)?;
     let lmeta =
-        kit::read_meta::<LocalConfig, LocalStats>(dir, LOCAL, LOCAL_FORMAT)?.ok_or_else(|| {
+        ckpt::read_meta::<LocalConfig, LocalStats>(dir, LOCAL, LOCAL_FORMAT)?.ok_or_else(|| {
             Error::checkpoint(
                 dir.join(format!("{LOCAL}.toml")),
                 "missing: train force-policy first",
             )
         })?;
     let lcfg = local_config(&lp, global.model().cce_dim(), meta.model.seed);
-    kit::check_config(&lmeta.config, &lcfg, &dir.join(format!("{LOCAL}.toml")))?;
+    ckpt::check_config(&lmeta.config, &lcfg, &dir.join(format!("{LOCAL}.toml")))?;
     let (vm, net) = build_local(&lcfg)?;
-    kit::load_weights(dir, LOCAL, &hire_isr::nn::named_vars(&vm))?;
+    ckpt::load_weights(dir, LOCAL, &hire_isr::nn::named_vars(&vm))?;
     Ok((global, LocalExecutor::new(net, lmeta.stats)))
 }
 
@@ -381,7 +353,7 @@ impl BaselineMethod for ForcePolicyMethod {
         let (g, l) = load(req.parts, req.seed, req.dir)?;
         Ok(LoadedPolicy {
             reasoner: Box::new(g),
-            executor: Some(crate::rdp::hybrid_parts(Box::new(l))),
+            executor: Some(hybrid_parts(Box::new(l))),
         })
     }
 }

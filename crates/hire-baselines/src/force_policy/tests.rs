@@ -1,9 +1,8 @@
-//! Tests of `force-policy` on the tiny press-down fixture of `rdp`'s tests.
+//! Tests of `force-policy` on the shared press-down fixtures ([`crate::common::fixtures`]).
 
 use super::local::*;
 use super::*;
-use crate::rdp::kit;
-use crate::rdp::tests::{budget, episodes, parts, spring_wall};
+use crate::common::fixtures::{budget, episodes, parts, spring_wall};
 use hire_core::{
     Action, ActionChunk, Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, Instant,
     Limits, Observation, ReasonerOutput, RobotState,
@@ -54,7 +53,8 @@ fn local_policy_shapes_and_every_parameter_gets_a_gradient() {
     assert_eq!(o.frame.dims(), &[6, 6]);
     assert_eq!(o.s_logits.dims(), &[6, 6]);
     let l = loss(&o, &t).unwrap();
-    let missing = kit::vars_without_grad(&l, &hire_isr::nn::named_vars(&vm)).unwrap();
+    let missing =
+        crate::common::train::vars_without_grad(&l, &hire_isr::nn::named_vars(&vm)).unwrap();
     assert!(missing.is_empty(), "no gradient: {missing:?}");
 }
 
@@ -140,7 +140,7 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     assert_eq!((log.fast.len(), log.slow.len()), (3, 3));
     assert!(dir.path().join("global").join("model.safetensors").exists());
     assert!(dir.path().join("local.safetensors").exists());
-    let meta = kit::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
+    let meta = ckpt::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
         .unwrap()
         .unwrap();
     assert_eq!(meta.step, 3);
@@ -172,7 +172,7 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     assert!(matches!(c1, ExecutorCommand::Hybrid(_)));
     let log = train(&p, &budget(10), 3, &eps, dir.path(), false).unwrap();
     assert_eq!((log.fast.len(), log.slow.len()), (2, 2));
-    let meta = kit::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
+    let meta = ckpt::read_meta::<LocalConfig, LocalStats>(dir.path(), LOCAL, LOCAL_FORMAT)
         .unwrap()
         .unwrap();
     assert_eq!(meta.step, 5);
@@ -247,9 +247,7 @@ fn untrained_local_policy_runs_through_the_runtime_within_limits() {
     let mut policy = hire_core::Policy {
         name: "force-policy".into(),
         reasoner: Box::new(Down),
-        executor: Some(crate::rdp::hybrid_parts(Box::new(LocalExecutor::new(
-            net, st,
-        )))),
+        executor: Some(hybrid_parts(Box::new(LocalExecutor::new(net, st)))),
         controller: Box::new(
             hire_ime::SelectionHybrid::new(
                 hire_ime::SelectionHybridParams::default(),

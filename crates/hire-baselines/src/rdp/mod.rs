@@ -34,9 +34,12 @@
 //! - The slow policy runs at the runtime's reasoner period (5 Hz here; RDP ~1–2 Hz with a
 //!   longer chunk) and the fast decoder at the executor rate (50 Hz; RDP 24 Hz).
 
-pub(crate) mod kit;
 pub mod net;
 
+use crate::common::checkpoint as ckpt;
+use crate::common::nets::split_steps;
+use crate::common::train::{fit, Schedule};
+pub use crate::common::{hybrid_parts, TrainLog};
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
 use candle_core::{DType, Device, Tensor, Var};
@@ -45,14 +48,11 @@ use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
 use hire_core::{
     Activation, Cce, ContactEntry, ContextMode, Executor, ExecutorCommand, ExecutorInput,
-    ExecutorOutput, ExecutorParts, HybridCommand, Instant, Observation, Pose, Reasoner,
-    ReasonerOutput, WrenchLog,
+    ExecutorOutput, HybridCommand, Instant, Observation, Pose, Reasoner, ReasonerOutput, WrenchLog,
 };
 use hire_isr::backbone::{ObsConfig, ObsEncoding, PrefixInputs};
 use hire_isr::data::{chunk_to_actions, decision_chunk};
 use hire_isr::expert::ExpertConfig;
-use hire_isr::train::AdamW;
-use kit::{Meta, Schedule};
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use net::{LatentPolicy, LatentPolicyConfig, Tokenizer, TokenizerConfig, ACTION_DIM};
 use rand::Rng;
@@ -229,7 +229,8 @@ fn index(episodes: &[Episode]) -> Vec<(usize, usize)> {
 }
 
 fn tokenizer_stats(episodes: &[Episode], items: &[(usize, usize)], h: usize) -> TokenizerStats {
-    let (fs, ms) = kit::wrench_scales(episodes.iter().flat_map(|e| e.wrench.iter()));
+    let (fs, ms) =
+        crate::common::nets::wrench_scales(episodes.iter().flat_map(|e| e.wrench.iter()));
     let mut sum = [0.0; ACTION_DIM];
     let mut sq = [0.0; ACTION_DIM];
     let mut n = 0.0;
@@ -311,7 +312,7 @@ fn tokenizer_batch(
                 Some(ws) => w.extend(norm_wrench(&ws.wrench, st)),
                 None => w.extend([0f32; 6]),
             }
-            let r = kit::relative_at(&acts, s.obs.gripper, cfg.chunk_dt_s, sec);
+            let r = crate::common::nets::relative_at(&acts, s.obs.gripper, cfg.chunk_dt_s, sec);
             norm_action(&r, st, &mut y);
         }
     }
@@ -350,70 +351,6 @@ fn slow_vars(vm: &VarMap) -> Vec<(String, Var)> {
         .collect()
 }
 
-/// Train-or-resume one network: returns the stats to use (stored ones when resuming).
-#[allow(clippy::too_many_arguments)]
-fn fit<C, S>(
-    dir: &Path,
-    name: &str,
-    format: &str,
-    cfg: &C,
-    fresh_stats: impl FnOnce() -> S,
-    vars: &[(String, Var)],
-    sched: &Schedule,
-    mut loss: impl FnMut(&S, usize, &mut ChaCha8Rng) -> Result<Tensor>,
-) -> Result<(S, Vec<f32>)>
-where
-    C: Serialize + serde::de::DeserializeOwned + PartialEq + Clone,
-    S: Serialize + serde::de::DeserializeOwned + Clone,
-{
-    let mut opt = AdamW::new(vars.to_vec(), sched.weight_decay)?;
-    let (start, stats) = match kit::read_meta::<C, S>(dir, name, format)? {
-        Some(m) => {
-            kit::check_config(&m.config, cfg, &dir.join(format!("{name}.toml")))?;
-            kit::load_weights(dir, name, vars)?;
-            if m.step < sched.steps {
-                kit::load_optimizer(dir, name, &mut opt)?;
-            }
-            (m.step, m.stats)
-        }
-        None => (0, fresh_stats()),
-    };
-    if start >= sched.steps {
-        return Ok((stats, Vec::new()));
-    }
-    let st = stats.clone();
-    let losses = kit::run(
-        name,
-        vars,
-        &mut opt,
-        start,
-        sched,
-        |step, rng| loss(&st, step, rng),
-        |step, opt| {
-            kit::save(
-                dir,
-                name,
-                vars,
-                Some(opt),
-                &Meta {
-                    format: format.into(),
-                    step,
-                    config: cfg.clone(),
-                    stats: st.clone(),
-                },
-            )
-        },
-    )?;
-    Ok((stats, losses))
-}
-
-/// Step split of the budget: the slow part `(1 − share)`, the fast part the rest (≥ 1 each).
-pub(crate) fn split_steps(steps: usize, share: f64) -> (usize, usize) {
-    let share = share.clamp(0.0, 0.9);
-    let slow = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
-    (slow, steps.saturating_sub(slow).max(1))
-}
-
 fn flow_noise(
     rng: &mut ChaCha8Rng,
     b: usize,
@@ -432,16 +369,6 @@ fn flow_noise(
         Tensor::from_vec(eps, (b, l, d), dev)?,
         Tensor::from_vec(tau, b, dev)?,
     ))
-}
-
-/// The per-step losses of one training call (steps already done before a resume are not
-/// repeated, so they are not listed).
-#[derive(Debug, Clone, Default, PartialEq)]
-pub struct TrainLog {
-    /// The fast part's losses (RDP: the tokenizer autoencoder; Force Policy: the local policy).
-    pub fast: Vec<f32>,
-    /// The slow part's losses (flow-matching loss).
-    pub slow: Vec<f32>,
 }
 
 /// Train both networks on `episodes` (tokenizer first, then the slow policy on its latents),
@@ -559,13 +486,13 @@ fn load_tokenizer(
     cfg: &TokenizerConfig,
 ) -> Result<(VarMap, Tokenizer, TokenizerStats)> {
     let dev = Device::Cpu;
-    let meta = kit::read_meta::<TokenizerConfig, TokenizerStats>(dir, TOK, TOK_FORMAT)?
+    let meta = ckpt::read_meta::<TokenizerConfig, TokenizerStats>(dir, TOK, TOK_FORMAT)?
         .ok_or_else(|| {
             Error::checkpoint(dir.join(format!("{TOK}.toml")), "missing: train rdp first")
         })?;
-    kit::check_config(&meta.config, cfg, &dir.join(format!("{TOK}.toml")))?;
+    ckpt::check_config(&meta.config, cfg, &dir.join(format!("{TOK}.toml")))?;
     let (vm, tok) = build_tokenizer(cfg, &dev)?;
-    kit::load_weights(dir, TOK, &hire_isr::nn::named_vars(&vm))?;
+    ckpt::load_weights(dir, TOK, &hire_isr::nn::named_vars(&vm))?;
     Ok((vm, tok, meta.stats))
 }
 
@@ -580,19 +507,19 @@ pub fn load(
     // checkpoint records (the evaluation seed only seeds the flow noise).
     let stored_seed = match train_seed {
         Some(s) => s,
-        None => kit::read_meta::<TokenizerConfig, TokenizerStats>(dir, TOK, TOK_FORMAT)?
+        None => ckpt::read_meta::<TokenizerConfig, TokenizerStats>(dir, TOK, TOK_FORMAT)?
             .map(|m| m.config.seed)
             .unwrap_or(seed),
     };
     let (tcfg, scfg) = configs(parts, stored_seed)?;
     let (_tvm, tok, tstats) = load_tokenizer(dir, &tcfg)?;
-    let meta = kit::read_meta::<LatentPolicyConfig, LatentStats>(dir, SLOW, SLOW_FORMAT)?
+    let meta = ckpt::read_meta::<LatentPolicyConfig, LatentStats>(dir, SLOW, SLOW_FORMAT)?
         .ok_or_else(|| {
             Error::checkpoint(dir.join(format!("{SLOW}.toml")), "missing: train rdp first")
         })?;
-    kit::check_config(&meta.config, &scfg, &dir.join(format!("{SLOW}.toml")))?;
+    ckpt::check_config(&meta.config, &scfg, &dir.join(format!("{SLOW}.toml")))?;
     let (svm, slow) = build_slow(&scfg, &Device::Cpu)?;
-    kit::load_weights(dir, SLOW, &slow_vars(&svm))?;
+    ckpt::load_weights(dir, SLOW, &slow_vars(&svm))?;
     let reasoner = RdpReasoner::new(slow, tok.clone(), tstats.clone(), meta.stats, seed);
     let executor = RdpExecutor::new(tok, tstats);
     Ok((reasoner, executor))
@@ -657,7 +584,7 @@ impl RdpReasoner {
         let tc = self.tok.config();
         let mut h = self.tok.start(&latent)?;
         // Action k (0-based) is commanded at k·dt after the decision (the time base of the
-        // training targets, see `kit::relative_at`): the decoder's step round(k·dt·rate).
+        // training targets, see `crate::common::nets::relative_at`): the decoder's step round(k·dt·rate).
         let at: Vec<usize> = (0..tc.chunk)
             .map(|k| (k as f64 * tc.chunk_dt_s * tc.rate_hz).round() as usize)
             .collect();
@@ -848,20 +775,6 @@ impl Executor for RdpExecutor {
             command: ExecutorCommand::Hybrid(command),
             request_release: false,
         })
-    }
-}
-
-/// Executor parts around an executor that emits hybrid commands only: the `cartesian` manifold
-/// (instantiated at each interval start, unused by hybrid commands) and the box projector.
-pub(crate) fn hybrid_parts(executor: Box<dyn Executor>) -> ExecutorParts {
-    ExecutorParts {
-        executor,
-        manifold: Box::new(|e: &ContactEntry| {
-            hire_ime::Cartesian::from_entry(e, &hire_ime::manifolds::CartesianParams::default())
-                .map(|m| Box::new(m) as Box<dyn hire_core::InteractionManifold>)
-                .map_err(Into::into)
-        }),
-        projector: Box::new(hire_ime::BoxProjector::new()),
     }
 }
 

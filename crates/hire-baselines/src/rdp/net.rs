@@ -9,7 +9,7 @@
 //!   vision–language–state backbone (no force tokens) and a π0-style flow expert over the
 //!   latent chunk `[B, L, D]` (normalized by dataset latent statistics).
 
-use super::kit::GruCell;
+use crate::common::nets::GruCell;
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use hire_isr::backbone::{Backbone, BackboneCtx, BackbonePlugin, ObsConfig, PrefixInputs};

@@ -1,251 +1,8 @@
-//! Tests of `rdp`, and the fixtures shared with `force_policy`'s tests: tiny press-down
-//! episodes (8 × 8 views, a 3 N contact between 1.0 and 2.5 s) and a backend wrapper that
-//! checks every command against the limits.
+//! Tests of `rdp` on the shared press-down fixtures ([`crate::common::fixtures`]).
 
 use super::*;
-use crate::method::Budget;
-use hire_core::dataset::{ContactInterval, EpisodeMeta, ExecutorSample, ReasonerSample};
-use hire_core::{
-    Action, ActionChunk, BackendCommand, Frame, Image, Limits, RobotState, Twist, Wrench,
-    WrenchSample,
-};
-use hire_robot::backend::{ClockKind, ControlMode, RobotBackend};
-
-/// TCP height (m) of the fixture trajectory at time `t` (s): down at 2 cm/s, 1.5 s in contact
-/// at 3 cm, then up.
-fn z_at(t: f64) -> f64 {
-    if t < 1.0 {
-        0.05 - 0.02 * t
-    } else if t < 2.5 {
-        0.03
-    } else {
-        0.03 + 0.02 * (t - 2.5)
-    }
-}
-
-fn pose_at(t: f64) -> Pose {
-    Isometry3::from_parts(
-        Translation3::new(0.4, 0.0, z_at(t)),
-        UnitQuaternion::identity(),
-    )
-}
-
-fn fz_at(t: f64, seed: u64) -> f64 {
-    let noise = 0.05 * ((t * 37.0 + seed as f64).sin());
-    let f = if (1.0..2.5).contains(&t) {
-        3.0 * ((t - 1.0) / 0.2).min(1.0)
-    } else {
-        0.0
-    };
-    f + noise
-}
-
-fn view(name: &str, t: f64) -> Image {
-    let mut img = Image::zeros(name, 8, 8, 2);
-    for (i, v) in img.data.iter_mut().enumerate() {
-        *v = ((i % 13) as f32 / 13.0) * z_at(t) as f32 * 10.0;
-    }
-    img
-}
-
-/// One tiny press-down episode (seeded noise on the wrench).
-pub(crate) fn episode(seed: u64) -> Episode {
-    let wrench: Vec<WrenchSample> = (0..300)
-        .map(|k| {
-            let t = k as f64 * 0.01;
-            WrenchSample {
-                t: Instant::from_secs_f64(t),
-                wrench: Wrench::new(
-                    Frame::Tcp,
-                    Vector3::new(0.0, 0.0, fz_at(t, seed)),
-                    Vector3::zeros(),
-                ),
-            }
-        })
-        .collect();
-    let state_at = |t: f64| {
-        let mut s = RobotState::at_rest(Instant::from_secs_f64(t), pose_at(t));
-        s.wrench_tcp = Wrench::new(
-            Frame::Tcp,
-            Vector3::new(0.0, 0.0, fz_at(t, seed)),
-            Vector3::zeros(),
-        );
-        s
-    };
-    let reasoner = (0..14)
-        .map(|k| {
-            let t = k as f64 * 0.2;
-            let obs = Observation {
-                t: Instant::from_secs_f64(t),
-                views: vec![view("global", t), view("wrist", t)],
-                instruction: "press the plate".into(),
-                tcp_pose: pose_at(t),
-                tcp_twist: Twist::zero(Frame::World),
-                gripper: 1.0,
-                wrench: state_at(t).wrench_tcp,
-            };
-            ReasonerSample {
-                target: ActionChunk {
-                    t0: obs.t,
-                    dt: 0.1,
-                    actions: (1..=10)
-                        .map(|j| Action {
-                            tcp_target: pose_at(t + 0.1 * j as f64),
-                            gripper: 1.0,
-                        })
-                        .collect(),
-                },
-                obs,
-                stage: "press".into(),
-                decision: None,
-                in_contact: (1.0..2.5).contains(&t),
-            }
-        })
-        .collect();
-    let frame = Isometry3::from_parts(
-        Translation3::new(0.4, 0.0, 0.03),
-        UnitQuaternion::from_scaled_axis(Vector3::new(0.3, 0.0, 0.0)),
-    );
-    let executor = (50..125)
-        .map(|k| {
-            let t = k as f64 * 0.02;
-            ExecutorSample {
-                state: state_at(t),
-                wrist: None,
-                expert: HybridCommand {
-                    pose_target: pose_at(t + 0.02),
-                    wrench_target: nalgebra::Vector6::new(0.0, 0.0, 3.0, 0.0, 0.0, 0.0),
-                    force_axes: [false, false, true, false, false, false],
-                    frame,
-                    gripper: 1.0,
-                },
-                interval: 0,
-            }
-        })
-        .collect();
-    Episode {
-        meta: EpisodeMeta {
-            task: "latch".into(),
-            seed,
-            instruction: "press the plate".into(),
-            stages: vec![],
-            metrics: Default::default(),
-            duration_s: 3.0,
-        },
-        wrench,
-        reasoner,
-        executor,
-        intervals: vec![ContactInterval {
-            start: Instant::from_secs_f64(1.0),
-            end: Instant::from_secs_f64(2.5),
-            entry: ContactEntry {
-                t: Instant::from_secs_f64(1.0),
-                tcp_pose: pose_at(1.0),
-                trace: vec![],
-            },
-            manifold: "surface".into(),
-            manifold_params: Default::default(),
-        }],
-    }
-}
-
-/// A few fixture episodes.
-pub(crate) fn episodes() -> Vec<Episode> {
-    (0..3).map(episode).collect()
-}
-
-/// Parts from `[policy.<key>]` TOML snippets.
-pub(crate) fn parts(entries: &[(&str, &str)]) -> BTreeMap<String, PartConfig> {
-    entries
-        .iter()
-        .map(|(k, text)| {
-            (
-                (*k).to_string(),
-                PartConfig::parse(text).expect("part parses"),
-            )
-        })
-        .collect()
-}
-
-/// A tiny budget.
-pub(crate) fn budget(steps: usize) -> Budget {
-    Budget {
-        steps,
-        batch_size: 4,
-        learning_rate: 1e-3,
-        weight_decay: 0.0,
-        warmup_steps: 0,
-        grad_clip: 1.0,
-        executor_share: 0.5,
-    }
-}
-
-/// A backend that checks every command against `limits` before passing it on.
-pub(crate) struct Checked<B> {
-    pub inner: B,
-    pub limits: Limits,
-    pub sent: usize,
-    pub violations: usize,
-}
-
-impl<B: RobotBackend> RobotBackend for Checked<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
-    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
-        self.inner.reset(seed)
-    }
-    fn state(&mut self) -> hire_robot::Result<RobotState> {
-        self.inner.state()
-    }
-    fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
-        self.inner.poll_wrench()
-    }
-    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
-        self.sent += 1;
-        let finite = cmd
-            .pose_target
-            .translation
-            .vector
-            .iter()
-            .all(|x| x.is_finite());
-        if !(finite && self.limits.admits(cmd)) {
-            self.violations += 1;
-        }
-        self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> hire_robot::Result<()> {
-        self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
-    }
-}
-
-/// A spring-wall world with 8 × 8 views, wrapped in [`Checked`].
-pub(crate) fn spring_wall(limits: &Limits) -> Checked<impl RobotBackend> {
-    use hire_robot::sim::double::{SpringWall, SpringWallConfig};
-    let world = SpringWall::new(SpringWallConfig {
-        image_px: 8,
-        wall_z: 0.03,
-        ..SpringWallConfig::default()
-    });
-    Checked {
-        inner: hire_robot::sim::SimBackend::new(world, limits.clone()),
-        limits: limits.clone(),
-        sent: 0,
-        violations: 0,
-    }
-}
+use crate::common::fixtures::*;
+use hire_core::{Limits, RobotState};
 
 fn tiny_parts() -> BTreeMap<String, PartConfig> {
     parts(&[
@@ -287,7 +44,7 @@ fn tokenizer_shapes_and_every_parameter_gets_a_gradient() {
     let (loss, _) = tok.loss(&a, &w, &y).unwrap();
     let vars = hire_isr::nn::named_vars(&vm);
     assert!(vars.len() >= 8);
-    let missing = kit::vars_without_grad(&loss, &vars).unwrap();
+    let missing = crate::common::train::vars_without_grad(&loss, &vars).unwrap();
     assert!(missing.is_empty(), "no gradient: {missing:?}");
 }
 
@@ -312,7 +69,7 @@ fn latent_policy_shapes_and_every_trained_parameter_gets_a_gradient() {
     let vars = slow_vars(&vm);
     // Only the force-token type embedding (no force tokens here) is left out of training.
     assert_eq!(hire_isr::nn::named_vars(&vm).len(), vars.len() + 1);
-    let missing = kit::vars_without_grad(&loss, &vars).unwrap();
+    let missing = crate::common::train::vars_without_grad(&loss, &vars).unwrap();
     assert!(missing.is_empty(), "no gradient: {missing:?}");
 }
 
@@ -326,7 +83,6 @@ fn autoencoder_reconstruction_improves_on_a_tiny_set() {
     let (a, w, y) = tokenizer_batch(&eps, &logs, &items, &tcfg, &st, &Device::Cpu).unwrap();
     let rec = |t: &Tokenizer| t.loss(&a, &w, &y).unwrap().1.to_scalar::<f32>().unwrap();
     let before = rec(&tok);
-    let mut opt = AdamW::new(vars.clone(), 0.0).unwrap();
     let sched = Schedule {
         steps: 80,
         lr: 3e-3,
@@ -336,16 +92,13 @@ fn autoencoder_reconstruction_improves_on_a_tiny_set() {
         seed: 0,
         progress: false,
     };
-    let losses = kit::run(
-        "ae",
-        &vars,
-        &mut opt,
-        0,
-        &sched,
-        |_, _| Ok(tok.loss(&a, &w, &y)?.0),
-        |_, _| Ok(()),
-    )
-    .unwrap();
+    let mut stepper = sched.stepper(&vars).unwrap();
+    let losses: Vec<f32> = (0..sched.steps)
+        .map(|_| {
+            let l = tok.loss(&a, &w, &y).unwrap().0;
+            stepper.apply(&l, "ae").unwrap().loss
+        })
+        .collect();
     assert_eq!(losses.len(), 80);
     let after = rec(&tok);
     assert!(
@@ -375,7 +128,7 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     ] {
         assert!(dir.path().join(f).exists(), "{f}");
     }
-    let meta = kit::read_meta::<LatentPolicyConfig, LatentStats>(dir.path(), SLOW, SLOW_FORMAT)
+    let meta = ckpt::read_meta::<LatentPolicyConfig, LatentStats>(dir.path(), SLOW, SLOW_FORMAT)
         .unwrap()
         .unwrap();
     assert_eq!(meta.step, 3);
@@ -426,7 +179,7 @@ fn train_save_load_gives_identical_outputs_resumes_and_rejects_mismatch() {
     // Resume: a larger budget continues from the stored steps.
     let log = train(&p, &budget(10), 7, &eps, dir.path(), false).unwrap();
     assert_eq!((log.fast.len(), log.slow.len()), (2, 2));
-    let meta = kit::read_meta::<LatentPolicyConfig, LatentStats>(dir.path(), SLOW, SLOW_FORMAT)
+    let meta = ckpt::read_meta::<LatentPolicyConfig, LatentStats>(dir.path(), SLOW, SLOW_FORMAT)
         .unwrap()
         .unwrap();
     assert_eq!(meta.step, 5);
@@ -635,7 +388,7 @@ fn resumed_training_equals_uninterrupted_training() {
     let b = tempfile::tempdir().unwrap();
     let (rb, _) = train_in(b.path(), Some(4));
     assert!(rb.is_err());
-    let meta = kit::read_meta::<TokenizerConfig, TokenizerStats>(b.path(), TOK, TOK_FORMAT)
+    let meta = ckpt::read_meta::<TokenizerConfig, TokenizerStats>(b.path(), TOK, TOK_FORMAT)
         .unwrap()
         .unwrap();
     assert_eq!(meta.step, 4);

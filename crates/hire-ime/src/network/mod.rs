@@ -63,3 +63,18 @@ impl From<NetError> for hire_core::Error {
         }
     }
 }
+
+impl From<hire_core::train::Error> for NetError {
+    fn from(e: hire_core::train::Error) -> Self {
+        use hire_core::train::Error as K;
+        match e {
+            K::Tensor { source, .. } => NetError::Tensor(source),
+            K::Io { path, source } => NetError::Checkpoint {
+                path,
+                message: format!("cannot access: {source}"),
+            },
+            K::Checkpoint { path, message } => NetError::Checkpoint { path, message },
+            K::Invalid { what, message } => NetError::Input(format!("{what}: {message}")),
+        }
+    }
+}

@@ -3,8 +3,10 @@
 //!
 //! Reproducibility: the initial weights come from a seeded generator (candle's CPU generator
 //! cannot be seeded), and the batch of step `k` depends only on `(seed, k)`, so a resumed run
-//! sees the same batches as an uninterrupted one. AdamW moments are not checkpointed (candle
-//! does not expose them): a resumed run restarts them, which the warm-up-free tail tolerates.
+//! sees the same batches as an uninterrupted one. The loop, AdamW, clipping, schedule and
+//! checkpoints are the training kit's ([`hire_core::train`]); the AdamW moments are saved with
+//! each checkpoint, so a resumed run continues exactly as an uninterrupted one (a checkpoint
+//! without them, written before they were saved, restarts the moments).
 
 use super::checkpoint::{self, CheckpointMeta};
 use super::config::{ImeNetConfig, ImeTrainConfig};
@@ -13,10 +15,14 @@ use super::loss::ime_loss;
 use super::model::ImeNet;
 use super::NetError;
 use candle_core::{DType, Device, Tensor};
-use candle_nn::{AdamW, Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_nn::{VarBuilder, VarMap};
+use hire_core::train::{named_vars, CosineForm, DecayFilter, Stepper, WarmupCosine};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
+
+/// The stream of the per-step random numbers (see [`hire_core::train::step_rng`]).
+const STREAM: u64 = 0;
 
 /// A built network with its parameter store.
 pub struct ImeModel {
@@ -82,14 +88,20 @@ pub fn load(
     Ok((m, meta))
 }
 
-/// The learning rate at `step`: linear warm-up, then cosine decay to 10 % of `lr`.
-pub fn lr_at(cfg: &ImeTrainConfig, step: usize) -> f64 {
-    if step < cfg.warmup {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
+/// The learning-rate schedule: linear warm-up, then cosine decay to 10 % of `lr`.
+pub fn schedule(cfg: &ImeTrainConfig) -> WarmupCosine {
+    WarmupCosine {
+        peak: cfg.lr,
+        warmup: cfg.warmup,
+        total: cfg.steps,
+        floor: 0.1,
+        form: CosineForm::Scaled,
     }
-    let span = cfg.steps.saturating_sub(cfg.warmup).max(1) as f64;
-    let u = ((step - cfg.warmup) as f64 / span).min(1.0);
-    cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * u).cos()))
+}
+
+/// The learning rate at `step` (see [`schedule`]).
+pub fn lr_at(cfg: &ImeTrainConfig, step: usize) -> f64 {
+    schedule(cfg).lr_at(step)
 }
 
 /// What training returns.
@@ -121,32 +133,27 @@ pub fn train_ime(
         return Err(NetError::Config("`batch_size` must be at least 1".into()));
     }
     let mut model = build(&cfg, tcfg.seed, &device)?;
+    let vars = named_vars(&model.varmap);
+    let mut stepper = Stepper::new(
+        vars.clone(),
+        schedule(tcfg),
+        tcfg.weight_decay,
+        DecayFilter::All,
+        tcfg.grad_clip,
+    )?;
     let mut start = 0;
     if let Some(dir) = ckpt_dir {
-        if dir.join(checkpoint::META).exists() {
+        if checkpoint::LAYOUT.exists(dir) {
             let meta = checkpoint::load(dir, &mut model.varmap, Some(&cfg))?;
             start = meta.step;
+            let opt = dir.join(checkpoint::OPTIMIZER);
+            if opt.exists() {
+                stepper.optimizer_mut().load(&opt)?;
+            }
+            stepper.set_step(start);
         }
     }
-    let mut opt = AdamW::new(
-        model.varmap.all_vars(),
-        ParamsAdamW {
-            lr: lr_at(tcfg, start),
-            weight_decay: tcfg.weight_decay,
-            ..Default::default()
-        },
-    )?;
-    let bar = if progress {
-        indicatif::ProgressBar::new(tcfg.steps as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("IME train {bar:30} {pos}/{len} {msg} ({eta})")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    bar.set_position(start as u64);
-    let vars = model.varmap.all_vars();
+    let bar = hire_core::train::progress_bar("IME train", tcfg.steps, start, progress);
     let mut losses = Vec::new();
     // Weighted draws when the samples' weights differ (cumulative weights, binary search).
     let cum: Option<Vec<f64>> = (!ds.uniform()).then(|| {
@@ -159,9 +166,7 @@ pub fn train_ime(
             .collect()
     });
     for step in start..tcfg.steps {
-        let mut rng = ChaCha8Rng::seed_from_u64(
-            tcfg.seed ^ (step as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
-        );
+        let mut rng = hire_core::train::step_rng(tcfg.seed, step, STREAM);
         let idx: Vec<usize> = (0..tcfg.batch_size)
             .map(|_| match &cum {
                 Some(c) => weighted_index(c, rng.random::<f64>()),
@@ -171,32 +176,7 @@ pub fn train_ime(
         let (img, hist, cce, tgt) = ds.batch(&idx, &device)?;
         let out = model.net.forward(&img, &hist, &cce)?;
         let loss = ime_loss(&out, &tgt, &tcfg.loss)?;
-        let mut grads = loss.total.backward()?;
-        if tcfg.grad_clip > 0.0 {
-            let mut sq = 0f64;
-            for v in &vars {
-                if let Some(g) = grads.get(v.as_tensor()) {
-                    sq += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-                }
-            }
-            let norm = sq.sqrt();
-            if norm > tcfg.grad_clip {
-                let k = tcfg.grad_clip / norm;
-                for v in &vars {
-                    if let Some(g) = grads.remove(v.as_tensor()) {
-                        grads.insert(v.as_tensor(), (g * k)?);
-                    }
-                }
-            }
-        }
-        opt.set_learning_rate(lr_at(tcfg, step));
-        opt.step(&grads)?;
-        let l = loss.total.to_scalar::<f32>()?;
-        if !l.is_finite() {
-            return Err(NetError::Input(format!(
-                "IME loss became {l} at step {step}: lower `lr` or check the targets' scales"
-            )));
-        }
+        let l = stepper.apply(&loss.total, "IME training")?.loss;
         losses.push(l);
         bar.set_message(format!("loss {l:.4}"));
         bar.inc(1);
@@ -205,14 +185,16 @@ pub fn train_ime(
             if (tcfg.checkpoint_every > 0 && done % tcfg.checkpoint_every == 0)
                 || done == tcfg.steps
             {
-                checkpoint::save(
+                let meta = CheckpointMeta {
+                    format: 1,
+                    step: done,
+                    net: cfg.clone(),
+                };
+                checkpoint::LAYOUT.save(
                     dir,
-                    &model.varmap,
-                    &CheckpointMeta {
-                        format: 1,
-                        step: done,
-                        net: cfg.clone(),
-                    },
+                    &vars,
+                    &[(checkpoint::OPTIMIZER, stepper.optimizer())],
+                    &meta,
                 )?;
             }
         }
