@@ -246,3 +246,125 @@ pub fn progress_bar(label: &str, total: usize, start: usize, show: bool) -> indi
     b.set_position(start as u64);
     b
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use candle_core::Device;
+
+    /// A least-squares problem on two variables; the step's "batch" comes from `step_rng`.
+    fn loss(vars: &[(String, Var)], step: usize) -> Tensor {
+        use rand_chacha::rand_core::RngCore;
+        let mut rng = step_rng(7, step, 3);
+        let target = (rng.next_u32() % 100) as f32 / 10.0;
+        let (a, b) = (vars[0].1.as_tensor(), vars[1].1.as_tensor());
+        let d = ((a.sum_all().unwrap() * 2.0).unwrap() + b.sum_all().unwrap()).unwrap();
+        (d - target as f64).unwrap().sqr().unwrap()
+    }
+
+    fn fresh() -> Vec<(String, Var)> {
+        let dev = Device::Cpu;
+        vec![
+            (
+                "a.w".into(),
+                Var::from_vec(vec![0.3f32, -0.2], 2, &dev).unwrap(),
+            ),
+            ("b".into(), Var::from_vec(vec![0.1f32], 1, &dev).unwrap()),
+        ]
+    }
+
+    fn stepper(vars: Vec<(String, Var)>) -> Stepper {
+        let schedule = WarmupCosine {
+            peak: 0.05,
+            warmup: 3,
+            total: 12,
+            floor: 0.1,
+            form: CosineForm::Offset,
+        };
+        Stepper::new(vars, schedule, 0.01, DecayFilter::Suffix(".w"), 0.5).unwrap()
+    }
+
+    fn values(vars: &[(String, Var)]) -> Vec<u32> {
+        vars.iter()
+            .flat_map(|(_, v)| v.as_tensor().to_vec1::<f32>().unwrap())
+            .map(f32::to_bits)
+            .collect()
+    }
+
+    #[test]
+    fn a_resumed_run_continues_the_same_schedule_bit_for_bit() {
+        let straight = fresh();
+        let mut s = stepper(straight.clone());
+        let mut lrs = Vec::new();
+        while !s.done() {
+            let st = s.apply(&loss(&straight, s.step()), "test").unwrap();
+            lrs.push(st.lr);
+        }
+        // Stop after 5 steps, checkpoint, rebuild everything from the files, go on.
+        let dir = tempfile::tempdir().unwrap();
+        let layout = Layout {
+            meta: "m.toml",
+            weights: "w.safetensors",
+        };
+        let first = fresh();
+        let mut a = stepper(first.clone());
+        for _ in 0..5 {
+            a.apply(&loss(&first, a.step()), "test").unwrap();
+        }
+        let meta: std::collections::BTreeMap<String, usize> =
+            [("step".to_string(), a.step())].into();
+        layout
+            .save(
+                dir.path(),
+                &first,
+                &[("o.safetensors", a.optimizer())],
+                &meta,
+            )
+            .unwrap();
+        let second = fresh();
+        layout
+            .load_weights(dir.path(), &second, Extra::Reject)
+            .unwrap();
+        let mut b = stepper(second.clone());
+        b.optimizer_mut()
+            .load(&dir.path().join("o.safetensors"))
+            .unwrap();
+        let m: std::collections::BTreeMap<String, usize> =
+            layout.read_meta(dir.path(), "meta").unwrap().unwrap();
+        b.set_step(m["step"]);
+        let mut tail = Vec::new();
+        while !b.done() {
+            tail.push(b.apply(&loss(&second, b.step()), "test").unwrap().lr);
+        }
+        assert_eq!(tail, lrs[5..]);
+        assert_eq!(values(&second), values(&straight));
+    }
+
+    #[test]
+    fn a_non_finite_loss_is_an_error_and_changes_nothing() {
+        let vars = fresh();
+        let before = values(&vars);
+        let mut s = stepper(vars.clone());
+        let nan = (vars[0].1.as_tensor().sum_all().unwrap() * f64::NAN).unwrap();
+        let err = s.apply(&nan, "probe training").unwrap_err().to_string();
+        assert!(
+            err.contains("probe training") && err.contains("NaN"),
+            "{err}"
+        );
+        assert_eq!(values(&vars), before);
+        assert_eq!(s.step(), 0);
+    }
+
+    #[test]
+    fn clipping_in_a_step_uses_the_recomputed_norm() {
+        let vars = fresh();
+        let mut s = stepper(vars.clone());
+        let l = loss(&vars, 0);
+        let g = l.backward().unwrap();
+        let want = grad_norm(&g, &vars).unwrap();
+        let st = s.apply(&l, "test").unwrap();
+        assert_eq!(st.grad_norm, want);
+        assert_eq!(st.clip_scale, clip_scale(want, 0.5));
+        assert!(want > 0.5 && st.clip_scale < 1.0);
+    }
+}

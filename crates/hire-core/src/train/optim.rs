@@ -200,14 +200,11 @@ mod tests {
             ("l.b".to_string(), b.clone()),
         ];
         let mut o = AdamW::new(vars, 0.5, DecayFilter::Suffix(".w")).unwrap();
-        // A zero loss gradient: only the decay moves a variable.
-        let loss = ((w.as_tensor() + b.as_tensor()).unwrap() * 0.0)
-            .unwrap()
-            .sum_all()
-            .unwrap();
+        // Unit gradients: the first Adam update is −lr on both; the decay shrinks `l.w` only.
+        let loss = (w.as_tensor() + b.as_tensor()).unwrap().sum_all().unwrap();
         o.step(&loss.backward().unwrap(), 0.1, 1.0).unwrap();
         let get = |v: &Var| v.as_tensor().to_vec1::<f32>().unwrap()[0];
-        assert!((get(&w) - 0.95).abs() < 1e-6, "{}", get(&w));
-        assert_eq!(get(&b), 1.0);
+        assert!((get(&w) - 0.85).abs() < 1e-5, "{}", get(&w));
+        assert!((get(&b) - 0.9).abs() < 1e-5, "{}", get(&b));
     }
 }

@@ -1,0 +1,110 @@
+//! The trained model as a [`Reasoner`], and the registered `fm-vla` method.
+
+use super::*;
+
+/// The FM-VLA model as a [`Reasoner`]; keeps the states of its previous decisions.
+pub struct FmVlaReasoner {
+    pub(super) model: FmVlaModel,
+    pub(super) resampler: Box<dyn Resampler>,
+    pub(super) states: VecDeque<StateEntry>,
+    pub(super) seed: u64,
+    pub(super) rng: ChaCha8Rng,
+}
+
+impl FmVlaReasoner {
+    /// Wrap a model; `seed` seeds the flow noise (reset by [`Reasoner::reset`]).
+    pub fn new(model: FmVlaModel, seed: u64) -> Result<Self> {
+        let resampler = model.cfg.isr.build_resampler()?;
+        Ok(FmVlaReasoner {
+            model,
+            resampler,
+            states: VecDeque::new(),
+            seed,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+        })
+    }
+
+    /// One decision (appends the observation's state to the history first).
+    pub fn decide(&mut self, obs: &Observation, log: &WrenchLog) -> Result<ReasonerOutput> {
+        let k = self.model.cfg.state_history;
+        self.states.push_back(StateEntry::of(obs));
+        while self.states.len() > k {
+            self.states.pop_front();
+        }
+        let cfg = &self.model.cfg.isr;
+        let dev = &self.model.device;
+        let h = self.resampler.resample(log, obs.t, cfg.window());
+        let hist = HistoryTensors::from_histories(&[&h], dev)?;
+        let enc = ObsEncoding::from_observation(obs, &cfg.obs)?;
+        let inputs = PrefixInputs::from_encodings(&[&enc], dev)?;
+        let st: Vec<StateEntry> = self.states.iter().copied().collect();
+        let states = Tensor::from_vec(state_features(&st, k), (1, k, STATE_DIM), dev)?;
+        let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
+        let (a, cce) = self.model.act(&hist, &inputs, &states, &eps)?;
+        Ok(ReasonerOutput {
+            chunk: decode_chunk(obs, &a, &self.model.norm, &cfg.expert)?,
+            cce: Cce {
+                t: obs.t,
+                data: cce.flatten_all()?.to_vec1()?,
+            },
+        })
+    }
+}
+
+impl Reasoner for FmVlaReasoner {
+    fn reason(&mut self, obs: &Observation, log: &WrenchLog) -> hire_core::Result<ReasonerOutput> {
+        self.decide(obs, log).map_err(Into::into)
+    }
+    fn reset(&mut self) {
+        self.rng = ChaCha8Rng::seed_from_u64(self.seed);
+        self.states.clear();
+    }
+}
+
+pub(super) fn config_of(
+    parts: &BTreeMap<String, PartConfig>,
+    seed: u64,
+) -> hire_core::Result<FmVlaConfig> {
+    let part = parts.get("reasoner").ok_or_else(|| {
+        hire_core::Error::invalid("method config", "`[policy.reasoner]` is missing")
+    })?;
+    FmVlaConfig::from_part(part, seed)
+}
+
+/// The `fm-vla` baseline (see the module docs).
+pub struct FmVlaMethod;
+
+impl BaselineMethod for FmVlaMethod {
+    fn check(&self, parts: &BTreeMap<String, PartConfig>) -> hire_core::Result<()> {
+        config_of(parts, 0).map(|_| ())
+    }
+
+    fn train(&self, req: &TrainRequest<'_>) -> hire_core::Result<()> {
+        let cfg = config_of(req.parts, req.seed)?;
+        train_fm_vla(
+            &cfg,
+            req.episodes,
+            &req.budget,
+            req.budget.steps,
+            req.seed,
+            req.progress,
+            &req.dir.join(DIR),
+        )?;
+        Ok(())
+    }
+
+    fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {
+        let cfg = config_of(req.parts, req.seed)?;
+        let (model, _) = FmVlaModel::load(&req.dir.join(DIR), Some(&cfg), &Device::Cpu)?;
+        Ok(LoadedPolicy {
+            reasoner: Box::new(FmVlaReasoner::new(model, req.seed)?),
+            executor: None,
+        })
+    }
+}
+
+crate::register_method!(
+    "fm-vla",
+    "FM-VLA: pretrained force VAE memory latents + state history as action-expert tokens",
+    |_| Ok(Box::new(FmVlaMethod))
+);
