@@ -1,5 +1,5 @@
-//! IME checkpoints: `ime.safetensors` (weights) + `ime.toml` (network config, training step)
-//! + `ime.optimizer.safetensors` (AdamW moments, for resume), in the training kit's layout
+//! IME checkpoints: `ime.safetensors` (weights), `ime.toml` (network config, training step)
+//! and `ime.optimizer.safetensors` (AdamW moments, for resume), in the training kit's layout
 //! ([`hire_core::train::checkpoint`]): each written atomically, `ime.toml` last. Loading checks
 //! the stored config against the expected one and names what differs.
 
