@@ -33,15 +33,7 @@ fn model(eps: &[hire_core::dataset::Episode]) -> (FmVlaModel, FmVlaData) {
 }
 
 fn nonzero_grad(grads: &candle_core::backprop::GradStore, v: &candle_core::Var) -> bool {
-    grads.get(v.as_tensor()).is_some_and(|g| {
-        g.abs()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            > 0.0
-    })
+    hire_core::train::grad_l1(grads, v).unwrap() > 0.0
 }
 
 #[test]

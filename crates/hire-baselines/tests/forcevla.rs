@@ -180,21 +180,7 @@ fn every_parameter_gets_a_gradient() {
         hire_isr::nn::named_vars(model.varmap()).len()
     );
     assert!(vars.iter().any(|(n, _)| n.contains("fusion.moe.expert3")));
-    let mut missing = Vec::new();
-    for (name, v) in &vars {
-        let ok = grads.get(v.as_tensor()).is_some_and(|g| {
-            g.abs()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-                > 0.0
-        });
-        if !ok {
-            missing.push(name.clone());
-        }
-    }
+    let missing = hire_core::train::without_grad(&grads, &vars).unwrap();
     assert!(
         missing.is_empty(),
         "{} of {} without gradient: {missing:?}",

@@ -131,20 +131,6 @@ fn ta_vla_model_gives_every_parameter_a_gradient() {
     let g = l.total.backward().unwrap();
     let vars = hire_isr::nn::named_vars(model.varmap());
     assert!(vars.iter().any(|(n, _)| n == "encoder.frame_pos"));
-    let missing: Vec<&String> = vars
-        .iter()
-        .filter(|(_, v)| {
-            !g.get(v.as_tensor()).is_some_and(|g| {
-                g.abs()
-                    .unwrap()
-                    .sum_all()
-                    .unwrap()
-                    .to_scalar::<f32>()
-                    .unwrap()
-                    > 0.0
-            })
-        })
-        .map(|(n, _)| n)
-        .collect();
+    let missing = hire_core::train::without_grad(&g, &vars).unwrap();
     assert!(missing.is_empty(), "{missing:?}");
 }

@@ -87,14 +87,7 @@ fn interval_plane(iv: &ContactInterval) -> hire_core::Result<Box<dyn Interaction
 
 /// The L1 norm of `var`'s gradient in `grads` (0 when it has none).
 fn grad_l1(grads: &candle_core::backprop::GradStore, var: &candle_core::Var) -> f32 {
-    grads.get(var.as_tensor()).map_or(0.0, |g| {
-        g.abs()
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    })
+    hire_core::train::grad_l1(grads, var).unwrap()
 }
 
 /// A zero CCE of `n` values.

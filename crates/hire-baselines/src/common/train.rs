@@ -279,15 +279,5 @@ where
 pub(crate) fn vars_without_grad(loss: &Tensor, vars: &[(String, Var)]) -> Result<Vec<String>> {
     use crate::error::TensorContext;
     let grads = loss.backward().ctx("backward")?;
-    let mut missing = Vec::new();
-    for (name, v) in vars {
-        let ok = match grads.get(v.as_tensor()) {
-            Some(g) => g.abs()?.sum_all()?.to_scalar::<f32>()? > 0.0,
-            None => false,
-        };
-        if !ok {
-            missing.push(name.clone());
-        }
-    }
-    Ok(missing)
+    Ok(hire_core::train::without_grad(&grads, vars)?)
 }

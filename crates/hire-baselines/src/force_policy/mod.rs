@@ -228,16 +228,8 @@ pub fn train(
     // 1. The global policy (hire-isr's trainer, with its own checkpoint and resume).
     let gdir = dir.join(GLOBAL_DIR);
     let tcfg = hire_isr::TrainConfig {
-        steps: gsteps,
         batch_size: budget.batch_size.max(1),
-        lr: budget.learning_rate,
-        weight_decay: budget.weight_decay,
-        warmup_steps: budget.warmup_steps,
-        grad_clip: budget.grad_clip,
-        seed,
-        checkpoint_every: (gsteps / 4).max(1),
-        progress,
-        ..hire_isr::TrainConfig::default()
+        ..crate::common::train_config(budget, gsteps, seed, progress)
     };
     let data = IsrDataset::new(episodes.to_vec());
     if data.is_empty() {

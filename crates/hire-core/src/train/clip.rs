@@ -25,6 +25,26 @@ pub fn clip_scale(norm: f64, clip: f64) -> f64 {
     }
 }
 
+/// The L1 norm of `var`'s gradient in `grads` (0 when it has none): what a test reads to see
+/// that a parameter learns.
+pub fn grad_l1(grads: &GradStore, var: &Var) -> Result<f32> {
+    match grads.get(var.as_tensor()) {
+        Some(g) => Ok(g.abs()?.sum_all()?.to_scalar::<f32>()?),
+        None => Ok(0.0),
+    }
+}
+
+/// The names of `vars` whose gradient in `grads` is missing or zero.
+pub fn without_grad(grads: &GradStore, vars: &[(String, Var)]) -> Result<Vec<String>> {
+    let mut out = Vec::new();
+    for (name, v) in vars {
+        if grad_l1(grads, v)? == 0.0 {
+            out.push(name.clone());
+        }
+    }
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -49,5 +69,7 @@ mod tests {
         assert!((clip_scale(n, 1.0) * n - 1.0).abs() < 1e-12);
         assert_eq!(clip_scale(n, 100.0), 1.0);
         assert_eq!(clip_scale(n, 0.0), 1.0);
+        assert!((grad_l1(&grads, &vars[1].1).unwrap() - 7.0).abs() < 1e-6);
+        assert_eq!(without_grad(&grads, &vars).unwrap(), vec!["c".to_string()]);
     }
 }

@@ -19,7 +19,7 @@ pub mod schedule;
 
 pub use atomic::write_atomic;
 pub use checkpoint::{config_diff, load_vars, save_tensors, save_vars, Extra, Layout};
-pub use clip::{clip_scale, grad_norm};
+pub use clip::{clip_scale, grad_l1, grad_norm, without_grad};
 pub use optim::{AdamW, DecayFilter};
 pub use schedule::{CosineForm, WarmupCosine};
 
