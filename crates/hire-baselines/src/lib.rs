@@ -22,6 +22,8 @@ pub mod forcevla;
 pub mod isr_family;
 pub mod method;
 pub mod rdp;
+#[cfg(test)]
+mod train_probe;
 
 pub use error::{Error, Result};
 /// Register a method: [`hire_core::register_method!`], re-exported for the baselines.
