@@ -98,22 +98,15 @@ impl SyntheticRunner {
         let mut m = std::collections::BTreeMap::new();
         if task == "latch" && stages.first().is_some_and(|s| s.success) {
             let e = 1.0 - skill;
-            m.insert(
-                metrics::LATCH_ANGULAR_RMSE_DEG.into(),
-                (5.0 + 30.0 * e) * (0.5 + rng.unit()),
-            );
-            m.insert(
-                metrics::LATCH_RADIAL_RMSE_MM.into(),
-                (1.0 + 4.0 * e) * (0.5 + rng.unit()),
-            );
-            m.insert(
-                metrics::LATCH_NORMAL_FORCE_RMSE_N.into(),
-                (2.0 + 20.0 * e) * (0.5 + rng.unit()),
-            );
-            m.insert(
-                metrics::LATCH_RADIAL_FORCE_P95_N.into(),
-                (1.0 + 10.0 * e) * (0.5 + rng.unit()),
-            );
+            // Errors: (best, added at zero skill), scattered by ×(0.5..1.5), drawn in this order.
+            for (key, best, worst) in [
+                (metrics::LATCH_ANGULAR_RMSE_DEG, 5.0, 30.0),
+                (metrics::LATCH_RADIAL_RMSE_MM, 1.0, 4.0),
+                (metrics::LATCH_NORMAL_FORCE_RMSE_N, 2.0, 20.0),
+                (metrics::LATCH_RADIAL_FORCE_P95_N, 1.0, 10.0),
+            ] {
+                m.insert(key.into(), (best + worst * e) * (0.5 + rng.unit()));
+            }
             m.insert(
                 metrics::LATCH_CONTACT_RETENTION_PCT.into(),
                 (100.0 * skill * (0.9 + 0.1 * rng.unit())).min(100.0),

@@ -19,7 +19,7 @@
 
 use super::{InteropError, Result};
 use hire_core::config::PartConfig;
-use hire_core::dataset::Episode;
+use hire_core::dataset::{Episode, StageOutcome};
 use hire_core::policy::{ExecutorCommand, ExecutorInput, ExecutorOutput, ReasonerOutput};
 use hire_core::registry::ManifoldPlugin;
 use hire_core::{
@@ -229,7 +229,12 @@ impl Recorder {
                 )?;
             }
         }
-        for s in &ep.meta.stages {
+        self.stages(p, &ep.meta.stages)
+    }
+
+    /// Log an event for each completed stage, at the time it was reached.
+    fn stages(&self, p: &str, stages: &[StageOutcome]) -> Result<()> {
+        for s in stages {
             if let (true, Some(t)) = (s.success, s.t) {
                 self.at(t);
                 self.text(
@@ -266,16 +271,7 @@ impl Recorder {
                 "WARN",
             )?;
         }
-        for s in &r.stages {
-            if let (true, Some(t)) = (s.success, s.t) {
-                self.at(t);
-                self.text(
-                    &format!("{p}/events"),
-                    &format!("stage {} reached", s.name),
-                    "INFO",
-                )?;
-            }
-        }
+        self.stages(p, &r.stages)?;
         self.at(Instant::from_secs_f64(r.duration_s));
         self.text(&format!("{p}/events"), &format!("end: {:?}", r.end), "INFO")
     }

@@ -151,20 +151,28 @@ impl Mapping {
                 ),
             ));
         }
-        force_scale(&w.force_unit).ok_or_else(|| {
-            bad(
+        for (key, unit, scale, choices) in [
+            (
                 "wrench.force_unit",
-                Some(&w.key),
-                format!("unknown unit `{}`; use `N` or `kN`", w.force_unit),
-            )
-        })?;
-        torque_scale(&w.torque_unit).ok_or_else(|| {
-            bad(
+                &w.force_unit,
+                force_scale(&w.force_unit),
+                "`N` or `kN`",
+            ),
+            (
                 "wrench.torque_unit",
-                Some(&w.key),
-                format!("unknown unit `{}`; use `N*m` or `N*mm`", w.torque_unit),
-            )
-        })?;
+                &w.torque_unit,
+                torque_scale(&w.torque_unit),
+                "`N*m` or `N*mm`",
+            ),
+        ] {
+            if scale.is_none() {
+                return Err(bad(
+                    key,
+                    Some(&w.key),
+                    format!("unknown unit `{unit}`; use {choices}"),
+                ));
+            }
+        }
         if w.stream.is_some() != w.stream_key.is_some() {
             return Err(bad(
                 "wrench.stream",
