@@ -21,7 +21,7 @@
 //!    ([`meta`]) and the five sections; `Report::*_csv` give one CSV each; [`plot`] draws the
 //!    PNGs.
 //!
-//! [`write`] renders `report.md`, `table1.csv`, `fig3.csv`, `table2.csv`, `table3.csv`,
+//! [`write()`] renders `report.md`, `table1.csv`, `fig3.csv`, `table2.csv`, `table3.csv`,
 //! `fig5.csv`, `report.json`, `fig3.png` and `fig5.png` (the last only with traces).
 
 pub mod fig3;
