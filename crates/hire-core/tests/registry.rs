@@ -28,7 +28,8 @@ fn listing_has_every_trait_in_order_and_the_test_plugin() {
             "HistoryEncoder",
             "InteractionManifold",
             "HybridController",
-            "AuthorityArbiter"
+            "AuthorityArbiter",
+            "Method"
         ]
     );
     let ctrl = &regs[3].1.as_ref().unwrap();
