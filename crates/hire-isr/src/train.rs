@@ -279,3 +279,50 @@ impl Trainer {
         Ok(logs)
     }
 }
+
+/// The method budget as a [`TrainConfig`] for `steps` steps (every ISR-backbone method, HIRE
+/// included, maps it the same way: a checkpoint every quarter, cosine decay to 10 %).
+pub fn budget_config(
+    b: &hire_core::method::Budget,
+    steps: usize,
+    seed: u64,
+    progress: bool,
+) -> TrainConfig {
+    TrainConfig {
+        steps: steps.max(1),
+        batch_size: b.batch_size,
+        lr: b.learning_rate,
+        weight_decay: b.weight_decay,
+        warmup_steps: b.warmup_steps,
+        grad_clip: b.grad_clip,
+        seed,
+        checkpoint_every: (steps / 4).max(1),
+        progress,
+        ..TrainConfig::default()
+    }
+}
+
+/// Sub-directory of the ISR checkpoint inside a method's checkpoint dir.
+pub const ISR_DIR: &str = "isr";
+
+/// Train an [`IsrModel`] of config `cfg` with normalization `norm` on `data` for `steps` steps
+/// of the request's budget under `req.dir/isr`, resuming from a checkpoint there (whose config
+/// must equal `cfg`); returns the trained model.
+pub fn train_or_resume(
+    cfg: &IsrConfig,
+    req: &hire_core::method::TrainRequest<'_>,
+    steps: usize,
+    data: &IsrDataset,
+    norm: &crate::NormStats,
+) -> Result<IsrModel> {
+    let dir = req.dir.join(ISR_DIR);
+    let device = candle_core::Device::Cpu;
+    let tcfg = budget_config(&req.budget, steps, req.seed, req.progress);
+    let mut trainer = if dir.join(checkpoint::CONFIG_FILE).exists() {
+        Trainer::resume(&dir, Some(cfg), Some(tcfg), &device)?
+    } else {
+        Trainer::new(IsrModel::new(cfg, norm, &device)?, tcfg)?
+    };
+    trainer.train(data, Some(&dir))?;
+    Ok(trainer.into_model())
+}

@@ -1,7 +1,8 @@
-//! The reasoner keys every ISR-backbone baseline shares and their mapping onto
-//! [`hire_isr::IsrConfig`] (the same mapping the sim pipeline uses for HIRE, so every method
-//! gets the same backbone size), the training budget as a [`hire_isr::TrainConfig`], and
-//! ISR-model training with resume.
+//! What every ISR-backbone baseline shares with HIRE: the reasoner keys and their mapping onto
+//! [`hire_isr::IsrConfig`] ([`hire_isr::params`], the same mapping HIRE's method uses, so
+//! every method gets the same backbone size), the budget as a [`hire_isr::TrainConfig`] and
+//! ISR training with resume ([`hire_isr::train::train_or_resume`]), plus the baselines' own
+//! part checks.
 
 use crate::error::{Error, Result};
 use crate::method::{Budget, TrainRequest};
@@ -14,67 +15,10 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// Keys of `[policy.reasoner]` that size the shared backbone and action expert.
-pub const BACKBONE_KEYS: [&str; 11] = [
-    "window_s",
-    "width",
-    "layers",
-    "heads",
-    "image_size",
-    "patch",
-    "max_words",
-    "vocab",
-    "chunk",
-    "flow_steps",
-    "expert_layers",
-];
-
-fn default_window() -> f64 {
-    20.0
-}
-
-/// The backbone and action-expert sizes every ISR-backbone baseline shares with HIRE
-/// (`configs/hire.toml` `[policy.reasoner]`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct BackboneParams {
-    /// Causal wrench-history window the ISR data pipeline resamples (s).
-    #[serde(default = "default_window")]
-    pub window_s: f64,
-    /// Backbone width `D`.
-    pub width: usize,
-    /// Backbone transformer layers.
-    pub layers: usize,
-    /// Backbone heads.
-    pub heads: usize,
-    /// Image side (pixels).
-    pub image_size: usize,
-    /// Patch side (pixels).
-    pub patch: usize,
-    /// Instruction words.
-    pub max_words: usize,
-    /// Hashed vocabulary.
-    pub vocab: usize,
-    /// Chunk length `H` (actions at 10 Hz).
-    pub chunk: usize,
-    /// Euler steps at inference.
-    pub flow_steps: usize,
-    /// Action-expert layers.
-    pub expert_layers: usize,
-}
-
-/// Split a part's parameters into the shared backbone keys (`B`) and the method's own (`M`);
-/// both are deserialized with `deny_unknown_fields`, so a typo names its file and key.
-pub fn split_params<B: DeserializeOwned, M: DeserializeOwned>(
-    part: &PartConfig,
-    base_keys: &[&str],
-) -> hire_core::Result<(B, M)> {
-    let mut a = part.clone();
-    let mut b = part.clone();
-    a.params.retain(|k, _| base_keys.contains(&k));
-    b.params.retain(|k, _| !base_keys.contains(&k));
-    Ok((a.params()?, b.params()?))
-}
+pub use hire_isr::params::{
+    base_isr_config, split_params, table, table_of, BackboneParams, BACKBONE_KEYS,
+};
+pub use hire_isr::train::{budget_config as train_config, ISR_DIR};
 
 /// The `[policy.reasoner]` and `[policy.executor]` parts of a two-network method whose
 /// executor must be of type `executor_type`; `why` says what that executor is, for the error.
@@ -104,41 +48,6 @@ pub fn reasoner_and_executor<'a>(
     Ok((rp, ep))
 }
 
-/// A TOML table from text (static, known-good snippets).
-pub fn table(text: &str) -> toml::Table {
-    text.parse().unwrap_or_default()
-}
-
-/// A part as a table with its `type` (for an [`IsrConfig`] part slot).
-pub fn table_of(part: &PartConfig) -> toml::Table {
-    let mut t = part.params.clone();
-    t.insert("type".into(), toml::Value::String(part.type_name.clone()));
-    t
-}
-
-/// The [`IsrConfig`] of the shared sizes: what `hire-bench`'s `isr_config` builds for HIRE,
-/// before the method's force input is chosen (`small-transformer` backbone, default
-/// observation views/channels, default resampler and encoder).
-pub fn base_isr_config(p: &BackboneParams, seed: u64) -> IsrConfig {
-    let mut cfg = IsrConfig {
-        window_s: p.window_s,
-        seed,
-        ..IsrConfig::default()
-    };
-    cfg.backbone = table(&format!(
-        "type = \"small-transformer\"\nwidth = {}\nlayers = {}\nheads = {}",
-        p.width, p.layers, p.heads
-    ));
-    cfg.obs.image_size = p.image_size;
-    cfg.obs.patch = p.patch;
-    cfg.obs.max_words = p.max_words;
-    cfg.obs.vocab = p.vocab;
-    cfg.expert.horizon = p.chunk;
-    cfg.expert.flow_steps = p.flow_steps;
-    cfg.expert.layers = p.expert_layers;
-    cfg
-}
-
 /// Validate an ISR config built from `part`, naming the part's file on error.
 pub fn validated(cfg: IsrConfig, part: &PartConfig) -> hire_core::Result<IsrConfig> {
     cfg.validate().map_err(|e| {
@@ -149,26 +58,6 @@ pub fn validated(cfg: IsrConfig, part: &PartConfig) -> hire_core::Result<IsrConf
     Ok(cfg)
 }
 
-/// The budget as an ISR [`TrainConfig`] for `steps` steps (the mapping the sim pipeline uses
-/// for HIRE: a checkpoint every quarter, cosine decay to 10 %).
-pub fn train_config(b: &Budget, steps: usize, seed: u64, progress: bool) -> TrainConfig {
-    TrainConfig {
-        steps: steps.max(1),
-        batch_size: b.batch_size,
-        lr: b.learning_rate,
-        weight_decay: b.weight_decay,
-        warmup_steps: b.warmup_steps,
-        grad_clip: b.grad_clip,
-        seed,
-        checkpoint_every: (steps / 4).max(1),
-        progress,
-        ..TrainConfig::default()
-    }
-}
-
-/// Sub-directory of the ISR-model checkpoint inside a method's checkpoint dir.
-pub const ISR_DIR: &str = "isr";
-
 /// Train an [`IsrModel`] of config `cfg` on the demos of `req` for `steps` steps under
 /// `req.dir/isr`, resuming from a checkpoint there (whose config must equal `cfg`).
 pub fn train_isr_model(
@@ -178,15 +67,7 @@ pub fn train_isr_model(
     data: &IsrDataset,
     norm: &NormStats,
 ) -> Result<()> {
-    let dir = req.dir.join(ISR_DIR);
-    let device = Device::Cpu;
-    let tcfg = train_config(&req.budget, steps, req.seed, req.progress);
-    let mut trainer = if dir.join(hire_isr::checkpoint::CONFIG_FILE).exists() {
-        hire_isr::Trainer::resume(&dir, Some(cfg), Some(tcfg), &device)?
-    } else {
-        hire_isr::Trainer::new(IsrModel::new(cfg, norm, &device)?, tcfg)?
-    };
-    trainer.train(data, Some(&dir))?;
+    hire_isr::train::train_or_resume(cfg, req, steps, data, norm)?;
     Ok(())
 }
 

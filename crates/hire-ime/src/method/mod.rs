@@ -69,7 +69,8 @@ impl Method for Hire {
         let (isr_steps, ime_steps) =
             train::split_steps(req.budget.steps, req.budget.executor_share, ime_p.is_some());
         let data = IsrDataset::new(req.episodes.to_vec());
-        let model = train::train_isr(&isr_cfg, req, isr_steps, &data)?;
+        let norm = data.stats(&isr_cfg);
+        let model = hire_isr::train::train_or_resume(&isr_cfg, req, isr_steps, &data, &norm)?;
         let Some(p) = ime_p else {
             return Ok(());
         };

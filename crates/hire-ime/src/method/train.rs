@@ -15,16 +15,14 @@
 use super::cce::interval_cce;
 use super::config::ImeParams;
 use crate::network::{self as ime, ImeNetConfig, ImeTrainConfig};
-use candle_core::Device;
 use hire_core::config::PartConfig;
 use hire_core::dataset::{ContactInterval, Episode};
 use hire_core::method::TrainRequest;
 use hire_core::registry::ManifoldPlugin;
-use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner};
+use hire_isr::IsrReasoner;
 
-/// Sub-directories of HIRE's checkpoint dir.
-pub const ISR_DIR: &str = "isr";
-/// The IME's checkpoint sub-directory.
+pub use hire_isr::train::ISR_DIR;
+/// The IME's checkpoint sub-directory (the ISR's is [`ISR_DIR`]).
 pub const IME_DIR: &str = "ime";
 
 /// Optimizer steps of the ISR and of the IME for a budget of `steps` (both ≥ 1; the IME gets
@@ -37,39 +35,6 @@ pub fn split_steps(steps: usize, executor_share: f64, has_executor: bool) -> (us
     };
     let isr = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
     (isr, steps.saturating_sub(isr).max(1))
-}
-
-/// Train (or resume) the ISR of `cfg` on `data` for `steps` steps under `req.dir/isr`.
-pub fn train_isr(
-    cfg: &IsrConfig,
-    req: &TrainRequest<'_>,
-    steps: usize,
-    data: &IsrDataset,
-) -> hire_core::Result<IsrModel> {
-    let b = &req.budget;
-    let tcfg = hire_isr::TrainConfig {
-        steps,
-        batch_size: b.batch_size,
-        lr: b.learning_rate,
-        weight_decay: b.weight_decay,
-        warmup_steps: b.warmup_steps,
-        grad_clip: b.grad_clip,
-        seed: req.seed,
-        checkpoint_every: (steps / 4).max(1),
-        progress: req.progress,
-        ..hire_isr::TrainConfig::default()
-    };
-    let device = Device::Cpu;
-    let dir = req.dir.join(ISR_DIR);
-    // An interrupted run left periodic checkpoints: go on from the last one.
-    let mut trainer = if dir.join(hire_isr::checkpoint::CONFIG_FILE).exists() {
-        hire_isr::Trainer::resume(&dir, Some(cfg), Some(tcfg), &device)?
-    } else {
-        let model = IsrModel::new(cfg, &data.stats(cfg), &device)?;
-        hire_isr::Trainer::new(model, tcfg)?
-    };
-    trainer.train(data, Some(&dir))?;
-    Ok(trainer.into_model())
 }
 
 /// The RMS (m or rad) of the IME's progress target `ρ* − ρ_ref` (`ρ_ref` per `cfg`'s
