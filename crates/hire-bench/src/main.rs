@@ -181,14 +181,20 @@ fn expand(list: &[String], all: &[&str]) -> Vec<String> {
 /// place the CLI reads the method list.
 fn expand_methods(list: &[String], exp: &Experiment) -> Result<Vec<String>> {
     let all = exp.methods()?;
-    Ok(expand(list, &all.iter().map(String::as_str).collect::<Vec<_>>()))
+    Ok(expand(
+        list,
+        &all.iter().map(String::as_str).collect::<Vec<_>>(),
+    ))
 }
 
 /// `--ablations` as ablation names (`all`: every overlay, in table order; `none` dropped). The
 /// one place the CLI reads the ablation list.
 fn expand_ablations(list: &[String], exp: &Experiment) -> Result<Vec<String>> {
     let all = exp.ablations()?;
-    Ok(expand(list, &all.iter().map(String::as_str).collect::<Vec<_>>()))
+    Ok(expand(
+        list,
+        &all.iter().map(String::as_str).collect::<Vec<_>>(),
+    ))
 }
 
 /// `--tasks` as task names (`all`: every task).

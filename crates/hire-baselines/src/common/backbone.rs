@@ -5,13 +5,11 @@
 //! part checks.
 
 use crate::error::{Error, Result};
-use crate::method::{Budget, TrainRequest};
+use crate::method::TrainRequest;
 use candle_core::Device;
 use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
-use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner, NormStats, TrainConfig};
-use serde::de::DeserializeOwned;
-use serde::{Deserialize, Serialize};
+use hire_isr::{IsrConfig, IsrDataset, IsrReasoner, NormStats};
 use std::collections::BTreeMap;
 use std::path::Path;
 
