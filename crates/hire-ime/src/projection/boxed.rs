@@ -1,13 +1,15 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
-use super::{polish, previous_or_initial, sanitize, TickBounds};
+use super::{exact_projection, previous_or_initial, sanitize, TickBounds};
 use hire_core::{ImeCommand, InteractionManifold, Limits, Projection, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
 /// into the manifold's `±max_delta_perp` (a displacement bound of the cartesian chart, so
 /// `Limits::max_delta_perp`, a bound on *corrections*, does not apply), each wrench axis into
-/// its bound, unselected axes to zero (and, if a manifold declares a friction cone, the
-/// tangential force scaled into it). Never fails.
+/// its bound, unselected axes to zero (and, if a manifold declares a friction cone, the force
+/// projected exactly onto the cone ∩ box, [`super::friction_box`]). This is the exact
+/// projection onto those constraints; a feasible raw command comes back unchanged. Never
+/// fails.
 #[derive(Debug, Clone, Default)]
 pub struct BoxProjector {
     last: Option<ImeCommand>,
@@ -31,7 +33,7 @@ impl Projector for BoxProjector {
         let c = manifold.constraints();
         let dim = manifold.transverse_dim();
         let prev = previous_or_initial(self.last.as_ref(), &c, dim);
-        let mut x = sanitize(raw, &prev, dim);
+        let x = sanitize(raw, &prev, dim);
         let mut bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
         // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:
         // only the manifold's own box applies (the twist caps bound how fast it is reached).
@@ -40,10 +42,10 @@ impl Projector for BoxProjector {
         } else {
             0.0
         };
-        polish(&mut x, &bounds, &c, true);
-        self.last = Some(x.clone());
+        let out = exact_projection(&x, &bounds, &c, true);
+        self.last = Some(out.clone());
         Projection {
-            command: x,
+            command: out,
             fell_back: false,
         }
     }

@@ -15,12 +15,13 @@
 //! 1. [`sanitize`]: NaN entries are replaced by the previous safe command's value, ±∞ by a
 //!    large finite value of the same sign; a δ⊥ of the wrong length is truncated or padded.
 //! 2. The bounds of this tick are computed ([`TickBounds`]).
-//! 3. The projector solves (or clamps). The QP solution is then refined on its active set
-//!    (exact values for the separable blocks, the solver's for the friction-coupled force) and
-//!    *polished*: clamped onto the constraints exactly, removing the interior-point solver's
-//!    slack, so every output satisfies every constraint to rounding and feasible inputs come
-//!    back unchanged.
-//! 4. A failed or infeasible solve returns the previous safe command and counts a failure.
+//! 3. The exact projection is computed block by block ([`exact_projection`]; the force under a
+//!    friction cone by [`friction_box`]), so every output satisfies every constraint to
+//!    rounding and a feasible input comes back unchanged. [`QpProjector`] also solves the QP
+//!    with Clarabel, normalized per block, and accepts the tick when the solver reports success
+//!    and agrees with the exact projection (relative to each block's scale).
+//! 4. A failed or disagreeing solve returns the *fallback*, the previous command projected onto
+//!    this tick's bounds (feasible for this tick), and counts it.
 //!
 //! ```
 //! use hire_core::{ImeCommand, InteractionManifold, Limits, Projector, chart_command};
@@ -41,10 +42,12 @@
 //! ```
 
 mod boxed;
+mod exact;
 mod qp;
 
 pub use boxed::BoxProjector;
-pub use qp::{QpConfig, QpProjector};
+pub use exact::{disc_box, exact_projection, friction_box};
+pub use qp::{QpConfig, QpProjector, QpStats, MAX_DISAGREEMENT};
 
 use hire_core::{ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector};
 use nalgebra::{DVector, Vector6};
@@ -142,9 +145,10 @@ pub fn sanitize(raw: &ImeCommand, prev: &ImeCommand, dim: usize) -> ImeCommand {
     }
 }
 
-/// Clamp a command onto the tick's constraints exactly (the polish step): ρ into its interval,
-/// δ⊥ radially into the ball (or per component into the box when `boxed`), each wrench axis
-/// into its bound, then the tangential force into the friction cone.
+/// Clamp a command onto the tick's constraints (a feasibility repair, not the projection):
+/// ρ into its interval, δ⊥ radially into the ball (or per component into the box when
+/// `boxed`), each wrench axis into its bound, then the tangential force scaled into the
+/// friction cone. The projection itself is [`exact_projection`].
 pub fn polish(cmd: &mut ImeCommand, b: &TickBounds, c: &ManifoldConstraints, boxed: bool) {
     cmd.rho = cmd.rho.clamp(b.rho_lo, b.rho_hi);
     if boxed {

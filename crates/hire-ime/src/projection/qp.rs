@@ -1,21 +1,22 @@
 //! The Clarabel projection QP.
 
-use super::{polish, previous_or_initial, sanitize, TickBounds};
+use super::exact::{effective_mu, exact_projection, friction_axes, safe_norm};
+use super::{previous_or_initial, sanitize, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use hire_core::{
     ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projection, Projector,
 };
-use nalgebra::{DVector, Vector6};
 use serde::{Deserialize, Serialize};
 
 /// Weights of the Q-norm and solver settings of [`QpProjector`].
 ///
 /// The constraints couple variables only within δ⊥ (the disc) and within the force (the
-/// friction cone), so only the *ratios inside* those groups change the solution, and they are
-/// isotropic here. The group weights set the variable scaling the solver sees: each variable is
-/// divided by `1/√w` (1 cm, 1 mm, 1 N, 0.1 N·m by default) so that Clarabel works on numbers of
-/// order one.
+/// friction cone), the weights are isotropic inside those groups, and no constraint couples
+/// two groups, so the weights do not change the projection: it is the Euclidean projection of
+/// each block onto its own set. They define the Q-norm of the design (1 cm, 1 mm, 1 N,
+/// 0.1 N·m by default) and are kept for configs; the solver sees each block normalized by its
+/// own magnitude instead (see [`QpProjector`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct QpConfig {
@@ -46,11 +47,31 @@ impl Default for QpConfig {
     }
 }
 
-/// How far (scaled units) beyond its bound a raw value may lie before it is clipped; clipping
-/// a separable, box- or ball-constrained value this way leaves its projection unchanged.
-const PRECLIP: f64 = 10.0;
-/// Largest magnitude (scaled units) of a raw force component under a friction cone.
-const MAX_SCALED_FORCE: f64 = 1e3;
+/// Largest disagreement between an accepted solve and the exact projection, in units of each
+/// block's normalization (the larger of its bound and its raw magnitude). At `tol` = 1e-6 the
+/// solver's error on the normalized problem is ≈ √(2·tol·(1 + objective)) ≲ 3e-3 (and ≲ 2e-2
+/// for `AlmostSolved`), so a larger gap means a wrong solution, never round-off.
+pub const MAX_DISAGREEMENT: f64 = 0.05;
+/// Smallest normalized bound handed to the solver (an interior-point method needs an interior;
+/// the exact projection keeps the true bound).
+const MIN_SCALED_BOUND: f64 = 1e-7;
+
+/// Counters of a [`QpProjector`] since construction.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct QpStats {
+    /// Projections attempted.
+    pub solves: u64,
+    /// Solves the solver did not report as `Solved`/`AlmostSolved` (or could not set up, or
+    /// returned non-finite numbers).
+    pub solver_failures: u64,
+    /// Solves reported as solved whose solution disagreed with the exact projection by more
+    /// than [`MAX_DISAGREEMENT`]: a bug in one of the two, never expected.
+    pub rejected: u64,
+    /// Ticks that returned the fallback (`solver_failures + rejected`).
+    pub fallbacks: u64,
+    /// Largest normalized disagreement of an accepted solve with the exact projection.
+    pub max_gap: f64,
+}
 
 /// What fixes the structure of the QP (the cache key within one manifold signature).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -65,7 +86,8 @@ struct Structure {
 #[derive(Debug, Clone, PartialEq)]
 struct Signature {
     dim: usize,
-    friction: Option<(f64, usize, [usize; 2])>,
+    /// μ and the axes `(a, b, n)` of a valid friction cone.
+    friction: Option<(f64, usize, usize, usize)>,
 }
 
 struct Cached {
@@ -75,25 +97,92 @@ struct Cached {
     rows: usize,
 }
 
-/// The IME projection QP of DESIGN.md §5, solved with Clarabel (see the module docs for the
-/// constraints).
+/// The per-tick normalization `y = (x − center) / scale` of the variables `x = (ρ, δ⊥, W)`.
 ///
-/// Variables `x = (ρ, δ⊥, W)`, scaled per group by `1/√w` so the objective is
-/// `½‖y − y_nn‖²` (P = I). One Clarabel solver is set up per *structure* (which wrench axes are
-/// zero, whether the friction cone is active) and reused on later ticks: only `q` (the raw
-/// command) and `b` (the tick's bounds) change, through `update_q`/`update_b` with presolve
-/// off. Clarabel has no warm start, so reuse saves the setup (allocation, symbolic
-/// factorization). Settings: tolerances `tol`, iterative refinement off, equilibration on.
+/// Each block has one scale, the larger of its bound and its raw magnitude (ρ is centred on
+/// its interval first): ρ; δ⊥; the force under a friction cone (one scale for the three
+/// axes, so the cone is unchanged); every other wrench axis. The blocks are separable, so
+/// scaling them differently leaves the projection unchanged, and the solver sees raw values
+/// and bounds of magnitude ≤ 1 with at least one of them 1, whatever their physical size.
+struct Normalization {
+    rho_center: f64,
+    scale: Vec<f64>,
+}
+
+impl Normalization {
+    fn new(x: &ImeCommand, b: &TickBounds, sig: &Signature, st: Structure) -> Self {
+        let dim = sig.dim;
+        let pick = |s: f64| if s > 0.0 && s.is_finite() { s } else { 1.0 };
+        let rho_center = 0.5 * (b.rho_lo + b.rho_hi);
+        let half = 0.5 * (b.rho_hi - b.rho_lo);
+        let mut scale = Vec::with_capacity(dim + 7);
+        scale.push(pick(half.max((x.rho - rho_center).abs())));
+        let d = pick(b.r_max.max(safe_norm(x.delta_perp.iter())));
+        scale.extend(std::iter::repeat_n(d, dim));
+        for i in 0..6 {
+            scale.push(pick(b.w_max[i].max(x.w_ref[i].abs())));
+        }
+        if let (true, Some((_, a, t, n))) = (st.friction, sig.friction) {
+            let f = pick(
+                [a, t, n]
+                    .iter()
+                    .fold(0.0f64, |m, &i| m.max(b.w_max[i]).max(x.w_ref[i].abs())),
+            );
+            for i in [a, t, n] {
+                scale[dim + 1 + i] = f;
+            }
+        }
+        Normalization { rho_center, scale }
+    }
+
+    /// The normalized variables of a command.
+    fn apply(&self, x: &ImeCommand, out: &mut Vec<f64>) {
+        out.clear();
+        out.push((x.rho - self.rho_center) / self.scale[0]);
+        out.extend(
+            x.delta_perp
+                .iter()
+                .zip(&self.scale[1..])
+                .map(|(d, s)| d / s),
+        );
+        let w0 = x.delta_perp.len() + 1;
+        out.extend((0..6).map(|i| x.w_ref[i] / self.scale[w0 + i]));
+    }
+}
+
+/// The IME projection QP of DESIGN.md §5, solved with Clarabel and refined to the exact
+/// projection (see the module docs for the constraints).
+///
+/// # How it works
+/// 1. The raw command is sanitized and this tick's bounds are computed (module docs).
+/// 2. The exact projection is computed block by block ([`exact_projection`]): clamps, a radial
+///    shrink and, for the force under a friction cone, a 1-D search with a closed-form
+///    disc ∩ rectangle step. A feasible raw command is returned unchanged, bit for bit.
+/// 3. Clarabel solves the same QP on the normalized variables (`y = (x − center) / scale`,
+///    one scale per block, the larger of its bound and its raw magnitude; objective
+///    `½‖y − y_nn‖²`, P = I). Nothing is clipped beforehand. One solver is set up per
+///    *structure* (which wrench axes are zero, whether the friction cone is active) and reused
+///    on later ticks: only `q` and `b` change, through `update_q`/`update_b` with presolve
+///    off. Settings: tolerances `tol`, iterative refinement off, equilibration on.
+/// 4. The solve is accepted when the solver reports `Solved` or `AlmostSolved` and its
+///    solution is within [`MAX_DISAGREEMENT`] of the exact projection in normalized units (a
+///    test relative to each block's scale, so large problems are judged like small ones);
+///    the command is then the exact projection.
+/// 5. Otherwise the tick *falls back*: the previous command (the hold command before any)
+///    keeps its selection and is projected exactly onto this tick's bounds, with the wrench
+///    bound of each axis the smaller of this tick's and the previous selection's, so the
+///    fallback satisfies every constraint of this tick. Fallbacks are counted ([`QpStats`]).
 pub struct QpProjector {
     config: QpConfig,
     signature: Option<Signature>,
     cache: Vec<Cached>,
     last: Option<ImeCommand>,
-    failures: u64,
-    solves: u64,
+    stats: QpStats,
     iterations: u64,
     q: Vec<f64>,
     b: Vec<f64>,
+    y: Vec<f64>,
+    y_exact: Vec<f64>,
 }
 
 impl std::fmt::Debug for QpProjector {
@@ -101,8 +190,7 @@ impl std::fmt::Debug for QpProjector {
         f.debug_struct("QpProjector")
             .field("config", &self.config)
             .field("cached_structures", &self.cache.len())
-            .field("solves", &self.solves)
-            .field("failures", &self.failures)
+            .field("stats", &self.stats)
             .finish()
     }
 }
@@ -126,17 +214,29 @@ impl QpProjector {
             signature: None,
             cache: Vec::new(),
             last: None,
-            failures: 0,
-            solves: 0,
+            stats: QpStats::default(),
             iterations: 0,
             q: Vec::new(),
             b: Vec::new(),
+            y: Vec::new(),
+            y_exact: Vec::new(),
         }
     }
 
     /// Solves attempted since construction.
     pub fn solves(&self) -> u64 {
-        self.solves
+        self.stats.solves
+    }
+
+    /// Ticks that returned the fallback since construction (the same as
+    /// [`Projector::failures`]).
+    pub fn fallbacks(&self) -> u64 {
+        self.stats.fallbacks
+    }
+
+    /// All counters: solves, solver failures, rejected solves, fallbacks, largest gap.
+    pub fn stats(&self) -> QpStats {
+        self.stats
     }
 
     /// Interior-point iterations summed over all solves (telemetry: mean = this / solves).
@@ -152,16 +252,6 @@ impl QpProjector {
     /// The last safe (feasible) command, if any.
     pub fn last_safe(&self) -> Option<&ImeCommand> {
         self.last.as_ref()
-    }
-
-    fn scales(&self, dim: usize) -> Vec<f64> {
-        let c = &self.config;
-        let mut s = Vec::with_capacity(dim + 7);
-        s.push(1.0 / c.w_rho.sqrt());
-        s.extend(std::iter::repeat_n(1.0 / c.w_perp.sqrt(), dim));
-        s.extend(std::iter::repeat_n(1.0 / c.w_force.sqrt(), 3));
-        s.extend(std::iter::repeat_n(1.0 / c.w_moment.sqrt(), 3));
-        s
     }
 
     fn settings(&self) -> DefaultSettings<f64> {
@@ -180,20 +270,20 @@ impl QpProjector {
         }
     }
 
-    /// Row layout for a structure: fills `b` for the bounds and, when `build`, returns A and
-    /// the cones.
-    #[allow(clippy::too_many_arguments)]
+    /// Row layout for a structure: fills `b` for the bounds (normalized by `nz`) and, when
+    /// `build`, returns A and the cones.
     fn layout(
         st: Structure,
         sig: &Signature,
         bounds: &TickBounds,
-        scale: &[f64],
+        nz: &Normalization,
         b: &mut Vec<f64>,
         build: bool,
     ) -> Option<(CscMatrix<f64>, Vec<SupportedConeT<f64>>)> {
         let dim = sig.dim;
         let n = dim + 7;
         let w0 = dim + 1;
+        let scale = &nz.scale;
         let (mut ri, mut ci, mut vi) = (Vec::new(), Vec::new(), Vec::new());
         let mut cones = Vec::new();
         b.clear();
@@ -215,21 +305,17 @@ impl QpProjector {
         if !zeros.is_empty() {
             cones.push(SupportedConeT::ZeroConeT(zeros.len()));
         }
-        // 2. Nonnegative: ρ interval (widened by 1e-7 scaled units when degenerate; the polish
-        //    step restores the exact bounds) and the wrench box on the free axes.
-        let (mut lo, mut hi) = (bounds.rho_lo / scale[0], bounds.rho_hi / scale[0]);
-        if hi - lo < 1e-6 {
-            lo -= 1e-7;
-            hi += 1e-7;
-        }
+        // 2. Nonnegative: the ρ interval, centred (`|y_ρ| ≤ half-width`), and the wrench box
+        //    on the free axes.
+        let half = (0.5 * (bounds.rho_hi - bounds.rho_lo) / scale[0]).max(MIN_SCALED_BOUND);
         push(row, 0, 1.0);
-        b.push(hi);
+        b.push(half);
         push(row + 1, 0, -1.0);
-        b.push(-lo);
+        b.push(half);
         row += 2;
         let mut nonneg = 2;
         for i in (0..6).filter(|i| st.zero_mask & (1 << i) == 0) {
-            let bound = (bounds.w_max[i] / scale[w0 + i]).max(1e-7);
+            let bound = (bounds.w_max[i] / scale[w0 + i]).max(MIN_SCALED_BOUND);
             push(row, w0 + i, 1.0);
             b.push(bound);
             push(row + 1, w0 + i, -1.0);
@@ -240,7 +326,7 @@ impl QpProjector {
         cones.push(SupportedConeT::NonnegativeConeT(nonneg));
         // 3. Second-order cone ‖δ⊥‖ ≤ r_max.
         if dim > 0 {
-            b.push((bounds.r_max / scale[1]).max(1e-7));
+            b.push((bounds.r_max / scale[1]).max(MIN_SCALED_BOUND));
             row += 1;
             for j in 0..dim {
                 push(row, 1 + j, -1.0);
@@ -249,9 +335,10 @@ impl QpProjector {
             }
             cones.push(SupportedConeT::SecondOrderConeT(dim + 1));
         }
-        // 4. Friction cone ‖(W_a, W_b)‖ ≤ μ W_n (forces share one scale, so μ is unchanged).
+        // 4. Friction cone ‖(W_a, W_b)‖ ≤ μ W_n (the forces share one scale, so μ is
+        //    unchanged).
         if st.friction {
-            if let Some((mu, nax, [a, t])) = sig.friction {
+            if let Some((mu, a, t, nax)) = sig.friction {
                 push(row, w0 + nax, -mu);
                 push(row + 1, w0 + a, -1.0);
                 push(row + 2, w0 + t, -1.0);
@@ -263,18 +350,21 @@ impl QpProjector {
         build.then(|| (CscMatrix::new_from_triplets(row, n, ri, ci, vi), cones))
     }
 
-    fn solve(
+    /// The structure of this tick's QP and the manifold's signature (the solver cache is
+    /// reset on a new signature).
+    fn structure(
         &mut self,
-        x: &ImeCommand,
-        manifold_c: &ManifoldConstraints,
+        c: &ManifoldConstraints,
         bounds: &TickBounds,
         dim: usize,
-    ) -> Option<ImeCommand> {
+    ) -> (Structure, Signature) {
+        let friction_sig = c
+            .friction
+            .as_ref()
+            .and_then(|f| friction_axes(f).map(|(a, t, n)| (effective_mu(f.mu), a, t, n)));
         let sig = Signature {
             dim,
-            friction: manifold_c
-                .friction
-                .map(|f| (f.mu, f.normal_axis, f.tangential_axes)),
+            friction: friction_sig,
         };
         if self.signature.as_ref() != Some(&sig) {
             self.cache.clear();
@@ -287,54 +377,47 @@ impl QpProjector {
             }
         }
         let mut friction = false;
-        if let Some((_, nax, [a, t])) = sig.friction {
-            if zero_mask & (1 << nax) != 0 {
-                // No normal force: the cone leaves no tangential force either.
-                zero_mask |= (1 << a) | (1 << t);
-            } else {
-                friction = true;
+        if c.friction.is_some() {
+            match friction_sig {
+                // No normal force or μ = 0: the cone leaves no tangential force either.
+                Some((mu, _, _, n)) if zero_mask & (1 << n) == 0 && mu > 0.0 => friction = true,
+                Some((_, a, t, _)) => zero_mask |= (1 << a) | (1 << t),
+                // Invalid axes: no force at all (as the exact projection does).
+                None => zero_mask |= 0b111,
             }
         }
         let st = Structure {
             zero_mask,
             friction,
         };
-        let scale = self.scales(dim);
-        let n = dim + 7;
-        // q = -y_nn, with the raw command scaled and pre-clipped: ρ, δ⊥ (radially) and
-        // box-only wrench axes to `PRECLIP` beyond their bounds, which leaves the projection
-        // unchanged; forces under a friction cone to ±`MAX_SCALED_FORCE` (1000 N by default).
-        self.q.clear();
-        let (lo, hi) = (bounds.rho_lo / scale[0], bounds.rho_hi / scale[0]);
-        self.q
-            .push(-(x.rho / scale[0]).clamp(lo - PRECLIP, hi + PRECLIP));
-        let dn = x.delta_perp.norm() / scale[1];
-        let dcap = bounds.r_max / scale[1] + PRECLIP;
-        let shrink = if dn > dcap { dcap / dn } else { 1.0 };
-        self.q
-            .extend(x.delta_perp.iter().map(|d| -(d / scale[1]) * shrink));
-        for i in 0..6 {
-            let v = if st.zero_mask & (1 << i) != 0 {
-                0.0
-            } else {
-                let bnd = bounds.w_max[i] / scale[dim + 1 + i];
-                let cap = if st.friction && i < 3 {
-                    MAX_SCALED_FORCE
-                } else {
-                    bnd + PRECLIP
-                };
-                (x.w_ref[i] / scale[dim + 1 + i]).clamp(-cap, cap)
-            };
-            self.q.push(-v);
+        (st, sig)
+    }
+
+    /// Solve the normalized QP; `true` when the solver reports `Solved`/`AlmostSolved` with
+    /// a finite solution, which is then in `self.y` (normalized).
+    fn solve(
+        &mut self,
+        x: &ImeCommand,
+        (st, sig): (Structure, &Signature),
+        bounds: &TickBounds,
+        nz: &Normalization,
+    ) -> bool {
+        let n = sig.dim + 7;
+        // q = −y_nn (zero-cone axes are fixed; their entry only shifts the objective).
+        let mut q = std::mem::take(&mut self.q);
+        nz.apply(x, &mut q);
+        for (i, v) in q.iter_mut().enumerate() {
+            let fixed = i > sig.dim && st.zero_mask & (1 << (i - sig.dim - 1)) != 0;
+            *v = if fixed { 0.0 } else { -*v };
         }
         let mut b = std::mem::take(&mut self.b);
-        let idx = match self.cache.iter().position(|c| c.structure == st) {
+        let found = self.cache.iter().position(|c| c.structure == st);
+        let idx = match found {
             Some(i) => {
-                Self::layout(st, &sig, bounds, &scale, &mut b, false);
-                i
+                Self::layout(st, sig, bounds, nz, &mut b, false);
+                Some(i)
             }
-            None => {
-                let (a, cones) = Self::layout(st, &sig, bounds, &scale, &mut b, true)?;
+            None => Self::layout(st, sig, bounds, nz, &mut b, true).and_then(|(a, cones)| {
                 let p = CscMatrix::identity(n);
                 let zeros_q = vec![0.0; n];
                 let solver =
@@ -344,84 +427,40 @@ impl QpProjector {
                     solver,
                     rows: b.len(),
                 });
-                self.cache.len() - 1
-            }
+                Some(self.cache.len() - 1)
+            }),
         };
-        let cached = &mut self.cache[idx];
-        let ok = b.len() == cached.rows
-            && cached.solver.update_q(&self.q).is_ok()
-            && cached.solver.update_b(&b).is_ok();
-        self.b = b;
-        if !ok {
-            return None;
-        }
-        cached.solver.solve();
-        let sol = &cached.solver.solution;
-        self.iterations += u64::from(sol.iterations);
-        if !matches!(
-            sol.status,
-            SolverStatus::Solved | SolverStatus::AlmostSolved
-        ) || sol.x.len() != n
-            || !sol.x.iter().all(|v| v.is_finite())
-        {
-            return None;
-        }
-        let y = &sol.x;
-        let mut w = Vector6::zeros();
-        for i in 0..6 {
-            w[i] = y[dim + 1 + i] * scale[dim + 1 + i];
-        }
-        Some(ImeCommand {
-            rho: y[0] * scale[0],
-            delta_perp: DVector::from_fn(dim, |j, _| y[1 + j] * scale[1 + j]),
-            w_ref: w,
-            s: x.s,
-        })
-    }
-}
-
-/// Largest disagreement (scaled units) between the solver's solution and its refinement before
-/// the solve counts as failed: a wrong solution, never solver round-off (≈ 1e-3).
-const MAX_DISAGREEMENT: f64 = 0.05;
-
-/// Active-set refinement of the solver's solution `sol` for the sanitized raw command `x`.
-///
-/// With the block-isotropic Q, the blocks ρ, δ⊥ and every wrench axis outside the friction
-/// cone are separable, and their exact projections are a clamp, a radial shrink and a clamp;
-/// the interior-point solution approaches them only to ≈ √(2·tol) (and slowly where a bound is
-/// touched with a zero multiplier). The refinement takes those exact values, keeps the
-/// solver's solution for the coupled friction block (the raw block itself when it is already
-/// feasible, so feasible points are returned unchanged), and clamps everything onto the
-/// constraints ([`polish`]). Returns the refined command and the largest scaled difference to
-/// the solver's solution, a check on the solve.
-fn refine(
-    sol: &ImeCommand,
-    x: &ImeCommand,
-    b: &TickBounds,
-    c: &ManifoldConstraints,
-    scale: &[f64],
-) -> (ImeCommand, f64) {
-    let mut exact = x.clone();
-    polish(&mut exact, b, c, false);
-    if let Some(f) = &c.friction {
-        let axes = [f.normal_axis, f.tangential_axes[0], f.tangential_axes[1]];
-        let raw_feasible = axes.iter().all(|&i| exact.w_ref[i] == x.w_ref[i]);
-        if !raw_feasible {
-            for &i in &axes {
-                exact.w_ref[i] = sol.w_ref[i];
+        let solved = match idx {
+            Some(idx) => {
+                let cached = &mut self.cache[idx];
+                let ok = b.len() == cached.rows
+                    && q.iter().chain(&b).all(|v| v.is_finite())
+                    && cached.solver.update_q(&q).is_ok()
+                    && cached.solver.update_b(&b).is_ok();
+                if ok {
+                    cached.solver.solve();
+                    let sol = &cached.solver.solution;
+                    self.iterations += u64::from(sol.iterations);
+                    let solved = matches!(
+                        sol.status,
+                        SolverStatus::Solved | SolverStatus::AlmostSolved
+                    );
+                    let good = solved && sol.x.len() == n && sol.x.iter().all(|v| v.is_finite());
+                    if good {
+                        self.y.clear();
+                        self.y.extend_from_slice(&sol.x);
+                    }
+                    good
+                } else {
+                    false
+                }
             }
-            polish(&mut exact, b, c, false);
-        }
+            None => false,
+        };
+        self.q = q;
+        self.b = b;
+        solved
     }
-    let dim = exact.delta_perp.len();
-    let mut gap = ((exact.rho - sol.rho) / scale[0]).abs();
-    for j in 0..dim {
-        gap = gap.max(((exact.delta_perp[j] - sol.delta_perp[j]) / scale[1 + j]).abs());
-    }
-    for i in 0..6 {
-        gap = gap.max(((exact.w_ref[i] - sol.w_ref[i]) / scale[dim + 1 + i]).abs());
-    }
-    (exact, gap)
 }
 
 impl Projector for QpProjector {
@@ -437,27 +476,43 @@ impl Projector for QpProjector {
         let prev = previous_or_initial(self.last.as_ref(), &c, dim);
         let x = sanitize(raw, &prev, dim);
         let bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
-        self.solves += 1;
-        let refined = self
-            .solve(&x, &c, &bounds, dim)
-            .map(|sol| refine(&sol, &x, &bounds, &c, &self.scales(dim)))
-            .filter(|(_, gap)| *gap <= MAX_DISAGREEMENT);
-        match refined {
-            Some((out, _)) => {
-                self.last = Some(out.clone());
-                Projection {
-                    command: out,
-                    fell_back: false,
-                }
+        self.stats.solves += 1;
+        let exact = exact_projection(&x, &bounds, &c, false);
+        let (st, sig) = self.structure(&c, &bounds, dim);
+        let nz = Normalization::new(&x, &bounds, &sig, st);
+        let accepted = if self.solve(&x, (st, &sig), &bounds, &nz) {
+            let mut ye = std::mem::take(&mut self.y_exact);
+            nz.apply(&exact, &mut ye);
+            let gap = self
+                .y
+                .iter()
+                .zip(&ye)
+                .fold(0.0f64, |g, (a, e)| g.max((a - e).abs()));
+            self.y_exact = ye;
+            if gap <= MAX_DISAGREEMENT {
+                self.stats.max_gap = self.stats.max_gap.max(gap);
+                true
+            } else {
+                self.stats.rejected += 1;
+                false
             }
-            None => {
-                self.failures += 1;
-                self.last = Some(prev.clone());
-                Projection {
-                    command: prev,
-                    fell_back: true,
-                }
-            }
+        } else {
+            self.stats.solver_failures += 1;
+            false
+        };
+        if accepted {
+            self.last = Some(exact.clone());
+            return Projection {
+                command: exact,
+                fell_back: false,
+            };
+        }
+        self.stats.fallbacks += 1;
+        let out = fallback(&prev, &x.s, &c, limits, dt);
+        self.last = Some(out.clone());
+        Projection {
+            command: out,
+            fell_back: true,
         }
     }
 
@@ -476,6 +531,21 @@ impl Projector for QpProjector {
     }
 
     fn failures(&self) -> u64 {
-        self.failures
+        self.stats.fallbacks
     }
+}
+
+/// The fallback of a tick: the previous command `prev`, with its own selection, projected
+/// exactly onto this tick's bounds, where an axis may carry wrench only if both the previous
+/// and this tick's selection `s` select it. It satisfies every constraint of this tick.
+pub(crate) fn fallback(
+    prev: &ImeCommand,
+    s: &[bool; 6],
+    c: &ManifoldConstraints,
+    limits: &Limits,
+    dt: f64,
+) -> ImeCommand {
+    let both: [bool; 6] = std::array::from_fn(|i| prev.s[i] && s[i]);
+    let b = TickBounds::new(c, limits, prev.rho, &both, dt);
+    exact_projection(prev, &b, c, false)
 }
