@@ -183,6 +183,9 @@ pub enum HoldCause {
     WrenchOverLimit,
     /// A policy component failed.
     PolicyError,
+    /// A backend call failed (an exception from the robot's SDK, a robot fault, a lost
+    /// connection).
+    BackendFault,
 }
 
 impl Limits {

@@ -18,9 +18,11 @@
 //!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; [`hire_core::Limits::clamp`] bounds the
 //!    rest (non-finite → safe hold); the backend gets it and advances one period.
 //!
-//! A safe hold sends [`hire_core::Limits::hold`] at the measured pose (zero twist, zero wrench, no force
-//! axes) for `hold_s`, then stops the robot (or resumes, by config). Every hold is recorded with
-//! its cause.
+//! A safe hold sends [`hire_core::Limits::hold`] at the last finite *measured* pose (zero twist,
+//! zero wrench, no force axes) for `hold_s`, then stops the robot (or resumes, by config). A
+//! backend call that fails mid-episode (an RDK exception, a fault, a lost connection) is a hold
+//! too ([`HoldCause::BackendFault`]): one hold command is sent, best effort, and the episode
+//! ends with [`EndReason::BackendError`]. Every hold is recorded with its cause.
 //!
 //! In simulated time the reasoner runs inline (deterministic). On the wall clock the control
 //! loop runs at a fixed period on the calling thread and the reasoner on its own thread: wrench
@@ -102,7 +104,11 @@ struct Runtime<'a> {
     executor: Option<&'a mut ExecutorParts>,
     activation: Option<Activation>,
     log: WrenchLog,
+    /// The last finite measured state (a non-finite read leaves it as it was).
     state: RobotState,
+    /// The last finite measured TCP pose (world ← tcp): where a safe hold keeps the robot.
+    /// Updated whenever the measured pose is finite, even if other fields of that read are not.
+    measured_pose: Pose,
     last_fresh: Instant,
     last_sample_t: Option<Instant>,
     authority: Authority,
@@ -178,6 +184,7 @@ impl<'a> Runtime<'a> {
             activation,
             log: WrenchLog::default(),
             gripper: init.gripper,
+            measured_pose: init.tcp_pose,
             state: init,
             last_fresh: Instant::ZERO,
             last_sample_t: None,
@@ -225,11 +232,9 @@ impl<'a> Runtime<'a> {
         if self.hold.is_some() {
             return;
         }
-        let pose = if finite_pose(&self.state.tcp_pose) {
-            self.state.tcp_pose
-        } else {
-            self.limiter.last().copied().unwrap_or_else(Pose::identity)
-        };
+        // The last finite *measured* pose, never a commanded one: holding at a commanded pose
+        // that the robot has not reached would move it.
+        let pose = self.measured_pose;
         self.last_transition = t;
         self.holds.push(HoldRecord {
             t,
@@ -273,6 +278,9 @@ impl<'a> Runtime<'a> {
         let t = Instant::from_micros(k * self.periods.control_us);
         self.t = t;
         let st = backend.state()?;
+        if finite_pose(&st.tcp_pose) {
+            self.measured_pose = st.tcp_pose;
+        }
         if st.is_finite() {
             self.state = st;
         } else {
@@ -332,6 +340,32 @@ impl<'a> Runtime<'a> {
         Ok(())
     }
 
+    /// A call failed mid-episode (a backend error, or the reasoner thread gone): hold at the
+    /// last finite measured pose, recorded with its cause and the error, send that hold once
+    /// (best effort: the backend may be gone), and end the episode with the error.
+    fn fail(&mut self, backend: &mut dyn RobotBackend, e: Error) {
+        let t = self.t;
+        let cause = match e {
+            Error::Thread(_) => HoldCause::PolicyError,
+            _ => HoldCause::BackendFault,
+        };
+        let mut message = e.to_string();
+        self.begin_hold(t, cause, message.clone());
+        if let Some(h) = &self.hold {
+            let (pose, rec) = (h.pose, h.record);
+            match backend.send(&self.cfg.limits.hold(&pose, self.gripper)) {
+                Ok(()) => {
+                    self.tel.commands_sent += 1;
+                    self.tel.hold_commands += 1;
+                    self.last_sent = Some(pose);
+                }
+                Err(e2) => message.push_str(&format!("; the hold command failed too: {e2}")),
+            }
+            self.holds[rec].end = Some(t);
+        }
+        self.end = Some(EndReason::BackendError { message });
+    }
+
     /// Let time pass on the backend: `ticks` control periods.
     fn advance(&mut self, backend: &mut dyn RobotBackend, ticks: u64) -> Result<()> {
         backend.advance(ticks as f64 * self.dt)
@@ -359,11 +393,7 @@ impl<'a> Runtime<'a> {
             Ok(c) => c,
             Err(cause) => {
                 self.begin_hold(t, cause, "controller produced a non-finite command");
-                let pose = self
-                    .hold
-                    .as_ref()
-                    .map(|h| h.pose)
-                    .unwrap_or(self.state.tcp_pose);
+                let pose = self.hold.as_ref().map_or(self.measured_pose, |h| h.pose);
                 self.cfg.limits.hold(&pose, self.gripper)
             }
         }
@@ -376,11 +406,7 @@ impl<'a> Runtime<'a> {
     }
 
     fn resume(&mut self, t: Instant, rec: usize) {
-        let pose = self
-            .hold
-            .take()
-            .map(|h| h.pose)
-            .unwrap_or(self.state.tcp_pose);
+        let pose = self.hold.take().map_or(self.measured_pose, |h| h.pose);
         self.holds[rec].end = Some(t);
         self.holds[rec].resumed = true;
         self.limiter.reset(Some(pose));
@@ -796,7 +822,7 @@ impl<'a> Runtime<'a> {
                     t,
                     cause: HoldCause::PolicyError,
                     detail: format!("stop failed: {e}"),
-                    pose: self.state.tcp_pose,
+                    pose: self.measured_pose,
                     end: Some(t),
                     resumed: false,
                 });
@@ -834,7 +860,8 @@ impl<'a> Runtime<'a> {
 /// the control loop at a fixed period on this thread and the reasoner on its own thread.
 ///
 /// Errors: an invalid config or a backend that fails to reset or enter its mode. A backend
-/// failure during the episode ends it with [`EndReason::BackendError`] in the record.
+/// failure during the episode is a [`HoldCause::BackendFault`] hold (one hold command at the
+/// last measured pose, best effort) and ends it with [`EndReason::BackendError`] in the record.
 pub fn run_episode(
     policy: &mut Policy,
     backend: &mut dyn RobotBackend,
@@ -890,9 +917,7 @@ pub fn run_episode(
                     .tick(k, backend, &mut link)
                     .and_then(|_| rt.advance(backend, 1));
                 if let Err(e) = r {
-                    rt.end = Some(EndReason::BackendError {
-                        message: e.to_string(),
-                    });
+                    rt.fail(backend, e);
                 }
                 k += 1;
                 if rt.end.is_some() {
@@ -1032,9 +1057,7 @@ fn drive_wall(
         let compute = woke.elapsed();
         ran += 1;
         if let Err(e) = r {
-            rt.end = Some(EndReason::BackendError {
-                message: e.to_string(),
-            });
+            rt.fail(backend, e);
         }
         let t = Instant::from_micros(k * period_us);
         rt.note_deadline(t, late > slack || compute > period);
@@ -1048,9 +1071,7 @@ fn drive_wall(
             rt.note_deadline(t, true);
         }
         if let Err(e) = rt.advance(backend, next - k) {
-            rt.end = Some(EndReason::BackendError {
-                message: e.to_string(),
-            });
+            rt.fail(backend, e);
             break;
         }
         k = next;

@@ -247,30 +247,36 @@ fn simulated_runs_are_deterministic() {
     assert_eq!(run(), run());
 }
 
-/// Move down into the wall, and after the contact interval back up.
-fn touch_and_retreat(k: usize, obs: &hire_core::Observation) -> hire_core::Pose {
-    let _ = k;
-    let touched = obs.t.as_secs_f64() > 0.5 && obs.tcp_pose.translation.z < 0.01;
-    let _ = touched;
-    Isometry3::translation(0.0, 0.0, -0.01)
+/// A reasoner goal that moves down into the wall (1 cm below it) until it has sensed the
+/// contact (‖F‖ > 1 N in an observation), then back up to 5 cm above it; the flag says when it
+/// turned.
+fn touch_and_retreat() -> (
+    impl Fn(usize, &hire_core::Observation) -> hire_core::Pose + Send + 'static,
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+) {
+    use std::sync::atomic::{AtomicBool, Ordering};
+    let touched = std::sync::Arc::new(AtomicBool::new(false));
+    let flag = touched.clone();
+    let goal = move |_k: usize, obs: &hire_core::Observation| {
+        if obs.wrench.force_norm() > 1.0 {
+            flag.store(true, Ordering::SeqCst);
+        }
+        if flag.load(Ordering::SeqCst) {
+            Isometry3::translation(0.0, 0.0, 0.05)
+        } else {
+            Isometry3::translation(0.0, 0.0, -0.01)
+        }
+    };
+    (goal, touched)
 }
 
 #[test]
 fn run_episode_reports_stages_and_writes_an_atomic_record() {
     let limits = Limits::default();
-    // Reasoner: go down until the first contact interval has happened, then go up.
-    let up = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-    let up2 = up.clone();
-    let reasoner = ScriptReasoner::new(move |_k, obs| {
-        if obs.wrench.force_norm() > 1.0 {
-            up2.store(true, std::sync::atomic::Ordering::SeqCst);
-        }
-        if up2.load(std::sync::atomic::Ordering::SeqCst) || obs.t.as_secs_f64() > 1.5 {
-            Isometry3::translation(0.0, 0.0, 0.05)
-        } else {
-            touch_and_retreat(_k, obs)
-        }
-    });
+    // Reasoner: go down until the contact has been sensed, then go up.
+    let (goal, up) = touch_and_retreat();
+    let reasoner = ScriptReasoner::new(goal);
+    let calls = reasoner.calls.clone();
     let mut exec = RecExecutor::new();
     exec.release_after = Some(10);
     let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
@@ -298,6 +304,25 @@ fn run_episode_reports_stages_and_writes_an_atomic_record() {
     assert!(!rec.telemetry.intervals.is_empty());
     assert!(rec.telemetry.intervals[0].release_requested);
     assert!(up.load(std::sync::atomic::Ordering::SeqCst));
+    // It retreated: after the contact interval the reasoner's goals went up, and the arm
+    // left the wall (the `retreat` stage above is the task's own judgement of that).
+    let release = rec.telemetry.intervals[0].end.unwrap();
+    let after: Vec<_> = calls
+        .lock()
+        .unwrap()
+        .iter()
+        .filter(|c| c.t >= release)
+        .map(|c| c.t)
+        .collect();
+    assert!(!after.is_empty(), "the reasoner planned after the release");
+    assert!(
+        hire_robot::sim::SimWorld::robot_state(b.world())
+            .tcp_pose
+            .translation
+            .z
+            > 0.0,
+        "the arm ended above the wall"
+    );
     let stats = rec.telemetry.loops["control"];
     assert_eq!(stats.count, rec.ticks);
     assert!(

@@ -445,3 +445,355 @@ impl Executor for ManifoldExecutor {
         })
     }
 }
+
+// ---- far outside the limits: non-default limits, wild policy parts, a recording backend ----
+
+/// Limits far tighter than [`Limits::default`] on every axis (and different per axis), so a
+/// runtime that ignores `cfg.limits` or does not clamp is caught.
+pub fn tight_limits() -> Limits {
+    Limits {
+        max_wrench: [4.0, 5.0, 6.0, 0.2, 0.3, 0.4],
+        max_twist: [0.03, 0.04, 0.05, 0.2, 0.3, 0.4],
+        max_delta_perp: 0.002,
+        max_rho_rate: 0.02,
+        max_acc: [0.5, 1.5],
+    }
+}
+
+/// A backend wrapper that records, in order, every state the runtime read and every command
+/// it sent (with how many states had been read before it).
+pub struct Recorder<B> {
+    pub inner: B,
+    pub init: Option<RobotState>,
+    pub states: Vec<RobotState>,
+    /// `(states read before this command, the command)`.
+    pub sent: Vec<(usize, BackendCommand)>,
+    pub stops: usize,
+    /// Applied to the `i`-th state read before it is recorded and returned.
+    pub corrupt: Option<Box<dyn Fn(usize, &mut RobotState) + Send>>,
+}
+
+impl<B> Recorder<B> {
+    pub fn new(inner: B) -> Self {
+        Recorder {
+            inner,
+            init: None,
+            states: Vec::new(),
+            sent: Vec::new(),
+            stops: 0,
+            corrupt: None,
+        }
+    }
+
+    pub fn commands(&self) -> Vec<BackendCommand> {
+        self.sent.iter().map(|(_, c)| c.clone()).collect()
+    }
+
+    /// The last finite measured pose before the `i`-th sent command (the reset state counts).
+    pub fn last_finite_pose_before(&self, i: usize) -> Pose {
+        let n = self.sent[i].0;
+        self.init
+            .iter()
+            .chain(&self.states[..n])
+            .rev()
+            .find(|s| {
+                let p = &s.tcp_pose;
+                p.translation.vector.iter().all(|x| x.is_finite())
+                    && p.rotation.coords.iter().all(|x| x.is_finite())
+            })
+            .map(|s| s.tcp_pose)
+            .expect("a finite state was read")
+    }
+}
+
+impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn clock(&self) -> hire_robot::ClockKind {
+        self.inner.clock()
+    }
+    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
+        self.states.clear();
+        self.sent.clear();
+        let s = self.inner.reset(seed)?;
+        self.init = Some(s.clone());
+        Ok(s)
+    }
+    fn state(&mut self) -> hire_robot::Result<RobotState> {
+        let mut s = self.inner.state()?;
+        if let Some(f) = &self.corrupt {
+            f(self.states.len(), &mut s);
+        }
+        self.states.push(s.clone());
+        Ok(s)
+    }
+    fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
+        self.inner.poll_wrench()
+    }
+    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
+        self.sent.push((self.states.len(), cmd.clone()));
+        self.inner.send(cmd)
+    }
+    fn set_mode(&mut self, mode: hire_robot::ControlMode) -> hire_robot::Result<()> {
+        self.inner.set_mode(mode)
+    }
+    fn stop(&mut self) -> hire_robot::Result<()> {
+        self.stops += 1;
+        self.inner.stop()
+    }
+    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
+        self.inner.render(view)
+    }
+    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
+        self.inner.advance(dt)
+    }
+    fn task_status(&mut self) -> hire_robot::TaskStatus {
+        self.inner.task_status()
+    }
+}
+
+/// A non-finite value to plant in a command.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Poison {
+    Nan,
+    PosInf,
+    NegInf,
+}
+
+impl Poison {
+    pub const ALL: [Poison; 3] = [Poison::Nan, Poison::PosInf, Poison::NegInf];
+    pub fn value(self) -> f64 {
+        match self {
+            Poison::Nan => f64::NAN,
+            Poison::PosInf => f64::INFINITY,
+            Poison::NegInf => f64::NEG_INFINITY,
+        }
+    }
+}
+
+/// Which field of the controller's output is poisoned at a tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Field {
+    Twist,
+    MaxVel,
+    MaxAcc,
+    Gripper,
+    ForceFrame,
+}
+
+/// A 1 kHz controller that asks for far more than any limit allows: it passes the hybrid
+/// command's pose, wrench, axes, frame and gripper through, adds a ±1 m/s (±5 rad/s) twist
+/// that flips sign every tick, caps of 1 m/s, 8 rad/s, 40 m/s², 90 rad/s², and at
+/// `poison = (tick, field, value)` a non-finite field. Every output is recorded.
+pub struct WildController {
+    pub raw: Arc<Mutex<Vec<Raw>>>,
+    pub poison: Option<(usize, Field, Poison)>,
+}
+
+impl WildController {
+    pub fn new() -> Self {
+        WildController {
+            raw: Arc::new(Mutex::new(Vec::new())),
+            poison: None,
+        }
+    }
+}
+
+impl HybridController for WildController {
+    fn step(&mut self, cmd: &HybridCommand, _state: &RobotState, _dt: f64) -> BackendCommand {
+        let mut raw = self.raw.lock().unwrap();
+        let k = raw.len();
+        let hybrid_gripper = cmd.gripper;
+        let s = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
+        let mut out = BackendCommand {
+            pose_target: cmd.pose_target,
+            twist_target: Vector6::new(s, -s, s, 5.0 * s, -5.0 * s, 5.0 * s),
+            wrench_target: cmd.wrench_target,
+            force_axes: cmd.force_axes,
+            force_frame: cmd.frame,
+            max_vel: [1.0, 8.0],
+            max_acc: [40.0, 90.0],
+            gripper: cmd.gripper,
+            hold: false,
+        };
+        if let Some((at, field, p)) = self.poison {
+            if at == k {
+                let v = p.value();
+                match field {
+                    Field::Twist => out.twist_target[1] = v,
+                    Field::MaxVel => out.max_vel[0] = v,
+                    Field::MaxAcc => out.max_acc[1] = v,
+                    Field::Gripper => out.gripper = v,
+                    Field::ForceFrame => out.force_frame.translation.z = v,
+                }
+            }
+        }
+        raw.push(Raw {
+            hybrid_gripper,
+            cmd: out.clone(),
+        });
+        out
+    }
+    fn reset(&mut self) {}
+}
+
+/// One controller call: the hybrid command's gripper and the controller's output.
+#[derive(Debug, Clone)]
+pub struct Raw {
+    pub hybrid_gripper: f64,
+    pub cmd: BackendCommand,
+}
+
+/// What a [`WildExecutor`] plants at one of its steps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ExecPoison {
+    /// A non-finite wrench target on z (a force axis).
+    Wrench(Poison),
+    /// A non-finite pose target (x).
+    Pose(Poison),
+}
+
+/// An executor (always active) that commands far outside the limits: ±40 N and ±4 N·m on
+/// alternating force axes (40 N on unselected axes too), pose targets that jump ±1 m and
+/// ±90° every step, a gripper at 1.7 or −0.5; at `poison = (step, what)` a non-finite value.
+pub struct WildExecutor {
+    pub poison: Option<(usize, ExecPoison)>,
+    pub steps: usize,
+    entry: Option<Pose>,
+}
+
+impl WildExecutor {
+    pub fn new() -> Self {
+        WildExecutor {
+            poison: None,
+            steps: 0,
+            entry: None,
+        }
+    }
+}
+
+impl Executor for WildExecutor {
+    fn activation(&self) -> hire_core::Activation {
+        hire_core::Activation::Always
+    }
+    fn context_mode(&self) -> hire_core::ContextMode {
+        hire_core::ContextMode::Latest
+    }
+    fn begin(&mut self, entry: &ContactEntry, _cce: &Cce) -> hire_core::Result<()> {
+        self.entry = Some(entry.tcp_pose);
+        Ok(())
+    }
+    fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
+        let n = self.steps;
+        self.steps += 1;
+        let s = if n.is_multiple_of(2) { 1.0 } else { -1.0 };
+        let entry = self.entry.unwrap_or(input.state.tcp_pose);
+        let jump = Isometry3::from_parts(
+            nalgebra::Translation3::new(s, -s, 0.5 * s),
+            nalgebra::UnitQuaternion::from_axis_angle(
+                &nalgebra::Vector3::z_axis(),
+                s * std::f64::consts::FRAC_PI_2,
+            ),
+        );
+        let mut pose = entry * jump;
+        let mut w = Vector6::new(40.0 * s, -40.0 * s, 40.0 * s, 4.0 * s, -4.0 * s, 4.0 * s);
+        let axes = if n.is_multiple_of(2) {
+            [true, false, true, false, true, false]
+        } else {
+            [false, true, true, true, false, true]
+        };
+        if let Some((at, what)) = self.poison {
+            if at == n {
+                match what {
+                    ExecPoison::Wrench(p) => w[2] = p.value(),
+                    ExecPoison::Pose(p) => pose.translation.x = p.value(),
+                }
+            }
+        }
+        Ok(ExecutorOutput {
+            command: ExecutorCommand::Hybrid(HybridCommand {
+                pose_target: pose,
+                wrench_target: w,
+                force_axes: axes,
+                frame: Isometry3::rotation(nalgebra::Vector3::new(0.0, 0.0, 0.3)),
+                gripper: if n.is_multiple_of(2) { 1.7 } else { -0.5 },
+            }),
+            request_release: false,
+        })
+    }
+}
+
+/// The SpringWall world (sensed force `fz(t)` scripted) as a recorded backend shaped by
+/// `limits`.
+pub fn recorded_backend(
+    limits: &Limits,
+    fz: impl Fn(f64) -> f64 + Send + 'static,
+) -> Recorder<SimBackend<SpringWall>> {
+    let script: WrenchScript = Box::new(move |t: Instant| {
+        let mut w = Vector6::zeros();
+        w[2] = fz(t.as_secs_f64());
+        w
+    });
+    let world = SpringWall::new(SpringWallConfig::default()).with_script(script);
+    Recorder::new(SimBackend::new(world, limits.clone()))
+}
+
+/// What [`check_commands`] found.
+#[derive(Debug)]
+pub struct Checked {
+    /// Index of the first hold command (`None`: no hold).
+    pub hold_at: Option<usize>,
+    /// Commands checked against `clamp(step_limit(raw))`.
+    pub clamped: usize,
+}
+
+/// The core safety check, tick by tick: the `k`-th command sent equals `limits.clamp` of the
+/// controller's `k`-th output after the step limiter (replayed here from the reset pose at
+/// `limits`), for every tick the controller ran; a tick whose clamp fails, and every tick after
+/// the first hold, sends `limits.hold` at the last finite *measured* pose with the last finite
+/// gripper. Panics with the tick and both commands on the first difference.
+pub fn check_commands(
+    limits: &Limits,
+    rec: &Recorder<impl Sized>,
+    raw: &[Raw],
+    dt: f64,
+) -> Checked {
+    let sent = rec.commands();
+    let init = rec.init.as_ref().expect("reset was called");
+    let mut lim = hire_robot::StepLimiter::default();
+    lim.reset(Some(init.tcp_pose));
+    let mut gripper = init.gripper;
+    let mut hold_at = None;
+    let mut clamped = 0;
+    for (k, cmd) in sent.iter().enumerate() {
+        if hold_at.is_none() && k < raw.len() {
+            let mut r = raw[k].cmd.clone();
+            if raw[k].hybrid_gripper.is_finite() {
+                gripper = raw[k].hybrid_gripper.clamp(0.0, 1.0);
+            }
+            r.pose_target = lim.limit(&r.pose_target, limits, dt);
+            match limits.clamp(&r) {
+                Ok(expect) => {
+                    assert_eq!(
+                        *cmd, expect,
+                        "tick {k}: sent ≠ clamp(raw)\nraw: {:?}",
+                        raw[k].cmd
+                    );
+                    clamped += 1;
+                    continue;
+                }
+                Err(_) => hold_at = Some(k),
+            }
+        }
+        let h = *hold_at.get_or_insert(k);
+        let pose = rec.last_finite_pose_before(h);
+        assert!(cmd.hold, "tick {k}: expected a hold, sent {cmd:?}");
+        assert_eq!(
+            *cmd,
+            limits.hold(&pose, gripper),
+            "tick {k}: not the hold at the last finite measured pose (hold began at {h})"
+        );
+    }
+    Checked { hold_at, clamped }
+}
