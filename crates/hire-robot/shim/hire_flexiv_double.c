@@ -11,13 +11,21 @@
  *   - states report the external wrench on the TCP, in TCP and WORLD frames.
  * Motion axes track the target pose first-order (tau = 20 ms), capped by max_linear_vel.
  * Rotation is held (the model is translational); the force frame may be rotated.
+ *
+ * Fault injection (hire_flexiv_double_arm_fault, hire_flexiv_double_arm_connect) models the
+ * failures the real shim maps: an exception of each kind from a chosen call, a robot fault
+ * (the robot stops, states report fault), an emergency stop (not operational), a lost
+ * connection (every call throws runtime_error), and at connect a robot that never becomes
+ * operational (HIRE_FLEXIV_ERR_TIMEOUT after timeout_s) or whose fault cannot be cleared.
  */
+#define _POSIX_C_SOURCE 199309L
 #include "hire_flexiv_shim.h"
 
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <time.h>
 
 struct hire_flexiv_robot {
     hire_flexiv_double_log log;
@@ -31,7 +39,21 @@ struct hire_flexiv_robot {
     int has_gripper;
     int32_t fail_code;
     char fail_msg[256];
+    /* The armed fault (kind 0 = none), see hire_flexiv_double_arm_fault. */
+    int32_t fault_kind;
+    double fault_at_s;
+    uint32_t fault_calls;
+    int32_t fault_code;
+    int32_t fault_count;
+    char fault_msg[256];
+    /* Robot status as states report it. */
+    int in_fault;
+    int operational;
+    int connected;
 };
+
+/* What the next hire_flexiv_connect on this thread does (tests run one per thread). */
+static _Thread_local int32_t next_connect = HIRE_FLEXIV_DOUBLE_CONNECT_OK;
 
 static int32_t set_err(hire_flexiv_error* err, int32_t code, const char* msg) {
     if (err) {
@@ -41,14 +63,56 @@ static int32_t set_err(hire_flexiv_error* err, int32_t code, const char* msg) {
     return code;
 }
 
-/* The injected failure, if any (consumed). */
-static int32_t injected(hire_flexiv_robot* r, hire_flexiv_error* err) {
+/* The robot stops on its own (fault or emergency stop): back to IDLE, no command. */
+static void robot_stops(hire_flexiv_robot* r) {
+    r->log.mode = HIRE_FLEXIV_MODE_IDLE;
+    r->has_cmd = 0;
+    for (int i = 0; i < 3; ++i) r->vel[i] = 0.0;
+}
+
+/* The injected failure of `call` (a HIRE_FLEXIV_CALL_* bit), if any; 0 when the call goes on. */
+static int32_t injected(hire_flexiv_robot* r, uint32_t call, hire_flexiv_error* err) {
     if (r->fail_code != 0) {
         int32_t c = r->fail_code;
         r->fail_code = 0;
         return set_err(err, c, r->fail_msg);
     }
-    return 0;
+    if (!r->connected)
+        return set_err(err, HIRE_FLEXIV_ERR_RUNTIME, r->fault_msg);
+    if (r->fault_kind == 0 || r->t + 1e-12 < r->fault_at_s) return 0;
+    switch (r->fault_kind) {
+        case HIRE_FLEXIV_DOUBLE_FAULT_THROW: {
+            if (r->fault_calls != 0 && !(r->fault_calls & call)) return 0;
+            int32_t code = r->fault_code;
+            if (r->fault_count > 0 && --r->fault_count == 0) r->fault_kind = 0;
+            return set_err(err, code, r->fault_msg);
+        }
+        case HIRE_FLEXIV_DOUBLE_FAULT_ROBOT_FAULT:
+            r->fault_kind = 0;
+            r->in_fault = 1;
+            r->operational = 0;
+            robot_stops(r);
+            return 0;
+        case HIRE_FLEXIV_DOUBLE_FAULT_NOT_OPERATIONAL:
+            r->fault_kind = 0;
+            r->operational = 0;
+            robot_stops(r);
+            return 0;
+        case HIRE_FLEXIV_DOUBLE_FAULT_LOST_CONNECTION:
+            r->fault_kind = 0;
+            r->connected = 0;
+            return set_err(err, HIRE_FLEXIV_ERR_RUNTIME, r->fault_msg);
+        default: return 0;
+    }
+}
+
+static void sleep_s(double s) {
+    if (!(s > 0.0)) return;
+    struct timespec ts;
+    ts.tv_sec = (time_t)s;
+    ts.tv_nsec = (long)((s - (double)ts.tv_sec) * 1e9);
+    while (nanosleep(&ts, &ts) != 0) {
+    }
 }
 
 /* v' = q v q* for a unit quaternion q = (w, x, y, z). */
@@ -79,7 +143,8 @@ uint32_t hire_flexiv_abi_version(void) { return HIRE_FLEXIV_ABI_VERSION; }
 
 hire_flexiv_robot* hire_flexiv_connect(const char* serial, const char* gripper_name,
     double timeout_s, hire_flexiv_error* err) {
-    (void)timeout_s;
+    int32_t behavior = next_connect;
+    next_connect = HIRE_FLEXIV_DOUBLE_CONNECT_OK;
     if (!serial) {
         set_err(err, HIRE_FLEXIV_ERR_NULL, "serial number is null");
         return NULL;
@@ -88,6 +153,23 @@ hire_flexiv_robot* hire_flexiv_connect(const char* serial, const char* gripper_n
         set_err(err, HIRE_FLEXIV_ERR_INVALID_ARGUMENT,
             "[test double] invalid robot serial number format (expected e.g. Rizon4s-123456)");
         return NULL;
+    }
+    switch (behavior) {
+        case HIRE_FLEXIV_DOUBLE_CONNECT_NEVER_OPERATIONAL:
+            /* The real shim polls operational() until timeout_s has passed. */
+            sleep_s(timeout_s);
+            set_err(err, HIRE_FLEXIV_ERR_TIMEOUT,
+                "[test double] robot did not become operational in time");
+            return NULL;
+        case HIRE_FLEXIV_DOUBLE_CONNECT_UNCLEARABLE_FAULT:
+            set_err(err, HIRE_FLEXIV_ERR_RUNTIME,
+                "[test double] robot is in fault and ClearFault() failed");
+            return NULL;
+        case HIRE_FLEXIV_DOUBLE_CONNECT_UNREACHABLE:
+            set_err(err, HIRE_FLEXIV_ERR_RUNTIME,
+                "[test double] no robot with this serial number found on the network");
+            return NULL;
+        default: break;
     }
     hire_flexiv_robot* r = (hire_flexiv_robot*)calloc(1, sizeof(hire_flexiv_robot));
     if (!r) {
@@ -103,6 +185,8 @@ hire_flexiv_robot* hire_flexiv_connect(const char* serial, const char* gripper_n
     for (int i = 0; i < 3; ++i) r->log.axis_max_vel[i] = 1.0;
     r->has_gripper = gripper_name && gripper_name[0] != '\0';
     r->log.gripper_width = 0.08;
+    r->operational = 1;
+    r->connected = 1;
     set_err(err, HIRE_FLEXIV_OK, "");
     return r;
 }
@@ -111,7 +195,11 @@ void hire_flexiv_disconnect(hire_flexiv_robot* r) { free(r); }
 
 int32_t hire_flexiv_switch_mode(hire_flexiv_robot* r, int32_t mode, hire_flexiv_error* err) {
     if (!r) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null robot handle");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_SWITCH_MODE, err)) return err->code;
+    if (r->in_fault && mode != HIRE_FLEXIV_MODE_IDLE)
+        return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "robot is in fault: clear the fault first");
+    if (!r->operational && mode != HIRE_FLEXIV_MODE_IDLE)
+        return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "robot is not operational");
     if (mode < HIRE_FLEXIV_MODE_IDLE || mode > HIRE_FLEXIV_MODE_RT_CARTESIAN_MOTION_FORCE)
         return set_err(err, HIRE_FLEXIV_ERR_INVALID_ARGUMENT, "unknown control mode");
     r->log.mode = mode;
@@ -129,7 +217,7 @@ static int motion_force_mode(const hire_flexiv_robot* r) {
 int32_t hire_flexiv_set_force_control_frame(hire_flexiv_robot* r, int32_t root_coord,
     const double t_in_root[7], hire_flexiv_error* err) {
     if (!r || !t_in_root) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_FORCE_CONTROL_FRAME, err)) return err->code;
     if (!motion_force_mode(r))
         return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "robot is not in a motion-force mode");
     if (root_coord != HIRE_FLEXIV_COORD_WORLD && root_coord != HIRE_FLEXIV_COORD_TCP)
@@ -145,7 +233,7 @@ int32_t hire_flexiv_set_force_control_frame(hire_flexiv_robot* r, int32_t root_c
 int32_t hire_flexiv_set_force_control_axis(hire_flexiv_robot* r, const uint8_t enabled[6],
     const double max_linear_vel[3], hire_flexiv_error* err) {
     if (!r || !enabled || !max_linear_vel) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_FORCE_CONTROL_AXIS, err)) return err->code;
     if (!motion_force_mode(r))
         return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "robot is not in a motion-force mode");
     for (int i = 0; i < 3; ++i)
@@ -172,7 +260,7 @@ static int32_t take_cmd(hire_flexiv_robot* r, const hire_flexiv_motion_force* c,
 int32_t hire_flexiv_send_cartesian_motion_force(hire_flexiv_robot* r,
     const hire_flexiv_motion_force* c, hire_flexiv_error* err) {
     if (!r || !c) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_SEND_CARTESIAN, err)) return err->code;
     if (!(c->max_linear_vel > 0 && c->max_angular_vel > 0 && c->max_linear_acc > 0
             && c->max_angular_acc > 0))
         return set_err(err, HIRE_FLEXIV_ERR_INVALID_ARGUMENT,
@@ -185,7 +273,7 @@ int32_t hire_flexiv_send_cartesian_motion_force(hire_flexiv_robot* r,
 int32_t hire_flexiv_stream_cartesian_motion_force(hire_flexiv_robot* r,
     const hire_flexiv_motion_force* c, hire_flexiv_error* err) {
     if (!r || !c) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_STREAM_CARTESIAN, err)) return err->code;
     int32_t code = take_cmd(r, c, HIRE_FLEXIV_MODE_RT_CARTESIAN_MOTION_FORCE, err);
     if (code == 0) r->log.n_stream++;
     return code;
@@ -194,7 +282,7 @@ int32_t hire_flexiv_stream_cartesian_motion_force(hire_flexiv_robot* r,
 int32_t hire_flexiv_read_states(hire_flexiv_robot* r, hire_flexiv_states* out,
     hire_flexiv_error* err) {
     if (!r || !out) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_READ_STATES, err)) return err->code;
     memset(out, 0, sizeof(*out));
     for (int i = 0; i < 3; ++i) out->tcp_pose[i] = r->pos[i];
     for (int i = 0; i < 4; ++i) out->tcp_pose[3 + i] = r->quat[i];
@@ -207,13 +295,14 @@ int32_t hire_flexiv_read_states(hire_flexiv_robot* r, hire_flexiv_states* out,
         out->ext_wrench_tcp[i] = f_tcp[i];
     }
     out->timestamp_ns = (int64_t)llround(r->t * 1e9);
-    out->operational = 1;
+    out->fault = r->in_fault;
+    out->operational = r->operational;
     return set_err(err, HIRE_FLEXIV_OK, "");
 }
 
 int32_t hire_flexiv_stop(hire_flexiv_robot* r, hire_flexiv_error* err) {
     if (!r) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null robot handle");
-    if (injected(r, err)) return err->code;
+    if (injected(r, HIRE_FLEXIV_CALL_STOP, err)) return err->code;
     r->log.n_stop++;
     r->log.mode = HIRE_FLEXIV_MODE_IDLE;
     r->has_cmd = 0;
@@ -224,6 +313,7 @@ int32_t hire_flexiv_stop(hire_flexiv_robot* r, hire_flexiv_error* err) {
 int32_t hire_flexiv_gripper_params(hire_flexiv_robot* r, double* min_width, double* max_width,
     hire_flexiv_error* err) {
     if (!r || !min_width || !max_width) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null argument");
+    if (injected(r, HIRE_FLEXIV_CALL_GRIPPER, err)) return err->code;
     if (!r->has_gripper) return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "no gripper enabled");
     *min_width = 0.0;
     *max_width = 0.08;
@@ -234,6 +324,7 @@ int32_t hire_flexiv_gripper_move(hire_flexiv_robot* r, double width, double velo
     double force_limit, hire_flexiv_error* err) {
     (void)force_limit;
     if (!r) return set_err(err, HIRE_FLEXIV_ERR_NULL, "null robot handle");
+    if (injected(r, HIRE_FLEXIV_CALL_GRIPPER, err)) return err->code;
     if (!r->has_gripper) return set_err(err, HIRE_FLEXIV_ERR_LOGIC, "no gripper enabled");
     if (!(width >= 0.0 && width <= 0.08) || !(velocity > 0.0))
         return set_err(err, HIRE_FLEXIV_ERR_INVALID_ARGUMENT, "gripper width or velocity out of range");
@@ -259,6 +350,22 @@ void hire_flexiv_double_fail_next(hire_flexiv_robot* r, int32_t code, const char
     r->fail_code = code;
     snprintf(r->fail_msg, sizeof(r->fail_msg), "%s", message ? message : "");
 }
+
+void hire_flexiv_double_arm_fault(hire_flexiv_robot* r, int32_t kind, double at_s, uint32_t calls,
+    int32_t code, int32_t count, const char* message) {
+    if (!r) return;
+    r->fault_kind = kind;
+    r->fault_at_s = at_s;
+    r->fault_calls = calls;
+    r->fault_code = code;
+    r->fault_count = count;
+    const char* dflt = kind == HIRE_FLEXIV_DOUBLE_FAULT_LOST_CONNECTION
+        ? "[test double] lost connection to the robot"
+        : "[test double] injected fault";
+    snprintf(r->fault_msg, sizeof(r->fault_msg), "%s", message && message[0] ? message : dflt);
+}
+
+void hire_flexiv_double_arm_connect(int32_t behavior) { next_connect = behavior; }
 
 void hire_flexiv_double_advance(hire_flexiv_robot* r, double dt) {
     if (!r || !(dt > 0.0)) return;

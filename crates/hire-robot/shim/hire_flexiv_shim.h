@@ -127,6 +127,51 @@ void hire_flexiv_double_advance(hire_flexiv_robot* r, double dt);
 /* Make the next call fail with `code` and `message`, as a thrown exception would. */
 void hire_flexiv_double_fail_next(hire_flexiv_robot* r, int32_t code, const char* message);
 
+/* Fault injection: what an armed fault does once model time reaches at_s. */
+enum hire_flexiv_double_fault_kind {
+    HIRE_FLEXIV_DOUBLE_FAULT_NONE = 0,
+    /* The calls in the `calls` mask (0 = every call) throw: `code`, `message`, `count` times
+     * (count <= 0: every such call from then on). */
+    HIRE_FLEXIV_DOUBLE_FAULT_THROW = 1,
+    /* The robot faults: it stops (mode IDLE), states report fault = 1, operational = 0, and
+     * motion commands are rejected (logic_error, wrong mode). */
+    HIRE_FLEXIV_DOUBLE_FAULT_ROBOT_FAULT = 2,
+    /* Emergency stop: the robot stops, states report operational = 0 (no fault). */
+    HIRE_FLEXIV_DOUBLE_FAULT_NOT_OPERATIONAL = 3,
+    /* The connection is lost: every call from then on throws runtime_error (`message`). */
+    HIRE_FLEXIV_DOUBLE_FAULT_LOST_CONNECTION = 4
+};
+
+/* The calls a HIRE_FLEXIV_DOUBLE_FAULT_THROW fault can target (bit mask). */
+enum hire_flexiv_double_call {
+    HIRE_FLEXIV_CALL_SWITCH_MODE = 1u << 0,
+    HIRE_FLEXIV_CALL_FORCE_CONTROL_FRAME = 1u << 1,
+    HIRE_FLEXIV_CALL_FORCE_CONTROL_AXIS = 1u << 2,
+    HIRE_FLEXIV_CALL_SEND_CARTESIAN = 1u << 3,
+    HIRE_FLEXIV_CALL_STREAM_CARTESIAN = 1u << 4,
+    HIRE_FLEXIV_CALL_READ_STATES = 1u << 5,
+    HIRE_FLEXIV_CALL_STOP = 1u << 6,
+    HIRE_FLEXIV_CALL_GRIPPER = 1u << 7
+};
+
+/* Arm one fault (replacing any armed one) that strikes at model time at_s (s since connect,
+ * advanced by hire_flexiv_double_advance). `calls`, `code`, `count` are for THROW; an empty
+ * `message` gives a default one. */
+void hire_flexiv_double_arm_fault(hire_flexiv_robot* r, int32_t kind, double at_s, uint32_t calls,
+    int32_t code, int32_t count, const char* message);
+
+/* What the next hire_flexiv_connect on the calling thread does. */
+enum hire_flexiv_double_connect {
+    HIRE_FLEXIV_DOUBLE_CONNECT_OK = 0,
+    /* Enable() never makes the robot operational: HIRE_FLEXIV_ERR_TIMEOUT after timeout_s. */
+    HIRE_FLEXIV_DOUBLE_CONNECT_NEVER_OPERATIONAL = 1,
+    /* The robot is in a fault that ClearFault() cannot clear: HIRE_FLEXIV_ERR_RUNTIME. */
+    HIRE_FLEXIV_DOUBLE_CONNECT_UNCLEARABLE_FAULT = 2,
+    /* No robot answers: HIRE_FLEXIV_ERR_RUNTIME. */
+    HIRE_FLEXIV_DOUBLE_CONNECT_UNREACHABLE = 3
+};
+void hire_flexiv_double_arm_connect(int32_t behavior);
+
 #ifdef __cplusplus
 }
 #endif

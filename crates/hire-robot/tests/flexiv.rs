@@ -286,3 +286,315 @@ fn an_episode_runs_end_to_end_on_the_flexiv_double() {
         log.counts[3]
     );
 }
+
+// ---- fault injection: each RDK failure mode reaches Rust as its error and holds the runtime ----
+
+use hire_core::HoldCause;
+use hire_robot::flexiv::double::{ConnectFault, DoubleFault, Exception, ShimCall};
+use hire_robot::EndReason;
+
+fn throw(call: ShimCall, exception: Exception, message: &str) -> DoubleFault {
+    DoubleFault::Throw {
+        call: Some(call),
+        exception,
+        count: Some(1),
+        message: message.into(),
+    }
+}
+
+#[test]
+fn each_armed_fault_reaches_rust_as_its_error() {
+    let exceptions = [
+        Exception::InvalidArgument,
+        Exception::Logic,
+        Exception::Runtime,
+        Exception::Other,
+    ];
+    for exception in exceptions {
+        for call in [ShimCall::ReadStates, ShimCall::SendCartesian] {
+            let mut b = connect(config());
+            b.reset(0).unwrap();
+            b.set_mode(ControlMode::MotionForce { realtime: false })
+                .unwrap();
+            b.double_arm_fault(0.01, &throw(call, exception, "injected"));
+            // Before the armed time nothing fails.
+            b.state().unwrap();
+            b.send(&command()).unwrap();
+            for _ in 0..10 {
+                b.advance(1e-3).unwrap();
+            }
+            // NRT sends are decimated: the fault strikes the first one forwarded.
+            let err = match call {
+                ShimCall::ReadStates => b.state().unwrap_err(),
+                _ => (0..10)
+                    .find_map(|_| b.send(&command()).err())
+                    .expect("a send reached the shim"),
+            };
+            let want_call = match call {
+                ShimCall::ReadStates => "hire_flexiv_read_states",
+                _ => "hire_flexiv_send_cartesian_motion_force",
+            };
+            match &err {
+                Error::Flexiv {
+                    call: c,
+                    kind,
+                    message,
+                } => {
+                    assert_eq!(*c, want_call, "{err}");
+                    assert_eq!(*kind, exception.kind(), "{err}");
+                    assert_eq!(message, "injected");
+                }
+                other => panic!("{exception:?} from {call:?}: {other}"),
+            }
+            // count = 1: the next call works again.
+            b.state().unwrap();
+        }
+    }
+    assert_eq!(Exception::InvalidArgument.kind(), "invalid_argument");
+    assert_eq!(Exception::Logic.kind(), "logic_error");
+    assert_eq!(Exception::Runtime.kind(), "runtime_error");
+
+    // A fault: the robot stops; every state read reports it; commands are rejected.
+    let mut b = connect(config());
+    b.reset(0).unwrap();
+    b.set_mode(ControlMode::MotionForce { realtime: false })
+        .unwrap();
+    b.double_arm_fault(0.0, &DoubleFault::RobotFault);
+    for _ in 0..2 {
+        let err = b.state().unwrap_err();
+        assert!(
+            matches!(&err, Error::Backend { message, .. } if message.contains("reports a fault")),
+            "{err}"
+        );
+    }
+    assert_eq!(b.double_log().mode, 0, "the faulted robot is idle");
+    let err = b
+        .set_mode(ControlMode::MotionForce { realtime: false })
+        .unwrap_err();
+    assert!(err.to_string().contains("logic_error"), "{err}");
+
+    // Emergency stop: not operational.
+    let mut b = connect(config());
+    b.reset(0).unwrap();
+    b.double_arm_fault(0.0, &DoubleFault::NotOperational);
+    let err = b.poll_wrench().unwrap_err();
+    assert!(
+        matches!(&err, Error::Backend { message, .. } if message.contains("not operational")),
+        "{err}"
+    );
+
+    // A lost connection: every call throws runtime_error from then on.
+    let mut b = connect(config());
+    b.reset(0).unwrap();
+    b.double_arm_fault(0.0, &DoubleFault::LostConnection);
+    for _ in 0..3 {
+        let err = b.state().unwrap_err();
+        assert!(
+            matches!(&err, Error::Flexiv { kind: "runtime_error", message, .. } if message.contains("lost connection")),
+            "{err}"
+        );
+    }
+    let err = b.stop().unwrap_err();
+    assert!(
+        matches!(
+            err,
+            Error::Flexiv {
+                call: "hire_flexiv_stop",
+                ..
+            }
+        ),
+        "{err}"
+    );
+}
+
+#[test]
+fn connect_failures_reach_rust_as_their_errors() {
+    // A robot that never becomes operational: a timeout, after the configured wait.
+    FlexivBackend::double_arm_connect(ConnectFault::NeverOperational);
+    let mut cfg = config();
+    cfg.connect_timeout_s = 0.05;
+    let t0 = std::time::Instant::now();
+    let err = FlexivBackend::connect(cfg, Limits::default())
+        .err()
+        .unwrap();
+    assert!(
+        t0.elapsed().as_secs_f64() >= 0.05,
+        "waited connect_timeout_s"
+    );
+    assert!(
+        matches!(&err, Error::Flexiv { call: "hire_flexiv_connect", kind: "timeout", message } if message.contains("operational")),
+        "{err}"
+    );
+    FlexivBackend::double_arm_connect(ConnectFault::UnclearableFault);
+    let err = FlexivBackend::connect(config(), Limits::default())
+        .err()
+        .unwrap();
+    assert!(
+        matches!(&err, Error::Flexiv { kind: "runtime_error", message, .. } if message.contains("ClearFault")),
+        "{err}"
+    );
+    FlexivBackend::double_arm_connect(ConnectFault::Unreachable);
+    let err = FlexivBackend::connect(config(), Limits::default())
+        .err()
+        .unwrap();
+    assert!(
+        matches!(
+            &err,
+            Error::Flexiv {
+                kind: "runtime_error",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // Armed once: the next connect works.
+    assert!(FlexivBackend::connect(config(), Limits::default()).is_ok());
+}
+
+/// What a fault mid-episode must produce.
+struct Expect {
+    /// In the error message.
+    message: &'static [&'static str],
+    /// The hold command reached the robot.
+    hold_sent: bool,
+    /// The final stop reached the robot.
+    stopped: bool,
+}
+
+#[test]
+fn each_rdk_failure_mid_episode_puts_the_runtime_in_a_recorded_hold() {
+    let cases: Vec<(DoubleFault, Expect)> = vec![
+        (
+            throw(
+                ShimCall::SendCartesian,
+                Exception::InvalidArgument,
+                "bad pose",
+            ),
+            Expect {
+                message: &[
+                    "hire_flexiv_send_cartesian_motion_force",
+                    "(invalid_argument)",
+                    "bad pose",
+                ],
+                hold_sent: true,
+                stopped: true,
+            },
+        ),
+        (
+            throw(ShimCall::SendCartesian, Exception::Logic, "wrong mode"),
+            Expect {
+                message: &["(logic_error)", "wrong mode"],
+                hold_sent: true,
+                stopped: true,
+            },
+        ),
+        (
+            throw(ShimCall::ReadStates, Exception::Runtime, "comms hiccup"),
+            Expect {
+                message: &["hire_flexiv_read_states", "(runtime_error)", "comms hiccup"],
+                hold_sent: true,
+                stopped: true,
+            },
+        ),
+        (
+            throw(ShimCall::ReadStates, Exception::Other, "bad_alloc"),
+            Expect {
+                message: &["(exception)", "bad_alloc"],
+                hold_sent: true,
+                stopped: true,
+            },
+        ),
+        (
+            DoubleFault::RobotFault,
+            Expect {
+                message: &[
+                    "reports a fault",
+                    "the hold command failed too",
+                    "logic_error",
+                ],
+                hold_sent: false,
+                stopped: true,
+            },
+        ),
+        (
+            DoubleFault::NotOperational,
+            Expect {
+                message: &["not operational", "the hold command failed too"],
+                hold_sent: false,
+                stopped: true,
+            },
+        ),
+        (
+            DoubleFault::LostConnection,
+            Expect {
+                message: &["lost connection", "the hold command failed too"],
+                hold_sent: false,
+                stopped: false,
+            },
+        ),
+    ];
+    for (fault, expect) in cases {
+        let limits = Limits::default();
+        let mut b = Recorder::new(connect(config()));
+        // Move down at the speed limit: the arm is moving when the fault strikes.
+        let reasoner = ScriptReasoner::new(|_k, obs| {
+            let mut p = obs.tcp_pose;
+            p.translation.z -= 0.2;
+            p
+        });
+        let mut p = policy(reasoner, None, &limits);
+        b.inner.double_arm_fault(0.5, &fault);
+        let mut cfg = RuntimeConfig::default();
+        cfg.episode.max_duration_s = 1.0;
+        let rec = run_episode(&mut p, &mut b, &cfg, 0).unwrap();
+        let what = format!("{fault:?}");
+        let EndReason::BackendError { message } = &rec.end else {
+            panic!("{what}: ended {:?}", rec.end);
+        };
+        for m in expect.message {
+            assert!(message.contains(m), "{what}: {m:?} not in {message:?}");
+        }
+        assert_eq!(rec.holds.len(), 1, "{what}: {:?}", rec.holds);
+        let h = &rec.holds[0];
+        assert_eq!(h.cause, HoldCause::BackendFault, "{what}");
+        assert!(
+            h.detail.contains(expect.message[0]),
+            "{what}: {:?}",
+            h.detail
+        );
+        let t = h.t.as_secs_f64();
+        assert!((0.5..0.511).contains(&t), "{what}: at {t}");
+        assert_eq!(h.end, Some(h.t), "{what}: the episode ends at the fault");
+        // The hold is at the last pose measured before the failure, and it is the last
+        // command (no motion after the fault).
+        let (n, last) = b.sent.last().cloned().unwrap();
+        assert!(last.hold, "{what}: {last:?}");
+        assert_eq!(last.pose_target, b.states[n - 1].tcp_pose, "{what}");
+        assert_eq!(h.pose, b.states[n - 1].tcp_pose, "{what}");
+        assert!(
+            b.sent[..b.sent.len() - 1].iter().all(|(_, c)| !c.hold),
+            "{what}"
+        );
+        let z0 = b.init.as_ref().unwrap().tcp_pose.translation.z;
+        assert!(
+            h.pose.translation.z < z0 - 0.03,
+            "{what}: the arm had moved"
+        );
+        let log = b.inner.double_log();
+        let at_robot = pose_from_rdk(&log.pose);
+        if expect.hold_sent {
+            assert!(
+                (at_robot.translation.vector - h.pose.translation.vector).norm() < 1e-12,
+                "{what}: the robot's last command is the hold"
+            );
+            assert!(log.wrench.iter().all(|w| *w == 0.0), "{what}");
+        } else {
+            assert!(
+                (at_robot.translation.vector - h.pose.translation.vector).norm() > 1e-6,
+                "{what}: the hold could not reach the robot"
+            );
+        }
+        assert_eq!(log.counts[5], u64::from(expect.stopped), "{what}: stop");
+        assert_eq!(b.stops, 1, "{what}: the runtime tried to stop");
+    }
+}

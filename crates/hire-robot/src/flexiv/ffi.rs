@@ -155,4 +155,25 @@ extern "C" {
         code: i32,
         message: *const c_char,
     );
+    pub fn hire_flexiv_double_arm_fault(
+        r: *mut hire_flexiv_robot,
+        kind: i32,
+        at_s: f64,
+        calls: u32,
+        code: i32,
+        count: i32,
+        message: *const c_char,
+    );
+    pub fn hire_flexiv_double_arm_connect(behavior: i32);
 }
+
+// hire_flexiv_double_fault_kind
+pub const DOUBLE_FAULT_THROW: i32 = 1;
+pub const DOUBLE_FAULT_ROBOT_FAULT: i32 = 2;
+pub const DOUBLE_FAULT_NOT_OPERATIONAL: i32 = 3;
+pub const DOUBLE_FAULT_LOST_CONNECTION: i32 = 4;
+
+// hire_flexiv_double_connect
+pub const DOUBLE_CONNECT_NEVER_OPERATIONAL: i32 = 1;
+pub const DOUBLE_CONNECT_UNCLEARABLE_FAULT: i32 = 2;
+pub const DOUBLE_CONNECT_UNREACHABLE: i32 = 3;

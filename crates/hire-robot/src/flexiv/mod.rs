@@ -276,7 +276,16 @@ impl FlexivBackend {
         let code = unsafe { ffi::hire_flexiv_read_states(self.h.as_ptr(), &mut s, &mut err) };
         check("hire_flexiv_read_states", code, &err)?;
         if s.fault != 0 {
-            return Err(Error::backend(&self.name, "the robot reports a fault"));
+            return Err(Error::backend(
+                &self.name,
+                "the robot reports a fault (it has stopped; clear the fault before reconnecting)",
+            ));
+        }
+        if s.operational == 0 {
+            return Err(Error::backend(
+                &self.name,
+                "the robot is not operational (emergency stop engaged, or no longer enabled)",
+            ));
         }
         Ok(s)
     }
@@ -504,10 +513,95 @@ impl RobotBackend for FlexivBackend {
     }
 }
 
-/// Inspection of the C test double (feature `flexiv-test-double`).
+/// Inspection of, and fault injection into, the C test double (feature `flexiv-test-double`).
+///
+/// | armed with | what the RDK would do | what reaches Rust |
+/// |---|---|---|
+/// | [`DoubleFault::Throw`] | a call throws `std::invalid_argument` / `logic_error` / `runtime_error` / another exception | [`crate::Error::Flexiv`] with that `kind` and the call's name |
+/// | [`DoubleFault::RobotFault`] | the robot faults and stops; `fault()` is true | [`crate::Error::Backend`] "reports a fault" from the next state read |
+/// | [`DoubleFault::NotOperational`] | emergency stop: the robot stops, `operational()` is false | [`crate::Error::Backend`] "not operational" |
+/// | [`DoubleFault::LostConnection`] | every call throws `runtime_error` | [`crate::Error::Flexiv`] `runtime_error`, every call |
+/// | [`ConnectFault::NeverOperational`] | `Enable()` never makes it operational | [`crate::Error::Flexiv`] `timeout` from connect, after `connect_timeout_s` |
+/// | [`ConnectFault::UnclearableFault`] | in fault, `ClearFault()` fails | [`crate::Error::Flexiv`] `runtime_error` from connect |
+/// | [`ConnectFault::Unreachable`] | no robot answers | [`crate::Error::Flexiv`] `runtime_error` from connect |
 #[cfg(feature = "flexiv-test-double")]
 pub mod double {
-    use super::FlexivBackend;
+    use super::{ffi, FlexivBackend};
+
+    /// A shim call that a [`DoubleFault::Throw`] can target.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum ShimCall {
+        /// `hire_flexiv_switch_mode`.
+        SwitchMode = 1 << 0,
+        /// `hire_flexiv_set_force_control_frame`.
+        ForceControlFrame = 1 << 1,
+        /// `hire_flexiv_set_force_control_axis`.
+        ForceControlAxis = 1 << 2,
+        /// `hire_flexiv_send_cartesian_motion_force` (NRT).
+        SendCartesian = 1 << 3,
+        /// `hire_flexiv_stream_cartesian_motion_force` (RT).
+        StreamCartesian = 1 << 4,
+        /// `hire_flexiv_read_states` (every state read and wrench poll).
+        ReadStates = 1 << 5,
+        /// `hire_flexiv_stop`.
+        Stop = 1 << 6,
+        /// `hire_flexiv_gripper_params` and `hire_flexiv_gripper_move`.
+        Gripper = 1 << 7,
+    }
+
+    /// The C++ exception a [`DoubleFault::Throw`] stands for (the shim's error codes).
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum Exception {
+        /// `std::invalid_argument`.
+        InvalidArgument = 2,
+        /// `std::logic_error` (wrong mode, not enabled).
+        Logic = 3,
+        /// `std::runtime_error` (not operational, communication).
+        Runtime = 4,
+        /// Any other exception.
+        Other = 5,
+    }
+
+    impl Exception {
+        /// The `kind` that [`crate::Error::Flexiv`] reports for it.
+        pub fn kind(self) -> &'static str {
+            super::kind_of(self as i32)
+        }
+    }
+
+    /// A fault the C model strikes with once its time reaches the armed instant.
+    #[derive(Debug, Clone, PartialEq, Eq)]
+    pub enum DoubleFault {
+        /// `call` (`None`: every call) throws `exception` with `message`, `count` times
+        /// (`None`: every such call from then on).
+        Throw {
+            /// The targeted call.
+            call: Option<ShimCall>,
+            /// What it throws.
+            exception: Exception,
+            /// How many calls fail.
+            count: Option<u32>,
+            /// The exception's `what()`.
+            message: String,
+        },
+        /// The robot faults and stops (states report `fault`).
+        RobotFault,
+        /// Emergency stop: the robot stops, states report it not operational.
+        NotOperational,
+        /// The connection is lost: every call throws `runtime_error`.
+        LostConnection,
+    }
+
+    /// What the next [`FlexivBackend::connect`] on the calling thread meets.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq)]
+    pub enum ConnectFault {
+        /// The robot never becomes operational: a `timeout` after `connect_timeout_s`.
+        NeverOperational,
+        /// The robot is in a fault that cannot be cleared.
+        UnclearableFault,
+        /// No robot answers.
+        Unreachable,
+    }
 
     /// What the test double has received, as the RDK would.
     #[derive(Debug, Clone, Copy, PartialEq)]
@@ -582,6 +676,52 @@ pub mod double {
             let m = std::ffi::CString::new(message).unwrap_or_default();
             // SAFETY: valid handle and NUL-terminated string.
             unsafe { super::ffi::hire_flexiv_double_fail_next(self.h.as_ptr(), code, m.as_ptr()) }
+        }
+
+        /// Arm `fault` to strike at model time `at_s` (s since connect; the model's time
+        /// advances with [`crate::RobotBackend::advance`]). One fault is armed at a time.
+        pub fn double_arm_fault(&mut self, at_s: f64, fault: &DoubleFault) {
+            let (kind, calls, code, count, message) = match fault {
+                DoubleFault::Throw {
+                    call,
+                    exception,
+                    count,
+                    message,
+                } => (
+                    ffi::DOUBLE_FAULT_THROW,
+                    call.map_or(0, |c| c as u32),
+                    *exception as i32,
+                    count.map_or(0, |n| i32::try_from(n.max(1)).unwrap_or(i32::MAX)),
+                    message.as_str(),
+                ),
+                DoubleFault::RobotFault => (ffi::DOUBLE_FAULT_ROBOT_FAULT, 0, 0, 0, ""),
+                DoubleFault::NotOperational => (ffi::DOUBLE_FAULT_NOT_OPERATIONAL, 0, 0, 0, ""),
+                DoubleFault::LostConnection => (ffi::DOUBLE_FAULT_LOST_CONNECTION, 0, 0, 0, ""),
+            };
+            let m = std::ffi::CString::new(message).unwrap_or_default();
+            // SAFETY: valid handle and NUL-terminated string.
+            unsafe {
+                ffi::hire_flexiv_double_arm_fault(
+                    self.h.as_ptr(),
+                    kind,
+                    at_s,
+                    calls,
+                    code,
+                    count,
+                    m.as_ptr(),
+                )
+            }
+        }
+
+        /// Make the next [`FlexivBackend::connect`] on this thread meet `fault`.
+        pub fn double_arm_connect(fault: ConnectFault) {
+            let b = match fault {
+                ConnectFault::NeverOperational => ffi::DOUBLE_CONNECT_NEVER_OPERATIONAL,
+                ConnectFault::UnclearableFault => ffi::DOUBLE_CONNECT_UNCLEARABLE_FAULT,
+                ConnectFault::Unreachable => ffi::DOUBLE_CONNECT_UNREACHABLE,
+            };
+            // SAFETY: a plain C function setting a thread-local.
+            unsafe { ffi::hire_flexiv_double_arm_connect(b) }
         }
     }
 }
