@@ -13,8 +13,10 @@ use nalgebra::Isometry3;
 const DT: f64 = 1e-3;
 
 fn cfg(limits: &Limits, duration: f64) -> RuntimeConfig {
-    let mut c = RuntimeConfig::default();
-    c.limits = limits.clone();
+    let mut c = RuntimeConfig {
+        limits: limits.clone(),
+        ..Default::default()
+    };
     c.episode.max_duration_s = duration;
     c.safety.hold_s = 0.1;
     c
@@ -74,7 +76,7 @@ fn an_executor_far_outside_non_default_limits_is_clamped_tick_by_tick() {
     let mut saturated = [false; 6];
     for (k, c) in sent.iter().enumerate() {
         assert!(limits.admits(c), "tick {k}: {c:?}");
-        for i in 0..6 {
+        for (i, sat) in saturated.iter_mut().enumerate() {
             assert_eq!(
                 c.twist_target[i].abs(),
                 limits.max_twist[i],
@@ -82,7 +84,7 @@ fn an_executor_far_outside_non_default_limits_is_clamped_tick_by_tick() {
             );
             if c.force_axes[i] {
                 assert_eq!(c.wrench_target[i].abs(), limits.max_wrench[i], "tick {k}");
-                saturated[i] = true;
+                *sat = true;
             } else {
                 assert_eq!(c.wrench_target[i], 0.0, "tick {k}: unselected axis {i}");
             }

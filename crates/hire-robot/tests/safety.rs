@@ -291,8 +291,10 @@ fn far(k: usize, obs: &hire_core::Observation) -> hire_core::Pose {
 }
 
 fn tight_cfg(duration: f64, clock: ClockMode) -> RuntimeConfig {
-    let mut c = RuntimeConfig::default();
-    c.limits = tight_limits();
+    let mut c = RuntimeConfig {
+        limits: tight_limits(),
+        ..Default::default()
+    };
     c.episode.max_duration_s = duration;
     c.episode.clock = clock;
     c.safety.hold_s = 0.1;

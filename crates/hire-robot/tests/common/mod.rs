@@ -460,6 +460,9 @@ pub fn tight_limits() -> Limits {
     }
 }
 
+/// Changes the `i`-th state a [`Recorder`] reads.
+pub type CorruptFn = Box<dyn Fn(usize, &mut RobotState) + Send>;
+
 /// A backend wrapper that records, in order, every state the runtime read and every command
 /// it sent (with how many states had been read before it).
 pub struct Recorder<B> {
@@ -470,7 +473,7 @@ pub struct Recorder<B> {
     pub sent: Vec<(usize, BackendCommand)>,
     pub stops: usize,
     /// Applied to the `i`-th state read before it is recorded and returned.
-    pub corrupt: Option<Box<dyn Fn(usize, &mut RobotState) + Send>>,
+    pub corrupt: Option<CorruptFn>,
 }
 
 impl<B> Recorder<B> {
