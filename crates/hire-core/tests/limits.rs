@@ -103,3 +103,175 @@ fn chunk_sampling_interpolates_and_holds_at_the_ends() {
     assert!((at(9.0) - Vector3::new(3.0, 0.0, 0.0)).norm() < 1e-12);
     assert_eq!(chunk.t_end(), Instant::from_secs_f64(1.2));
 }
+
+/// Limits that differ per axis and from the defaults (positive, finite).
+fn any_limits() -> impl Strategy<Value = Limits> {
+    (
+        prop::array::uniform6(1e-3f64..60.0),
+        prop::array::uniform6(1e-3f64..4.0),
+        1e-4f64..0.05,
+        1e-4f64..0.5,
+        prop::array::uniform2(1e-2f64..20.0),
+    )
+        .prop_map(|(w, tw, dp, rho, acc)| Limits {
+            max_wrench: w,
+            max_twist: tw,
+            max_delta_perp: dp,
+            max_rho_rate: rho,
+            max_acc: acc,
+        })
+}
+
+fn all_finite(c: &BackendCommand) -> bool {
+    let iso = |p: &Isometry3<f64>| {
+        p.translation.vector.iter().all(|x| x.is_finite())
+            && p.rotation.coords.iter().all(|x| x.is_finite())
+    };
+    iso(&c.pose_target)
+        && iso(&c.force_frame)
+        && c.twist_target.iter().all(|x| x.is_finite())
+        && c.wrench_target.iter().all(|x| x.is_finite())
+        && c.max_vel.iter().chain(&c.max_acc).all(|x| x.is_finite())
+        && c.gripper.is_finite()
+}
+
+proptest! {
+    /// Field by field, `clamp` applies *these* limits (not the defaults), and fails exactly
+    /// when a field is not finite.
+    #[test]
+    fn clamp_applies_the_given_limits_field_by_field(limits in any_limits(), cmd in command()) {
+        prop_assert!(limits.validate().is_ok());
+        match limits.clamp(&cmd) {
+            Ok(out) => {
+                prop_assert!(all_finite(&cmd));
+                prop_assert!(limits.admits(&out), "{out:?}");
+                for i in 0..6 {
+                    let w = if cmd.force_axes[i] {
+                        cmd.wrench_target[i].clamp(-limits.max_wrench[i], limits.max_wrench[i])
+                    } else {
+                        0.0
+                    };
+                    prop_assert_eq!(out.wrench_target[i], w, "wrench axis {}", i);
+                    prop_assert_eq!(
+                        out.twist_target[i],
+                        cmd.twist_target[i].clamp(-limits.max_twist[i], limits.max_twist[i]),
+                        "twist axis {}", i
+                    );
+                }
+                let lin = limits.max_twist[..3].iter().cloned().fold(f64::INFINITY, f64::min);
+                let ang = limits.max_twist[3..].iter().cloned().fold(f64::INFINITY, f64::min);
+                prop_assert_eq!(out.max_vel, [cmd.max_vel[0].clamp(0.0, lin), cmd.max_vel[1].clamp(0.0, ang)]);
+                prop_assert_eq!(
+                    out.max_acc,
+                    [cmd.max_acc[0].clamp(0.0, limits.max_acc[0]), cmd.max_acc[1].clamp(0.0, limits.max_acc[1])]
+                );
+                prop_assert_eq!(out.gripper, cmd.gripper.clamp(0.0, 1.0));
+                prop_assert_eq!(out.force_axes, cmd.force_axes);
+                prop_assert_eq!(out.hold, cmd.hold);
+                prop_assert_eq!(out.pose_target.translation, cmd.pose_target.translation);
+                prop_assert!((out.pose_target.rotation.norm() - 1.0).abs() < 1e-9);
+                prop_assert!(out.pose_target.rotation.angle_to(&UnitQuaternion::new_normalize(cmd.pose_target.rotation.into_inner())) < 1e-12);
+            }
+            Err(cause) => {
+                prop_assert_eq!(cause, HoldCause::NonFiniteCommand);
+                prop_assert!(!all_finite(&cmd), "a finite command was refused: {cmd:?}");
+                let hold = limits.hold(&cmd.pose_target, cmd.gripper);
+                prop_assert!(limits.admits(&hold) && hold.hold);
+            }
+        }
+    }
+}
+
+#[test]
+fn admits_rejects_each_field_just_outside_the_limits() {
+    let limits = Limits {
+        max_wrench: [4.0, 5.0, 6.0, 0.2, 0.3, 0.4],
+        max_twist: [0.03, 0.04, 0.05, 0.2, 0.3, 0.4],
+        max_delta_perp: 0.002,
+        max_rho_rate: 0.02,
+        max_acc: [0.5, 1.5],
+    };
+    assert_eq!(limits.linear_speed_cap(), 0.03);
+    assert_eq!(limits.angular_speed_cap(), 0.2);
+    let mut base = limits.hold(&Pose::translation(0.1, 0.2, 0.3), 0.5);
+    base.force_axes = [true; 6];
+    base.wrench_target = Vector6::from(limits.max_wrench);
+    base.twist_target = -Vector6::from(limits.max_twist);
+    assert!(limits.admits(&base), "at the bounds is inside");
+    assert_eq!(
+        limits.clamp(&base).unwrap().wrench_target,
+        base.wrench_target
+    );
+    let eps = 1e-9;
+    let mut outside: Vec<BackendCommand> = Vec::new();
+    for i in 0..6 {
+        let mut c = base.clone();
+        c.wrench_target[i] += eps;
+        outside.push(c);
+        let mut c = base.clone();
+        c.wrench_target[i] = -c.wrench_target[i] - eps;
+        outside.push(c);
+        let mut c = base.clone();
+        c.twist_target[i] -= eps;
+        outside.push(c);
+        let mut c = base.clone();
+        c.force_axes[i] = false; // a wrench on an unselected axis
+        outside.push(c);
+    }
+    for (j, field) in [0.03 + eps, 0.2 + eps].iter().enumerate() {
+        let mut c = base.clone();
+        c.max_vel[j] = *field;
+        outside.push(c);
+        let mut c = base.clone();
+        c.max_acc[j] = limits.max_acc[j] + eps;
+        outside.push(c);
+    }
+    for g in [-eps, 1.0 + eps] {
+        let mut c = base.clone();
+        c.gripper = g;
+        outside.push(c);
+    }
+    for (n, c) in outside.iter().enumerate() {
+        assert!(!limits.admits(c), "case {n} admitted: {c:?}");
+        let back = limits.clamp(c).unwrap();
+        assert!(
+            limits.admits(&back),
+            "case {n}: clamp brings it back inside"
+        );
+    }
+    // The defaults would admit most of these: the test is about *these* limits.
+    assert!(
+        outside
+            .iter()
+            .filter(|c| Limits::default().admits(c))
+            .count()
+            > 20
+    );
+}
+
+#[test]
+fn a_hold_is_still_zero_effort_whatever_the_gripper() {
+    let limits = Limits {
+        max_twist: [0.03, 0.04, 0.05, 0.2, 0.3, 0.4],
+        max_acc: [0.5, 1.5],
+        ..Limits::default()
+    };
+    let pose = Pose::translation(0.1, -0.2, 0.3);
+    for (g, want) in [
+        (f64::NAN, 1.0),
+        (f64::INFINITY, 1.0),
+        (-3.0, 0.0),
+        (7.0, 1.0),
+        (0.25, 0.25),
+    ] {
+        let h = limits.hold(&pose, g);
+        assert!(h.hold && limits.admits(&h));
+        assert_eq!(h.pose_target, pose);
+        assert_eq!(h.gripper, want, "gripper {g}");
+        assert_eq!(h.twist_target, Vector6::zeros());
+        assert_eq!(h.wrench_target, Vector6::zeros());
+        assert_eq!(h.force_axes, [false; 6]);
+        assert_eq!(h.max_vel, [0.03, 0.2]);
+        assert_eq!(h.max_acc, [0.5, 1.5]);
+    }
+}
