@@ -1,6 +1,6 @@
-# PyTorch eager reference of hire-isr's default-size ISR (DESIGN.md §1), for the speed ratio
-# in DESIGN.md §10. Same architecture, sizes and ops as crates/hire-isr (model.rs, encoder.rs,
-# backbone.rs, expert.rs), timed the way ../shared/perf/torch_reference_probe.py does:
+# PyTorch eager reference of hire-isr's default-size ISR (docs/architecture.md#default-sizes), for the speed ratio
+# in docs/architecture.md#performance. Same architecture, sizes and ops as crates/hire-isr (model.rs, encoder.rs,
+# backbone.rs, expert.rs), timed as follows:
 #   - decision at batch 1: Force Perceiver + backbone prefix (once) + prefix K/V (once) + 10 Euler
 #     steps of the action expert, no grad;
 #   - train step at batch 32: flow loss + 0.1 * forecast loss, backward, AdamW.

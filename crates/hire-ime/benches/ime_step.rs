@@ -1,6 +1,6 @@
 //! The full 50 Hz executor step at the default size: IME network tick (one GRU step, wrist
 //! CNN, FiLM heads) + Clarabel projection + embedding + one controller step. Prints median and
-//! p99 from a plain timing loop, then runs criterion. Target (DESIGN.md §10): p99 < 2 ms on
+//! p99 from a plain timing loop, then runs criterion. Target (docs/architecture.md#performance): p99 < 2 ms on
 //! one core (run with `RAYON_NUM_THREADS=1` to pin candle to one thread).
 
 use candle_core::Device;

@@ -28,7 +28,7 @@ use hire_core::config::PartConfig;
 use hire_core::{Authority, AuthorityArbiter, Instant, WrenchSample};
 use serde::{Deserialize, Serialize};
 
-/// Parameters of `contact-hysteresis` (DESIGN.md §4 defaults).
+/// Parameters of `contact-hysteresis` (defaults: docs/architecture.md#arbiter).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct HysteresisParams {

@@ -1,4 +1,4 @@
-//! The projection of DESIGN.md §5: feasibility under hostile input, idempotence, optimality,
+//! The projection QP (docs/architecture.md#projection): feasibility under hostile input, idempotence, optimality,
 //! monotone ρ, selection, fallback.
 
 mod common;

@@ -1,5 +1,5 @@
 //! Criterion benchmarks of the default-size ISR: one decision (batch 1) and one training step
-//! (batch 32). Set `RAYON_NUM_THREADS=1` for the decision (DESIGN.md §10: one core).
+//! (batch 32). Set `RAYON_NUM_THREADS=1` for the decision (its latency target is for one core: docs/architecture.md#performance).
 
 use candle_core::Device;
 use criterion::{criterion_group, criterion_main, Criterion};

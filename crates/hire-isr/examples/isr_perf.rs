@@ -1,4 +1,4 @@
-//! ISR performance at the default size (DESIGN.md §1, §10): decision latency (batch 1,
+//! ISR performance at the default size (docs/architecture.md#default-sizes, #performance): decision latency (batch 1,
 //! encoder + backbone + 10 flow steps) with one thread, and training throughput (batch 32,
 //! forward + backward + AdamW) with the threads given.
 //!

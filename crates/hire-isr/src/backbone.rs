@@ -1,6 +1,6 @@
 //! The vision–language–state backbone: observation → prefix tokens → contextualized prefix.
 //!
-//! # How it works (default `small-transformer`, DESIGN.md §1)
+//! # How it works (default `small-transformer`; sizes in docs/architecture.md#default-sizes)
 //! 1. [`ObsEncoding::from_observation`] turns an [`Observation`] into numbers: each configured
 //!    view (`h × w × c`, default 48 × 48 × 2) → `(h/p)·(w/p)` flattened `p × p × c` patches
 //!    (default 16 of 12 × 12); the instruction → up to `max_words` hashed word ids (FNV-1a of
@@ -281,7 +281,7 @@ macro_rules! register_backbone {
     };
 }
 
-/// Parameters of `small-transformer` (defaults = DESIGN.md §1).
+/// Parameters of `small-transformer` (defaults: docs/architecture.md#default-sizes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SmallTransformerParams {

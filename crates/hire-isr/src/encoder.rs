@@ -85,7 +85,7 @@ impl Module for CausalConv {
     }
 }
 
-/// Parameters of the `force-perceiver` encoder (defaults = DESIGN.md §1).
+/// Parameters of the `force-perceiver` encoder (defaults: docs/architecture.md#default-sizes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ForcePerceiverParams {

@@ -17,7 +17,7 @@ use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use serde::{Deserialize, Serialize};
 
-/// Action-expert and chunk parameters (defaults = DESIGN.md §1).
+/// Action-expert and chunk parameters (defaults: docs/architecture.md#default-sizes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ExpertConfig {

@@ -31,7 +31,7 @@
 //! use hire_isr::{IsrConfig, IsrDataset, IsrModel, IsrReasoner, TrainConfig, Trainer};
 //! # fn episodes() -> Vec<hire_core::dataset::Episode> { vec![] }
 //! let data = IsrDataset::new(episodes());            // hire_core::dataset::Episode
-//! let cfg = IsrConfig::default();                     // DESIGN.md §1 sizes
+//! let cfg = IsrConfig::default();                     // default sizes (docs/architecture.md#default-sizes)
 //! let model = IsrModel::new(&cfg, &data.stats(&cfg), &candle_core::Device::Cpu)?;
 //! let mut trainer = Trainer::new(model, TrainConfig::default())?;
 //! trainer.train(&data, Some(std::path::Path::new("runs/isr")))?;   // checkpoints + resume

@@ -20,7 +20,7 @@ use hire_core::{HistoryEncoder, HistoryTensors, Resampler};
 use serde::{Deserialize, Serialize};
 use std::time::Duration;
 
-/// Forecast-head parameters (defaults = DESIGN.md §1).
+/// Forecast-head parameters (defaults: docs/architecture.md#default-sizes).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct ForecastConfig {

@@ -1,5 +1,5 @@
 //! Layers built from primitive candle ops, so that every one has a backward pass
-//! (DESIGN.md §11: candle's fused `LayerNorm` and `softmax_last_dim` have none).
+//! (candle's fused `LayerNorm` and `softmax_last_dim` have none: docs/architecture.md#dependency-notes).
 //!
 //! Shapes: `B` batch, `N`/`M` tokens, `D` width. Weight names mirror the struct nesting
 //! (`vb.pp(..)`), so checkpoint keys are stable.

@@ -1,6 +1,6 @@
-//! The runtime's config: loop rates (DESIGN.md §4), chunk blending, safety, limits, episode.
+//! The runtime's config: loop rates (docs/architecture.md#rates), chunk blending, safety, limits, episode.
 //!
-//! Every field has the default of DESIGN.md, so an empty `[runtime]` table is valid:
+//! Every field has a default (docs/architecture.md#rates, #safety), so an empty `[runtime]` table is valid:
 //!
 //! ```
 //! use hire_robot::{Blending, RuntimeConfig};

@@ -1,6 +1,6 @@
 //! Simulator configuration: physics, the emulated arm controller, the F/T sensor, cameras.
 //!
-//! Every struct has a `Default` with the values of DESIGN.md §6 and deserializes from TOML/JSON
+//! Every struct has a `Default` with the values described in docs/tasks.md#common-setup and deserializes from TOML/JSON
 //! with unknown keys rejected.
 
 use serde::{Deserialize, Serialize};

@@ -1,4 +1,4 @@
-//! `hire-sim`: rapier3d scenes of the three visually aliased contact tasks (DESIGN.md §6), with
+//! `hire-sim`: rapier3d scenes of the three visually aliased contact tasks (docs/tasks.md), with
 //! an emulated Flexiv motion–force controller, a 6-axis F/T sensor, ray-cast cameras, scripted
 //! experts, datasets and metrics.
 //!

@@ -7,7 +7,7 @@ use hire_core::{
     RobotState, WrenchSample,
 };
 
-/// Contact hysteresis on ‖F‖ (DESIGN.md §4 defaults): onset when ‖F‖ > `onset_n` for
+/// Contact hysteresis on ‖F‖ (the defaults of hire-ime's `contact-hysteresis`: docs/architecture.md#arbiter): onset when ‖F‖ > `onset_n` for
 /// `onset_s`, release when ‖F‖ < `release_n` for `release_s`, or on request.
 #[derive(Debug, Clone)]
 pub struct HysteresisArbiter {

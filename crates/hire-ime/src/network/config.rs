@@ -1,4 +1,4 @@
-//! Configuration of the IME network and its training: sizes (DESIGN.md §1 defaults), the
+//! Configuration of the IME network and its training: sizes (defaults in docs/architecture.md#default-sizes), the
 //! physical scales that normalize inputs and targets, loss weights and ablation switches.
 
 use serde::{Deserialize, Serialize};
@@ -73,8 +73,8 @@ pub struct ImeNetConfig {
     /// Scale of δ⊥ (m).
     pub delta_perp_scale: f64,
     /// A fifth head, a release logit: the executor asks the arbiter to hand authority back
-    /// when it says "release" for `release_confirm_ticks` ticks in a row (DESIGN.md §4: "an
-    /// executor can also request release"). It reads the fused features without training
+    /// when it says "release" for `release_confirm_ticks` ticks in a row (`AuthorityArbiter::request_release`, docs/architecture.md#arbiter).
+    /// (delete: the sentence ends on line 76; reflow the doc comment)It reads the fused features without training
     /// them (stop-gradient), so the other heads learn as without it. Off by default, so
     /// checkpoints written before it existed load unchanged; the `learned-release` variant
     /// (`configs/ablations/learned-release.toml`) turns it on.

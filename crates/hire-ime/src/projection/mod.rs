@@ -1,4 +1,4 @@
-//! Making an executor's raw command feasible: the projection of DESIGN.md §5.
+//! Making an executor's raw command feasible: the projection QP (docs/architecture.md#projection).
 //!
 //! Given the raw `U_nn = (ρ, δ⊥, W, S)` and the previous command, find the closest
 //! `x = (ρ, δ⊥, W)` in the weighted norm ‖x − x_nn‖_Q subject to

@@ -27,7 +27,7 @@ pub struct QpConfig {
     pub w_force: f64,
     /// Weight of each moment component (1/(N·m)²).
     pub w_moment: f64,
-    /// Clarabel gap and feasibility tolerance (DESIGN.md §11: 1e-6 keeps p99 < 50 µs).
+    /// Clarabel gap and feasibility tolerance (1e-6 with iterative refinement off, for the p99 < 50 µs target of docs/architecture.md#performance; `cargo bench -p hire-ime --bench projection` measures it).
     pub tol: f64,
     /// Clarabel iteration cap.
     pub max_iter: u32,
@@ -75,7 +75,7 @@ struct Cached {
     rows: usize,
 }
 
-/// The IME projection QP of DESIGN.md §5, solved with Clarabel (see the module docs for the
+/// The IME projection QP (docs/architecture.md#projection), solved with Clarabel (see the module docs for the
 /// constraints).
 ///
 /// Variables `x = (ρ, δ⊥, W)`, scaled per group by `1/√w` so the objective is

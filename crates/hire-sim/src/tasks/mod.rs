@@ -1,4 +1,4 @@
-//! The three tasks of DESIGN.md §6: scene construction, randomization, stage detectors, success
+//! The three tasks (docs/tasks.md): scene construction, randomization, stage detectors, success
 //! criteria, horizons, metrics and aliased decision states.
 //!
 //! World frame for every scene: z up, the work surface top at z = 0 (m).
