@@ -28,7 +28,7 @@ pub struct QpConfig {
     pub w_force: f64,
     /// Weight of each moment component (1/(N·m)²).
     pub w_moment: f64,
-    /// Clarabel gap and feasibility tolerance (DESIGN.md §11: 1e-6 keeps p99 < 50 µs).
+    /// Clarabel gap and feasibility tolerance (1e-6 with iterative refinement off, for the p99 < 50 µs target of docs/architecture.md#performance; `cargo bench -p hire-ime --bench projection` measures it).
     pub tol: f64,
     /// Clarabel iteration cap.
     pub max_iter: u32,
