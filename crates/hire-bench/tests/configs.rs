@@ -52,7 +52,7 @@ fn every_config_parses() {
                     exp.method("hire", Some(a)).unwrap();
                 }
             }
-            "shared" => {
+            "base" => {
                 // Blocks other configs lay underneath: not a method, never loaded alone.
                 assert!(
                     ["common", "backbone", "reasoner-only"].contains(&stem.as_str()),
@@ -125,11 +125,11 @@ fn shared_blocks_are_defined_once_and_reach_every_method() {
         assert!(
             cfg.doc
                 .source_of("policy.limits.max_wrench")
-                .ends_with("shared/common.toml"),
+                .ends_with("base/common.toml"),
             "{m}"
         );
         let width = cfg.doc.source_of("policy.reasoner.width");
-        assert!(width.ends_with("shared/backbone.toml"), "{m}: {width}");
+        assert!(width.ends_with("base/backbone.toml"), "{m}: {width}");
     }
 }
 
@@ -203,11 +203,11 @@ fn errors_name_the_file_and_the_key() {
     std::fs::create_dir_all(d.join("profiles")).unwrap();
     let hire = std::fs::read_to_string(common::configs_dir().join("hire.toml")).unwrap();
     std::fs::write(d.join("hire.toml"), &hire).unwrap();
-    std::fs::create_dir_all(d.join("shared")).unwrap();
+    std::fs::create_dir_all(d.join("base")).unwrap();
     for f in ["common.toml", "backbone.toml"] {
         std::fs::copy(
-            common::configs_dir().join("shared").join(f),
-            d.join("shared").join(f),
+            common::configs_dir().join("base").join(f),
+            d.join("base").join(f),
         )
         .unwrap();
     }

@@ -150,7 +150,7 @@ impl Normalization {
     }
 }
 
-/// The IME projection QP of DESIGN.md §5, solved with Clarabel and refined to the exact
+/// The IME projection QP (docs/architecture.md#projection), solved with Clarabel and refined to the exact
 /// projection (see the module docs for the constraints).
 ///
 /// # How it works
