@@ -13,8 +13,9 @@
 //! let cfg = isr_config(&reasoner, None, None, 7).unwrap();
 //! assert_eq!((cfg.expert.horizon, cfg.seed), (10, 7));
 //! assert!((cfg.forecast.lambda - 0.1).abs() < 1e-12);
-//! let bad = PartConfig::parse("type = \"isr\"\nwidht = 64").unwrap();
-//! assert!(isr_config(&bad, None, None, 0).unwrap_err().to_string().contains("widht"));
+//! let mut bad = reasoner.clone();
+//! bad.params.insert("forecast_wieght".into(), toml::Value::Float(0.1));
+//! assert!(isr_config(&bad, None, None, 0).unwrap_err().to_string().contains("forecast_wieght"));
 //! ```
 
 use crate::IsrConfig;
