@@ -157,10 +157,10 @@ fn ablations_change_what_they_say() {
         lr.part("executor").unwrap().params.get("release_head"),
         Some(&toml::Value::Boolean(true))
     );
-    let lead = exp.method("hire", Some("lead-rho")).unwrap();
+    let entry = exp.method("hire", Some("entry-rho")).unwrap();
     assert_eq!(
-        lead.part("executor").unwrap().params.get("rho_reference"),
-        Some(&toml::Value::String("current".into()))
+        entry.part("executor").unwrap().params.get("rho_reference"),
+        Some(&toml::Value::String("entry".into()))
     );
     assert_eq!(
         exp.method("hire", None)
@@ -185,7 +185,7 @@ fn ablations_change_what_they_say() {
         20
     );
     assert_eq!(paper.matrix.methods.len(), 8);
-    // The paper's seven ablations; our variants (`learned-release`, `lead-rho`) run on demand.
+    // The paper's seven ablations; our variants (`learned-release`, `entry-rho`) run on demand.
     assert_eq!(paper.matrix.ablations.len(), 7);
     assert!(paper
         .matrix

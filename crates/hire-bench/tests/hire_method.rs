@@ -69,12 +69,12 @@ fn cce_delays_come_from_the_config_and_bad_ones_name_the_key() {
 fn enum_settings_deserialize_themselves_and_unknown_values_name_the_key() {
     let p = ime(None);
     let cfg = p.net_config(1, 128);
-    assert!(!cfg.release_head && cfg.rho_reference == RhoReference::Entry);
+    assert!(!cfg.release_head && cfg.rho_reference == RhoReference::Current);
     let on = ime(Some("learned-release")).net_config(1, 128);
     assert!(on.release_head && on.release_window_s > 0.0);
     assert_eq!(
-        ime(Some("lead-rho")).net_config(1, 128).rho_reference,
-        RhoReference::Current
+        ime(Some("entry-rho")).net_config(1, 128).rho_reference,
+        RhoReference::Entry
     );
     for (key, bad, want) in [
         ("rho_reference", "now", "current"),
