@@ -257,7 +257,7 @@ impl WrenchTrace {
 }
 
 /// Where and how a result was produced.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Provenance {
     /// Runner name (`pipeline`, `synthetic`, ...).
@@ -271,6 +271,30 @@ pub struct Provenance {
     pub host: String,
     /// Logical cores available to the process.
     pub cores: usize,
+    /// What the cell ran under, hashed ([`CellStamp`]); `None` in results written before
+    /// hashes were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub config_hash: Option<String>,
+    /// The profile's counts and budgets, hashed ([`crate::provenance::profile_hash`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub profile_hash: Option<String>,
+    /// Every seed the cell used, by what it seeded (`demos`, `train`, `eval`, `unseen`,
+    /// `decisions`: the first seed of a consecutive range where there is one per episode).
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub seeds: BTreeMap<String, u64>,
+}
+
+/// What a runner says about a cell before running it: the hashes its result will carry and the
+/// seeds it will use. A finished cell whose hashes differ from the current ones is stale: the
+/// matrix refuses to count it as done, and the report refuses to pool it with fresh cells.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct CellStamp {
+    /// [`crate::provenance::method_hash`] of the cell's method (with its ablation).
+    pub config_hash: Option<String>,
+    /// [`crate::provenance::profile_hash`] of the profile.
+    pub profile_hash: Option<String>,
+    /// Seeds by use.
+    pub seeds: BTreeMap<String, u64>,
 }
 
 /// Everything a cell produced.
@@ -310,13 +334,7 @@ impl CellResult {
             decisions_shuffled_at_test: Vec::new(),
             wrench_traces: Vec::new(),
             wall_time_s: 0.0,
-            provenance: Provenance {
-                runner: String::new(),
-                profile: String::new(),
-                commit: String::new(),
-                host: String::new(),
-                cores: 0,
-            },
+            provenance: Provenance::default(),
         }
     }
 
@@ -378,4 +396,9 @@ pub trait CellRunner: Sync {
     fn name(&self) -> &str;
     /// Run the cell. `CellResult::provenance` and `wall_time_s` are filled in by the matrix.
     fn run(&self, cell: &Cell) -> Result<CellResult>;
+    /// The cell's hashes and seeds (default: none known, as for the synthetic runner).
+    fn stamp(&self, cell: &Cell) -> Result<CellStamp> {
+        let _ = cell;
+        Ok(CellStamp::default())
+    }
 }

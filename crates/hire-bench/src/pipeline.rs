@@ -14,7 +14,7 @@
 //! work dir, so a resumed matrix does not redo them. Until the crates provide their parts,
 //! [`PipelineRunner::unavailable`] fails every step with [`Error::Missing`] naming the part.
 
-use crate::cell::{Cell, CellResult, CellRunner};
+use crate::cell::{Cell, CellResult, CellRunner, CellStamp};
 use crate::config::{Experiment, MethodConfig, Profile};
 use crate::{Error, Result};
 use std::collections::BTreeMap;
@@ -63,6 +63,13 @@ pub trait Evaluator: Sync {
         profile: &Profile,
         checkpoint: &Path,
     ) -> Result<CellResult>;
+
+    /// The seeds `eval` uses for `cell`, by use (the first of each consecutive range); recorded
+    /// in the result's provenance. Default: none known.
+    fn seeds(&self, cell: &Cell) -> BTreeMap<String, u64> {
+        let _ = cell;
+        BTreeMap::new()
+    }
 }
 
 /// A stand-in for a part that is not available in this build.
@@ -255,6 +262,23 @@ impl PipelineRunner {
 impl CellRunner for PipelineRunner {
     fn name(&self) -> &str {
         "pipeline"
+    }
+
+    fn stamp(&self, cell: &Cell) -> Result<CellStamp> {
+        let method = self
+            .experiment
+            .method(&cell.method, cell.ablation.as_deref())?;
+        // Demos and training take the cell seed (`run_train`); the evaluator names its own.
+        let mut seeds = BTreeMap::from([
+            ("demos".to_string(), cell.seed),
+            ("train".into(), cell.seed),
+        ]);
+        seeds.extend(self.evaluator.seeds(cell));
+        Ok(CellStamp {
+            config_hash: Some(crate::provenance::method_hash(&method)),
+            profile_hash: Some(crate::provenance::profile_hash(&self.profile)),
+            seeds,
+        })
     }
 
     fn run(&self, cell: &Cell) -> Result<CellResult> {

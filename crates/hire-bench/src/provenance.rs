@@ -1,7 +1,58 @@
-//! Where a result comes from: the code's commit and the machine.
+//! Where a result comes from: the code's commit, the configuration (hashed) and the machine.
 
+use crate::config::{MethodConfig, Profile};
+use sha2::{Digest, Sha256};
 use std::path::Path;
 use std::process::Command;
+
+/// The hash of what a method config makes a policy do: its resolved `[policy]` and `[train]`
+/// tables (after `extends` and any ablation overlay), canonically serialized (keys sorted),
+/// SHA-256, the first 16 hex digits. Display names, summaries, ranks and comments do not enter
+/// it, so relabelling a method keeps its results poolable; changing any size, plugin, limit or
+/// budget changes it.
+pub fn method_hash(method: &MethodConfig) -> String {
+    let table = method.doc.table();
+    let mut canon = toml::Table::new();
+    for key in ["policy", "train"] {
+        if let Some(v) = table.get(key) {
+            canon.insert(key.into(), sorted(v));
+        }
+    }
+    short_sha(&toml::to_string(&canon).unwrap_or_default())
+}
+
+/// `v` with every table's keys in sorted order (a table keeps its keys in file order, and an
+/// overlay appends its new keys at the end).
+fn sorted(v: &toml::Value) -> toml::Value {
+    match v {
+        toml::Value::Table(t) => {
+            let mut keys: Vec<&String> = t.keys().collect();
+            keys.sort();
+            toml::Value::Table(
+                keys.into_iter()
+                    .map(|k| (k.clone(), sorted(&t[k])))
+                    .collect(),
+            )
+        }
+        toml::Value::Array(a) => toml::Value::Array(a.iter().map(sorted).collect()),
+        other => other.clone(),
+    }
+}
+
+/// The hash of a profile's counts and budgets (demos, rollouts, unseen objects, steps, episode
+/// length), without its name and seed list, so that adding seeds to a profile keeps its
+/// finished cells.
+pub fn profile_hash(profile: &Profile) -> String {
+    let mut p = profile.clone();
+    p.seeds.clear();
+    p.name.clear();
+    short_sha(&serde_json::to_string(&p).unwrap_or_default())
+}
+
+fn short_sha(text: &str) -> String {
+    let digest = Sha256::digest(text.as_bytes());
+    digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
 
 /// The commit this binary was built from (`unknown` outside a git checkout).
 pub const BUILD_COMMIT: &str = env!("HIRE_BUILD_COMMIT");
@@ -102,5 +153,53 @@ mod tests {
             "abc (binary; tree at abc+dirty)"
         );
         assert!(!BUILD_COMMIT.is_empty());
+    }
+
+    fn exp() -> crate::config::Experiment {
+        crate::config::Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
+    }
+
+    #[test]
+    fn the_method_hash_sees_behaviour_not_labels_or_key_order() {
+        let e = exp();
+        let hire = e.method("hire", None).unwrap();
+        let h = method_hash(&hire);
+        assert_eq!(h.len(), 16);
+        assert_eq!(h, method_hash(&e.method("hire", None).unwrap()));
+        // An ablation changes the policy, so the hash.
+        assert_ne!(h, method_hash(&e.method("hire", Some("no-cce")).unwrap()));
+        assert_ne!(h, method_hash(&e.method("vision-only", None).unwrap()));
+        // A label does not; one changed number does; key order does not.
+        let mut relabelled = hire.clone();
+        relabelled
+            .doc
+            .set("method.display", toml::Value::String("x".into()), "test")
+            .unwrap();
+        assert_eq!(h, method_hash(&relabelled));
+        let mut wider = hire.clone();
+        wider
+            .doc
+            .set("policy.reasoner.width", toml::Value::Integer(96), "test")
+            .unwrap();
+        assert_ne!(h, method_hash(&wider));
+        let a: toml::Value = toml::from_str("x = 1\ny = { b = 2, a = 3 }").unwrap();
+        let b: toml::Value = toml::from_str("y = { a = 3, b = 2 }\nx = 1").unwrap();
+        assert_eq!(
+            toml::to_string(&sorted(&a)).unwrap(),
+            toml::to_string(&sorted(&b)).unwrap()
+        );
+    }
+
+    #[test]
+    fn the_profile_hash_ignores_name_and_seeds_but_not_counts() {
+        let e = exp();
+        let quick = e.profile("quick").unwrap().profile;
+        let mut more_seeds = quick.clone();
+        more_seeds.seeds = vec![0, 1, 2];
+        more_seeds.name = "renamed".into();
+        assert_eq!(profile_hash(&quick), profile_hash(&more_seeds));
+        let mut longer = quick.clone();
+        longer.train_steps += 1;
+        assert_ne!(profile_hash(&quick), profile_hash(&longer));
     }
 }

@@ -28,6 +28,7 @@ use hire_core::{AuthorityArbiter, HybridController, Policy};
 use hire_isr::{IsrConfig, IsrDataset};
 use hire_sim::dataset::{self as simdata, DatasetConfig};
 use hire_sim::{SimConfig, TaskKind, Variation};
+use std::collections::BTreeMap;
 use std::path::Path;
 
 /// Seed offset of evaluation rollouts and held-out decision episodes.
@@ -192,6 +193,14 @@ fn history_window(method: &MethodConfig) -> std::time::Duration {
 }
 
 impl Evaluator for SimEvaluator {
+    fn seeds(&self, cell: &Cell) -> BTreeMap<String, u64> {
+        BTreeMap::from([
+            ("eval".to_string(), cell.seed + EVAL_SEED_OFFSET),
+            ("unseen".into(), cell.seed + 2 * EVAL_SEED_OFFSET),
+            ("decisions".into(), cell.seed + EVAL_SEED_OFFSET),
+        ])
+    }
+
     fn eval(
         &self,
         cell: &Cell,

@@ -311,3 +311,83 @@ fn order() -> hire_bench::report::Order {
     ))
     .unwrap()
 }
+
+/// A synthetic runner that stamps every cell with the given method-config hash.
+struct Stamped(SyntheticRunner, &'static str);
+
+impl hire_bench::cell::CellRunner for Stamped {
+    fn name(&self) -> &str {
+        "synthetic"
+    }
+    fn run(
+        &self,
+        cell: &hire_bench::cell::Cell,
+    ) -> hire_bench::Result<hire_bench::cell::CellResult> {
+        self.0.run(cell)
+    }
+    fn stamp(
+        &self,
+        cell: &hire_bench::cell::Cell,
+    ) -> hire_bench::Result<hire_bench::cell::CellStamp> {
+        Ok(hire_bench::cell::CellStamp {
+            config_hash: Some(self.1.into()),
+            profile_hash: Some("p0".into()),
+            seeds: [("demos".to_string(), cell.seed)].into(),
+        })
+    }
+}
+
+#[test]
+fn a_cell_made_under_another_config_is_neither_resumed_nor_pooled() {
+    let tmp = tempfile::tempdir().unwrap();
+    let plan =
+        hire_bench::matrix::Plan::new("quick", &["hire".into()], &[], &["latch".into()], &[0, 1]);
+    let old = Stamped(SyntheticRunner::new(tiny_profile()), "aaaa");
+    run_matrix(&plan, &old, &opts(tmp.path(), 1)).unwrap();
+    let r = matrix::load_results(tmp.path()).unwrap();
+    assert_eq!(r[1].provenance.config_hash.as_deref(), Some("aaaa"));
+    assert_eq!(r[1].provenance.seeds.get("demos"), Some(&1));
+    // Same hash: finished. Another hash: the matrix refuses, naming both hashes.
+    assert_eq!(
+        run_matrix(&plan, &old, &opts(tmp.path(), 1))
+            .unwrap()
+            .skipped,
+        2
+    );
+    let new = Stamped(SyntheticRunner::new(tiny_profile()), "bbbb");
+    let err = run_matrix(&plan, &new, &opts(tmp.path(), 1))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("aaaa") && err.contains("bbbb") && err.contains("--out"),
+        "{err}"
+    );
+    // A hand-mixed dir (seed 1 redone under the new config): the report refuses to pool.
+    std::fs::remove_file(tmp.path().join("cells/hire__latch__s1.json")).unwrap();
+    let one =
+        hire_bench::matrix::Plan::new("quick", &["hire".into()], &[], &["latch".into()], &[1]);
+    run_matrix(&one, &new, &opts(tmp.path(), 1)).unwrap();
+    let err = hire_bench::report::write_report(tmp.path(), &tmp.path().join("report"), None)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("hire__latch__s0")
+            && err.contains("hire__latch__s1")
+            && err.contains("pooled"),
+        "{err}"
+    );
+    // Results without hashes (older files) are not compared.
+    let plain = tempfile::tempdir().unwrap();
+    run_matrix(
+        &plan,
+        &SyntheticRunner::new(tiny_profile()),
+        &opts(plain.path(), 1),
+    )
+    .unwrap();
+    assert_eq!(
+        run_matrix(&plan, &new, &opts(plain.path(), 1))
+            .unwrap()
+            .skipped,
+        2
+    );
+}

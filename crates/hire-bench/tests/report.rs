@@ -64,6 +64,7 @@ fn result(
         commit: "abc123".into(),
         host: "box".into(),
         cores: 8,
+        ..Provenance::default()
     };
     r
 }

@@ -5,7 +5,7 @@
 use super::plan::{Plan, ShardSpec};
 use super::store::{cell_path, finished, record_plan, write_atomic, write_json};
 use super::{CELLS_DIR, FAILED_DIR};
-use crate::cell::{Cell, CellResult, CellRunner, Provenance};
+use crate::cell::{Cell, CellResult, CellRunner, CellStamp, Provenance};
 use crate::{Error, Result};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
@@ -86,6 +86,7 @@ fn run_cell(
     runner: &dyn CellRunner,
     opts: &MatrixOptions,
     cell: &Cell,
+    stamp: CellStamp,
 ) -> Result<CellResult> {
     let start = Instant::now();
     let mut r = runner.run(cell)?;
@@ -103,6 +104,9 @@ fn run_cell(
         commit: opts.commit.clone(),
         host: opts.host.clone(),
         cores: opts.cores,
+        config_hash: stamp.config_hash,
+        profile_hash: stamp.profile_hash,
+        seeds: stamp.seeds,
     };
     Ok(r)
 }
@@ -138,8 +142,11 @@ pub fn run_matrix(
     let cells = plan.shard_cells(opts.shard);
     let mut todo = Vec::new();
     for c in &cells {
-        if !finished(out, c, &plan.profile)? {
-            todo.push(c.clone());
+        // A runner that cannot stamp a cell (its config does not load) lets the cell run and
+        // fail with that error.
+        let stamp = runner.stamp(c).unwrap_or_default();
+        if !finished(out, c, &plan.profile, &stamp)? {
+            todo.push((c.clone(), stamp));
         }
     }
     let skipped = cells.len() - todo.len();
@@ -158,10 +165,10 @@ pub fn run_matrix(
     let ran = AtomicUsize::new(0);
     let io_error: Mutex<Option<Error>> = Mutex::new(None);
     pool.install(|| {
-        todo.par_iter().for_each(|cell| {
+        todo.par_iter().for_each(|(cell, stamp)| {
             let id = cell.id();
             let failed_path = out.join(FAILED_DIR).join(format!("{id}.txt"));
-            match run_cell(plan, runner, opts, cell) {
+            match run_cell(plan, runner, opts, cell, stamp.clone()) {
                 Ok(r) => match write_json(&cell_path(out, cell), &r) {
                     Ok(()) => {
                         ran.fetch_add(1, Ordering::Relaxed);

@@ -4,7 +4,7 @@
 
 use super::plan::{union_plan, Plan};
 use super::{CELLS_DIR, PLAN_FILE};
-use crate::cell::{Cell, CellResult};
+use crate::cell::{Cell, CellResult, CellStamp};
 use crate::{Error, Result};
 use serde::Serialize;
 use std::io::Write;
@@ -130,14 +130,36 @@ pub(super) fn record_plan(out: &Path, plan: &Plan) -> Result<()> {
     write_json(&out.join(PLAN_FILE), &merged)
 }
 
-/// Whether `out` already holds a finished result for `cell` under `profile`.
-pub(super) fn finished(out: &Path, cell: &Cell, profile: &str) -> Result<bool> {
+/// Whether `out` already holds a finished result for `cell` under `profile`, made with the
+/// config and profile hashes of `stamp` (a hash that either side lacks is not compared: results
+/// written before hashes were recorded stay finished).
+pub(super) fn finished(out: &Path, cell: &Cell, profile: &str, stamp: &CellStamp) -> Result<bool> {
     let path = cell_path(out, cell);
     if !path.exists() {
         return Ok(false);
     }
     match read_result(&path) {
-        Ok(r) if r.cell == *cell && r.provenance.profile == profile => Ok(true),
+        Ok(r) if r.cell == *cell && r.provenance.profile == profile => {
+            let p = &r.provenance;
+            for (what, old, new) in [
+                ("method config", &p.config_hash, &stamp.config_hash),
+                ("profile", &p.profile_hash, &stamp.profile_hash),
+            ] {
+                if let (Some(old), Some(new)) = (old, new) {
+                    if old != new {
+                        return Err(Error::Conflict {
+                            message: format!(
+                                "{} was produced with a {what} that hashed to {old}; it hashes \
+                                 to {new} now: the finished cell measured something else. Use \
+                                 another --out, or delete the file to rerun the cell",
+                                path.display()
+                            ),
+                        });
+                    }
+                }
+            }
+            Ok(true)
+        }
         Ok(r) if r.cell == *cell => Err(Error::Conflict {
             message: format!(
                 "{} was produced with profile `{}`, not `{profile}`: use another --out",

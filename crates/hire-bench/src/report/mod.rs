@@ -231,6 +231,7 @@ pub fn write_report(
             results_dir.display()
         )));
     }
+    check_poolable(&results)?;
     let plan = crate::matrix::read_plan(results_dir)?;
     let variants: Vec<String> = results
         .iter()
@@ -260,6 +261,46 @@ pub fn write_report(
     );
     let files = write(&report, &results, out)?;
     Ok((report, files))
+}
+
+/// The report pools a variant's cells over seeds (and a method's over tasks); it refuses to
+/// when they were made under different method configs or profiles (their recorded hashes
+/// differ), naming both groups of cells. Cells without hashes (written before they were
+/// recorded) are not compared.
+pub fn check_poolable(results: &[CellResult]) -> Result<()> {
+    let mut seen: BTreeMap<(String, &'static str), BTreeMap<String, Vec<String>>> = BTreeMap::new();
+    for r in results {
+        let p = &r.provenance;
+        for (what, hash) in [
+            ("method config", &p.config_hash),
+            ("profile", &p.profile_hash),
+        ] {
+            if let Some(h) = hash {
+                seen.entry((r.cell.variant(), what))
+                    .or_default()
+                    .entry(h.clone())
+                    .or_default()
+                    .push(r.cell.id());
+            }
+        }
+    }
+    for ((variant, what), by_hash) in &seen {
+        if by_hash.len() > 1 {
+            let groups: Vec<String> = by_hash
+                .iter()
+                .map(|(h, cells)| format!("{h}: {}", cells.join(", ")))
+                .collect();
+            return Err(Error::Conflict {
+                message: format!(
+                    "the cells of `{variant}` were made under different {what}s, so their \
+                     results cannot be pooled ({}): rerun the stale cells into this dir, or \
+                     report each group from its own dir",
+                    groups.join("; ")
+                ),
+            });
+        }
+    }
+    Ok(())
 }
 
 /// Write `report` (and the plots from `results`) into `out`; returns the files written.
