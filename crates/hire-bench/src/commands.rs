@@ -273,6 +273,65 @@ pub(crate) fn quickstart(
     Ok(())
 }
 
+/// `weights pack`: copy the finished cells of `results` for `methods` × `tasks` (seed: --seed,
+/// else the profile's first) into `dest`.
+pub(crate) fn pack_weights(
+    g: &Global,
+    exp: &Experiment,
+    results: &std::path::Path,
+    methods: &[String],
+    tasks: &[String],
+    dest: &std::path::Path,
+) -> Result<()> {
+    let seed = match g.seed {
+        Some(s) => s,
+        None => seed_of(g, &load_profile(g, exp)?),
+    };
+    let command: Vec<String> = std::env::args().collect();
+    for m in methods {
+        for t in tasks {
+            let cell = Cell::new(m, None, t, seed);
+            let dir = hire_bench::weights::pack(results, &cell, dest, &command.join(" "))
+                .with_context(|| format!("packing {}", cell.id()))?;
+            println!("packed {} into {}", cell.id(), dir.display());
+        }
+    }
+    Ok(())
+}
+
+/// `weights eval` (and the quickstart's first step): evaluate the shipped weights in `dir`
+/// whose config hash matches, `rollouts` per cell, into `out`; print what was skipped and
+/// write the report into `<out>/report`.
+pub(crate) fn eval_weights(
+    g: &Global,
+    exp: &Experiment,
+    dir: &std::path::Path,
+    rollouts: usize,
+    out: &std::path::Path,
+) -> Result<()> {
+    let mut opts = MatrixOptions::new(out);
+    opts.jobs = g.jobs;
+    opts.progress = !g.no_progress;
+    let evaluator = Box::new(hire_bench::sim_pipeline::SimEvaluator { progress: false });
+    let s = hire_bench::weights::eval_shipped(exp, dir, out, rollouts, evaluator, &opts)?;
+    for (cell, why) in &s.skipped {
+        println!("shipped weights {cell} skipped: {why}");
+    }
+    let Some(m) = s.matrix else {
+        println!("no shipped weights to evaluate under {}", dir.display());
+        return Ok(());
+    };
+    println!("shipped weights: {m}");
+    let report = write_report(exp, out, &out.join("report"))?;
+    println!(
+        "shipped-weights report: {} cells, {} Table I entries in {}",
+        report.meta.cells,
+        report.table1.len(),
+        out.join("report").display()
+    );
+    Ok(())
+}
+
 pub(crate) fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result<()> {
     let p = load_profile(g, exp)?;
     let methods = if m.methods.is_empty() {

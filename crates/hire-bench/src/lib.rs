@@ -42,6 +42,7 @@ pub mod report;
 pub mod sim_pipeline;
 pub mod stats;
 pub mod synthetic;
+pub mod weights;
 
 pub use error::{Error, Result};
 

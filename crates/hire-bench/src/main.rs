@@ -6,7 +6,8 @@ mod commands;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use commands::{
-    demos, episode, eval, quickstart, report, run_matrix, train, with_demo_cache, EpisodeArgs,
+    demos, episode, eval, eval_weights, pack_weights, quickstart, report, run_matrix, train,
+    with_demo_cache, EpisodeArgs,
 };
 use hire_bench::config::{Experiment, ProfileConfig, TASKS};
 use hire_bench::matrix;
@@ -117,6 +118,49 @@ enum Command {
         /// (feature `rerun`).
         #[arg(long)]
         record: Option<PathBuf>,
+        /// First evaluate the shipped weights (`--weights`) with this many held-out rollouts
+        /// per cell (0: skip them).
+        #[arg(long, default_value_t = 5)]
+        shipped_rollouts: usize,
+        /// The shipped weights dir.
+        #[arg(long, default_value = "weights")]
+        weights: PathBuf,
+    },
+    /// Shipped weights (`weights/`): pack finished cells, or evaluate the shipped ones.
+    Weights {
+        #[command(subcommand)]
+        action: WeightsAction,
+    },
+}
+
+#[derive(Subcommand, Debug)]
+enum WeightsAction {
+    /// Copy finished cells of a matrix output dir (checkpoints without optimizer state) into
+    /// the weights dir, each with its manifest (hashes, commit, command).
+    Pack {
+        /// The matrix output dir holding the cells (`cells/`, `work/checkpoints/`).
+        #[arg(long)]
+        results: PathBuf,
+        /// Methods, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "hire,vision-only")]
+        methods: Vec<String>,
+        /// Tasks, comma-separated, or `all`.
+        #[arg(long, value_delimiter = ',', default_value = "all")]
+        tasks: Vec<String>,
+        /// Where the weights go.
+        #[arg(long, default_value = "weights")]
+        dest: PathBuf,
+    },
+    /// Evaluate every shipped checkpoint whose config hash still matches the configs on
+    /// held-out seeds (results in --out [default: runs/shipped]); the others are skipped with
+    /// the reason.
+    Eval {
+        /// The shipped weights dir.
+        #[arg(long, default_value = "weights")]
+        dir: PathBuf,
+        /// Held-out rollouts per cell.
+        #[arg(long, default_value_t = 5)]
+        rollouts: usize,
     },
 }
 
@@ -292,7 +336,33 @@ fn run(cli: Cli) -> Result<()> {
             methods,
             ablations,
             record,
-        } => quickstart(g, &exp, methods, ablations, record.as_deref())?,
+            shipped_rollouts,
+            weights,
+        } => {
+            if *shipped_rollouts > 0 {
+                let out = out_dir(g, &load_profile(g, &exp)?).join("shipped");
+                // The shipped weights are a preview: whatever happens to them, train on.
+                if let Err(e) = eval_weights(g, &exp, weights, *shipped_rollouts, &out) {
+                    eprintln!("shipped weights not evaluated: {e:#}");
+                }
+            }
+            quickstart(g, &exp, methods, ablations, record.as_deref())?
+        }
+        Command::Weights { action } => match action {
+            WeightsAction::Pack {
+                results,
+                methods,
+                tasks,
+                dest,
+            } => pack_weights(g, &exp, results, methods, &expand_tasks(tasks), dest)?,
+            WeightsAction::Eval { dir, rollouts } => {
+                let out = g
+                    .out
+                    .clone()
+                    .unwrap_or_else(|| PathBuf::from("runs/shipped"));
+                eval_weights(g, &exp, dir, *rollouts, &out)?
+            }
+        },
     }
     Ok(())
 }

@@ -84,4 +84,50 @@ fn tiny_hire_cell_trains_rolls_out_and_reports() {
     let md = std::fs::read_to_string(out.join("report").join("report.md")).unwrap();
     assert!(md.contains("hire") && md.contains("latch"), "{md}");
     assert!(!md.contains("SYNTHETIC"), "{md}");
+    // Shipped weights: the trained cell, packed, loads and rolls out as the quickstart does.
+    let w = tmp.path().join("weights");
+    let shipped = tmp.path().join("shipped");
+    let (w, s) = (w.to_string_lossy(), shipped.to_string_lossy());
+    let pack = bench(&[
+        "--profile",
+        &p,
+        "weights",
+        "pack",
+        "--results",
+        &o,
+        "--methods",
+        "hire",
+        "--tasks",
+        "latch",
+        "--dest",
+        &w,
+    ]);
+    assert!(
+        pack.status.success(),
+        "{}",
+        String::from_utf8_lossy(&pack.stderr)
+    );
+    let ev = bench(&[
+        "--out",
+        &s,
+        "weights",
+        "eval",
+        "--dir",
+        &w,
+        "--rollouts",
+        "1",
+    ]);
+    let text = String::from_utf8_lossy(&ev.stdout);
+    assert!(
+        ev.status.success() && text.contains("1 ran"),
+        "{text}{}",
+        String::from_utf8_lossy(&ev.stderr)
+    );
+    let r: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(shipped.join("cells").join("hire__latch__s0.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(r["provenance"]["runner"], "shipped-weights");
+    assert_eq!(r["episodes"].as_array().unwrap().len(), 1);
+    assert!(shipped.join("report").join("table1.csv").exists());
 }
