@@ -96,6 +96,52 @@ fn export_writes_the_v3_layout() {
 }
 
 #[test]
+fn corrupted_lerobot_files_give_errors_naming_the_file_never_a_panic() {
+    // A private copy: the other tests read the shared export concurrently.
+    let tmp = tempfile::tempdir().unwrap();
+    let src = tmp.path().join("lerobot");
+    let mut stack = vec![PathBuf::new()];
+    let mut files = Vec::new();
+    while let Some(rel) = stack.pop() {
+        std::fs::create_dir_all(src.join(&rel)).unwrap();
+        for e in std::fs::read_dir(exported().join(&rel)).unwrap().flatten() {
+            let r = rel.join(e.file_name());
+            if e.path().is_dir() {
+                stack.push(r);
+            } else {
+                std::fs::copy(e.path(), src.join(&r)).unwrap();
+                files.push(r);
+            }
+        }
+    }
+    files.sort();
+    let dest = tmp.path().join("imported");
+    let read = || {
+        let _ = std::fs::remove_dir_all(&dest);
+        interop::import_lerobot(&src, &dest, &Mapping::for_hire("latch"))
+    };
+    assert!(read().is_ok());
+    // The exact import reads hire's own tables, the episode index and info.json; LeRobot's
+    // `data/` table, `stats.json` and `tasks.parquet` are for other readers. Every file gets
+    // corrupted (no panic allowed); the read ones must be rejected often. Parquet carries no
+    // checksum, so a flipped bit inside a value can pass unnoticed (a third of these draws).
+    let mut read_files = 0;
+    for f in &files {
+        let name = f.to_string_lossy().replace('\\', "/");
+        let t = hire_core::testing::check_reader(&src.join(f), 0..24, read);
+        if name.starts_with("hire/")
+            || name.starts_with("meta/episodes/")
+            || name == "meta/info.json"
+        {
+            assert!(t.errors >= 12, "{name}: {t:?}");
+            read_files += 1;
+        }
+    }
+    assert!(read_files >= 5, "{files:?}");
+    assert!(read().is_ok(), "the originals are restored");
+}
+
+#[test]
 fn export_then_import_gives_identical_episodes() {
     let (m0, e0) = read_dataset(native()).unwrap();
     let tmp = tempfile::tempdir().unwrap();

@@ -207,3 +207,23 @@ fn a_bad_manifest_is_an_error_naming_its_file() {
         "{e}"
     );
 }
+
+#[test]
+fn corrupted_manifests_and_results_give_errors_naming_the_file_never_a_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let (results, root) = (tmp.path().join("out"), tmp.path().join("weights"));
+    let cell = Cell::new("hire", None, "latch", 0);
+    finished_cell(&results, &cell, Some("0123456789abcdef"));
+    weights::pack(&results, &cell, &root, "c").unwrap();
+    let manifest = root.join("hire/latch").join(MANIFEST);
+    let t = hire_core::testing::check_reader(&manifest, 0..60, || weights::list(&root));
+    assert!(t.errors >= 30, "{t:?}");
+    let result = matrix::cell_path(&results, &cell);
+    let t = hire_core::testing::check_reader(&result, 0..60, || matrix::load_results(&results));
+    assert!(t.errors >= 30, "{t:?}");
+    let plan = results.join("plan.json");
+    let p = hire_bench::matrix::Plan::new("quick", &["hire".into()], &[], &["latch".into()], &[0]);
+    std::fs::write(&plan, serde_json::to_vec(&p).unwrap()).unwrap();
+    let t = hire_core::testing::check_reader(&plan, 0..60, || matrix::read_plan(&results));
+    assert!(t.errors >= 30, "{t:?}");
+}

@@ -29,6 +29,8 @@ pub mod method;
 pub mod observation;
 pub mod policy;
 pub mod registry;
+#[cfg(any(test, feature = "testing"))]
+pub mod testing;
 pub mod time;
 pub mod train;
 pub mod traits;

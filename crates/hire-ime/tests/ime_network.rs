@@ -957,3 +957,23 @@ fn dwell_augmentation_stretches_the_state_before_the_final_unload() {
         .unwrap();
     assert_eq!(ds.len(), 12);
 }
+
+#[test]
+fn corrupted_checkpoint_files_give_errors_naming_the_file_never_a_panic() {
+    let cfg = tiny_cfg();
+    let ds = dataset(&cfg, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let tcfg = ImeTrainConfig {
+        steps: 2,
+        batch_size: 4,
+        checkpoint_every: 0,
+        ..ImeTrainConfig::default()
+    };
+    net::train::train_ime(&ds, &tcfg, Some(dir.path()), false).unwrap();
+    let read = || net::train::load(dir.path(), Some(&cfg), &Device::Cpu);
+    for file in ["ime.toml", "ime.safetensors"] {
+        let t = hire_core::testing::check_reader(&dir.path().join(file), 0..60, read);
+        assert!(t.errors >= 30, "{file}: {t:?}");
+    }
+    assert!(read().is_ok(), "the originals are restored");
+}

@@ -316,3 +316,18 @@ fn gradient_clipping_bounds_the_update() {
     .unwrap();
     assert_eq!(t.train_step(&ds).unwrap().clip_scale, 1.0);
 }
+
+#[test]
+fn corrupted_checkpoint_files_give_errors_naming_the_file_never_a_panic() {
+    let ds = data(3, 1);
+    let cfg = IsrConfig::tiny();
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    checkpoint::save(dir.path(), &model, None, None).unwrap();
+    let read = || checkpoint::load(dir.path(), Some(&cfg), &Device::Cpu).map_err(|e| e.to_string());
+    for file in ["config.toml", "model.safetensors"] {
+        let t = hire_core::testing::check_reader(&dir.path().join(file), 0..60, read);
+        assert!(t.errors >= 30, "{file}: {t:?}");
+    }
+    assert!(read().is_ok(), "the originals are restored");
+}

@@ -85,3 +85,19 @@ fn same_seed_gives_identical_bytes_regardless_of_threads() {
     assert_ne!(eps[0].meta.seed, eps[1].meta.seed);
     assert_ne!(eps[0].wrench, eps[1].wrench);
 }
+
+#[test]
+fn corrupted_dataset_files_give_errors_naming_the_file_never_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    write_dataset(dir.path(), TaskKind::Latch, &small(1, 1), &parts).unwrap();
+    let read = || read_dataset(dir.path());
+    for file in [
+        "manifest.json",
+        "episode_000000.json",
+        "episode_000000.safetensors",
+    ] {
+        let t = hire_core::testing::check_reader(&dir.path().join(file), 0..120, read);
+        assert!(t.errors >= 60, "{file}: {t:?}");
+    }
+    assert!(read().is_ok(), "the originals are restored");
+}
