@@ -33,6 +33,10 @@ pub struct SimConfig {
     pub variation: Variation,
     /// Maximum execution horizon override (s); `None` = the task's own horizon.
     pub horizon_s: Option<f64>,
+    /// Task geometry and randomization ranges ([`crate::overlay`]); the default is the
+    /// training distribution and is not written out.
+    #[serde(skip_serializing_if = "crate::overlay::SceneOverlay::is_default")]
+    pub overlay: crate::overlay::SceneOverlay,
 }
 
 impl Default for SimConfig {
@@ -44,6 +48,7 @@ impl Default for SimConfig {
             camera: CameraConfig::default(),
             variation: Variation::Train,
             horizon_s: None,
+            overlay: crate::overlay::SceneOverlay::default(),
         }
     }
 }
@@ -128,6 +133,7 @@ impl SimConfig {
         if let Some(h) = self.horizon_s {
             pos("horizon_s", h)?;
         }
+        self.overlay.validate("sim config")?;
         Ok(())
     }
 }

@@ -8,6 +8,13 @@ pub enum SimError {
     /// A configuration value is out of range.
     #[error("invalid sim config `{key}`: {message}")]
     Config { key: String, message: String },
+    /// A sim overlay file is malformed or a value is outside its documented range.
+    #[error("invalid sim overlay {file}, key `{key}`: {message}")]
+    Overlay {
+        file: String,
+        key: String,
+        message: String,
+    },
     /// An unknown task name.
     #[error("unknown task `{0}`; known tasks: transparent, connector, latch")]
     UnknownTask(String),

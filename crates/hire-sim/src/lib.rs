@@ -66,6 +66,7 @@ pub mod convert;
 pub mod dataset;
 pub mod error;
 pub mod expert;
+pub mod overlay;
 pub mod sensor;
 pub mod signatures;
 pub mod sim;
@@ -76,6 +77,7 @@ pub use config::{
     CameraConfig, ControllerConfig, PhysicsConfig, SensorConfig, SensorFaults, SimConfig, Variation,
 };
 pub use error::{Result, SimError};
+pub use overlay::SceneOverlay;
 pub use sim::{Sim, View};
 pub use tasks::{TaskKind, Truth};
 

@@ -78,7 +78,7 @@ impl Sim {
     pub fn new(task: TaskKind, seed: u64, config: SimConfig) -> Result<Sim> {
         config.validate()?;
         let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5EED_0F5C_E4E5);
-        let scene = tasks::build(task, &mut rng, config.variation);
+        let scene = tasks::build(task, &mut rng, config.variation, &config.overlay);
         let sensor_rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xF7);
         let mut world = PhysicsWorld::new();
         world.gravity = Vector::new(0.0, 0.0, -9.81);

@@ -3,10 +3,7 @@
 //! return through the start hover pose (the aliased state) to home.
 
 use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
-use crate::tasks::latch::{
-    contact_polar_radius, end_stop_phi, polar_pose, start_polar_radius, LatchTruth, HOVER_Z,
-    NORMAL_FORCE,
-};
+use crate::tasks::latch::{end_stop_phi, polar_pose, LatchTruth, HOVER_Z, NORMAL_FORCE};
 use crate::{Sim, Truth};
 use hire_core::{Action, Authority, HybridCommand, Pose};
 use rand::Rng;
@@ -57,7 +54,7 @@ impl LatchExpert {
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
         let t = truth(sim);
         let n = cfg.noise;
-        let r_nom = contact_polar_radius() + n * rng.random_range(-0.0008..0.0008);
+        let r_nom = t.polar_radius() + n * rng.random_range(-0.0008..0.0008);
         let omega = if n > 0.0 {
             rng.random_range(0.45..0.6)
         } else {
@@ -104,7 +101,7 @@ impl LatchExpert {
     /// tool waits on the way in and, for the start angle, on the way back (the aliased pair
     /// must not differ in where the tool waits).
     fn noisy_hover(&self, phi: f64) -> Pose {
-        let mut hover = polar_pose(&self.truth, phi, start_polar_radius(), HOVER_Z);
+        let mut hover = polar_pose(&self.truth, phi, self.truth.polar_radius(), HOVER_Z);
         hover.translation.vector.x += self.approach_noise.0;
         hover.translation.vector.y += self.approach_noise.1;
         hover
@@ -325,8 +322,8 @@ impl Script for LatchExpert {
             ("axis_x".into(), 0.0),
             ("axis_y".into(), 0.0),
             ("axis_z".into(), 1.0),
-            ("radius".into(), contact_polar_radius()),
-            ("yaw_offset".into(), crate::tasks::latch::contact_lag()),
+            ("radius".into(), t.polar_radius()),
+            ("yaw_offset".into(), t.lag()),
             ("normal_force".into(), NORMAL_FORCE),
             ("angle_start".into(), t.start_phi),
             ("angle_end".into(), end_stop_phi(t)),

@@ -19,7 +19,6 @@ use crate::convert::v_to_g;
 use ::nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use hire_core::dataset::{DecisionPoint, StageOutcome};
 use hire_core::Pose;
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -66,6 +65,7 @@ pub struct ConnectorTruth {
 /// The connector scene.
 pub struct ConnectorScene {
     xy: [f64; 2],
+    wall_friction: f64,
     yaw: f64,
     socket: Vec<ColliderHandle>,
     plug: Option<ColliderHandle>,
@@ -84,14 +84,31 @@ pub struct ConnectorScene {
 
 impl ConnectorScene {
     /// A randomized scene (socket pose uncertain by ±3 mm and ±2°; unseen: ±5 mm, ±4°).
-    pub fn random(rng: &mut ChaCha8Rng, variation: Variation) -> Self {
-        let (d, a) = match variation {
-            Variation::Train => (0.003, 2f64.to_radians()),
-            Variation::Unseen(_) => (0.005, 4f64.to_radians()),
+    ///
+    /// `overlay` sets the training distribution's socket ranges and the wall friction
+    /// ([`crate::overlay`]); an unseen variation keeps its own socket ranges.
+    pub fn random(
+        rng: &mut ChaCha8Rng,
+        variation: Variation,
+        overlay: &crate::overlay::ConnectorOverlay,
+    ) -> Self {
+        use crate::overlay::draw;
+        let yaw_rad = |r: [f64; 2]| [r[0].to_radians(), r[1].to_radians()];
+        let (rx, ry, ryaw) = match variation {
+            Variation::Train => (
+                overlay.socket_x,
+                overlay.socket_y,
+                yaw_rad(overlay.socket_yaw_deg),
+            ),
+            Variation::Unseen(_) => {
+                let (d, a) = (0.005, 4f64.to_radians());
+                ([-d, d], [-d, d], [-a, a])
+            }
         };
         ConnectorScene {
-            xy: [rng.random_range(-d..d), rng.random_range(-d..d)],
-            yaw: rng.random_range(-a..a),
+            xy: [draw(rng, rx), draw(rng, ry)],
+            yaw: draw(rng, ryaw),
+            wall_friction: overlay.wall_friction,
             socket: vec![],
             plug: None,
             stages: Stages::new(TaskKind::Connector.stage_names()),
@@ -172,10 +189,11 @@ impl TaskScene for ConnectorScene {
         let c = CHAMFER;
         let wall_top = SOCKET_TOP - c;
         let floor_top = SOCKET_TOP - HOLE_DEPTH;
+        let friction = self.wall_friction as f32;
         let mut add = |b: ColliderBuilder, local: Isometry3<f64>, world: &mut PhysicsWorld| {
             let h = world.insert_collider(
                 b.position(iso_to_g(&(sf * local)))
-                    .friction(0.3)
+                    .friction(friction)
                     .user_data(mat(0.3)),
                 None,
             );
@@ -249,7 +267,7 @@ impl TaskScene for ConnectorScene {
             ColliderBuilder::cuboid(PLUG_HALF as f32, PLUG_HALF as f32, (PLUG_LEN / 2.0) as f32)
                 .translation(Vector::new(0.0, 0.0, -(PLUG_LEN / 2.0) as f32))
                 .density(0.0)
-                .friction(0.3)
+                .friction(friction)
                 .user_data(mat(0.9)),
             Some(gripper),
         );
@@ -386,7 +404,7 @@ mod tests {
     #[test]
     fn the_hole_is_open_down_to_its_floor() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut s = ConnectorScene::random(&mut rng, Variation::Train);
+        let mut s = ConnectorScene::random(&mut rng, Variation::Train, &Default::default());
         let mut world = PhysicsWorld::new();
         let g =
             world.insert_body(RigidBodyBuilder::dynamic().translation(Vector::new(0.5, 0.5, 0.5)));

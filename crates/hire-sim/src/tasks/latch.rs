@@ -12,7 +12,7 @@
 //! Precision metrics over the rotation interval (first handle motion → end-stop or departure):
 //! `latch.angular_rmse_deg` (TCP polar angle about the pivot vs handle angle, both relative to
 //! the interval start), `latch.radial_rmse_mm` (TCP polar radius vs the nominal contact
-//! radius [`contact_polar_radius`]),
+//! radius [`contact_polar_radius`] of the scene's contact radius),
 //! `latch.normal_force_rmse_n` (plate normal force vs 3 N), `latch.radial_force_p95_n` (|radial
 //! force|, 95th percentile), `latch.contact_retention_pct` (steps with plate normal > 0.5 N and
 //! the arm touched, %).
@@ -23,7 +23,6 @@ use crate::convert::{iso_to_g, q_from_g};
 use ::nalgebra::{Point3, Vector3};
 use hire_core::dataset::{DecisionPoint, StageOutcome};
 use hire_core::Pose;
-use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rapier3d::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -32,13 +31,14 @@ use std::f64::consts::FRAC_PI_2;
 
 /// Handle geometry (m).
 pub const HUB_RADIUS: f64 = 0.012;
-/// Arm length from the pivot (m).
+/// Arm length from the pivot (m), unless an overlay sets `latch.arm_length`.
 pub const ARM_RADIUS: f64 = 0.045;
 /// Arm half width (m).
 pub const ARM_HALF_WIDTH: f64 = 0.004;
 /// Handle bottom / top above the plate (m).
 pub const HANDLE_Z: [f64; 2] = [0.001, 0.016];
-/// Distance along the arm from the pivot to the finger centre (m).
+/// Distance along the arm from the pivot to the finger centre (m), unless an overlay sets
+/// `latch.contact_radius`.
 pub const CONTACT_RADIUS: f64 = 0.03;
 /// Offset of the finger centre from the arm's axis when its face touches the arm side (m):
 /// finger half width 8 mm + arm half width 4 mm.
@@ -52,16 +52,16 @@ pub const CONTACT_OFFSET: f64 = 0.012;
 /// of the arm.
 pub const START_GAP: f64 = 0.010;
 
-/// Polar radius of the finger centre about the pivot in contact (m): the rotation manifold's
-/// nominal radius.
-pub fn contact_polar_radius() -> f64 {
-    (CONTACT_RADIUS * CONTACT_RADIUS + CONTACT_OFFSET * CONTACT_OFFSET).sqrt()
+/// Polar radius of the finger centre about the pivot in contact (m) for a finger centre
+/// `contact_radius` along the arm: the rotation manifold's nominal radius.
+pub fn contact_polar_radius(contact_radius: f64) -> f64 {
+    (contact_radius * contact_radius + CONTACT_OFFSET * CONTACT_OFFSET).sqrt()
 }
 
 /// Angle by which the finger centre trails the arm in contact (rad); the tool yaw is the
 /// polar angle plus this, so the finger face stays parallel to the arm.
-pub fn contact_lag() -> f64 {
-    CONTACT_OFFSET.atan2(CONTACT_RADIUS)
+pub fn contact_lag(contact_radius: f64) -> f64 {
+    CONTACT_OFFSET.atan2(contact_radius)
 }
 /// Hover height of the TCP above the plate before/after the turn (m).
 pub const HOVER_Z: f64 = 0.035;
@@ -87,11 +87,38 @@ pub struct LatchTruth {
     pub hub_contact: bool,
     /// Friction torque of the latch (N·m).
     pub friction_torque: f64,
+    /// Arm length from the pivot (m).
+    #[serde(default = "default_arm_length")]
+    pub arm_length: f64,
+    /// Distance along the arm from the pivot to the finger centre in contact (m).
+    #[serde(default = "default_contact_radius")]
+    pub contact_radius: f64,
+}
+
+fn default_arm_length() -> f64 {
+    ARM_RADIUS
+}
+
+fn default_contact_radius() -> f64 {
+    CONTACT_RADIUS
+}
+
+impl LatchTruth {
+    /// Polar radius of the finger centre about the pivot in contact (m).
+    pub fn polar_radius(&self) -> f64 {
+        contact_polar_radius(self.contact_radius)
+    }
+    /// Angle by which the finger trails the arm in contact (rad).
+    pub fn lag(&self) -> f64 {
+        contact_lag(self.contact_radius)
+    }
 }
 
 /// The latch scene.
 pub struct LatchScene {
     pivot: Vector3<f64>,
+    arm_length: f64,
+    contact_radius: f64,
     theta0: f64,
     friction: f64,
     handle: Option<RigidBodyHandle>,
@@ -117,22 +144,28 @@ pub struct LatchScene {
 
 impl LatchScene {
     /// A randomized scene.
-    pub fn random(rng: &mut ChaCha8Rng, variation: Variation) -> Self {
-        let (spread, fr) = match variation {
-            Variation::Train => (0.01, (0.02, 0.04)),
-            Variation::Unseen(_) => (0.02, (0.04, 0.06)),
+    ///
+    /// `overlay` sets the training distribution's ranges and the handle geometry
+    /// ([`crate::overlay`]); an unseen variation keeps its own pivot spread and friction.
+    pub fn random(
+        rng: &mut ChaCha8Rng,
+        variation: Variation,
+        overlay: &crate::overlay::LatchOverlay,
+    ) -> Self {
+        use crate::overlay::draw;
+        let (px, py, fr) = match variation {
+            Variation::Train => (overlay.pivot_x, overlay.pivot_y, overlay.friction_torque),
+            Variation::Unseen(_) => ([-0.02, 0.02], [-0.02, 0.02], [0.04, 0.06]),
         };
-        let pivot = Vector3::new(
-            rng.random_range(-spread..spread),
-            rng.random_range(-spread..spread),
-            0.0,
-        );
-        let theta0 = rng.random_range(-0.4..0.4);
-        let friction = rng.random_range(fr.0..fr.1);
+        let pivot = Vector3::new(draw(rng, px), draw(rng, py), 0.0);
+        let theta0 = draw(rng, overlay.start_angle);
+        let friction = draw(rng, fr);
         LatchScene {
             pivot,
             theta0,
             friction,
+            arm_length: overlay.arm_length,
+            contact_radius: overlay.contact_radius,
             ..Self::placeholder()
         }
     }
@@ -140,6 +173,8 @@ impl LatchScene {
     pub(crate) fn placeholder() -> Self {
         LatchScene {
             pivot: Vector3::zeros(),
+            arm_length: ARM_RADIUS,
+            contact_radius: CONTACT_RADIUS,
             theta0: 0.0,
             friction: 0.03,
             handle: None,
@@ -166,7 +201,7 @@ impl LatchScene {
     /// Polar angle (about the pivot) where the finger starts: on the contact circle,
     /// [`START_GAP`] of arc behind the arm.
     pub fn start_phi(&self) -> f64 {
-        self.theta0 - contact_lag() - start_gap_angle()
+        self.theta0 - contact_lag(self.contact_radius) - start_gap_angle(self.contact_radius)
     }
 
     fn hover_pose(&self) -> Pose {
@@ -183,6 +218,8 @@ impl LatchScene {
             arm_contact: self.arm_contact,
             hub_contact: self.hub_contact,
             friction_torque: self.friction,
+            arm_length: self.arm_length,
+            contact_radius: self.contact_radius,
         }
     }
 }
@@ -274,8 +311,8 @@ impl TaskScene for LatchScene {
         self.arms.clear();
         for k in 0..4 {
             let a = self.theta0 + k as f64 * FRAC_PI_2;
-            let mid = (HUB_RADIUS + ARM_RADIUS) / 2.0 - 0.002;
-            let half_len = (ARM_RADIUS - HUB_RADIUS) / 2.0 + 0.002;
+            let mid = (HUB_RADIUS + self.arm_length) / 2.0 - 0.002;
+            let half_len = (self.arm_length - HUB_RADIUS) / 2.0 + 0.002;
             let pose = ::nalgebra::Isometry3::new(
                 Vector3::new(mid * a.cos(), mid * a.sin(), 0.0),
                 Vector3::new(0.0, 0.0, a),
@@ -328,16 +365,13 @@ impl TaskScene for LatchScene {
             self.overload = true;
         }
         let rel = ctx.tcp.translation.vector - self.pivot;
+        let r_contact = contact_polar_radius(self.contact_radius);
         let r = rel.xy().norm();
         let phi = rel.y.atan2(rel.x);
         let normal = f.z;
         let tip_z = ctx.tcp.translation.vector.z;
         // Stage 1: contact.
-        if normal > 1.0
-            && normal < 6.0
-            && tip_z < 0.004
-            && (r - contact_polar_radius()).abs() < 0.012
-        {
+        if normal > 1.0 && normal < 6.0 && tip_z < 0.004 && (r - r_contact).abs() < 0.012 {
             self.stages.complete(0, ctx.t);
         }
         // Rotation interval.
@@ -357,7 +391,7 @@ impl TaskScene for LatchScene {
                     .rem_euclid(2.0 * std::f64::consts::PI)
                     - std::f64::consts::PI;
                 self.acc_ang.push(dphi.to_degrees());
-                self.acc_rad.push((r - contact_polar_radius()) * 1000.0);
+                self.acc_rad.push((r - r_contact) * 1000.0);
                 self.acc_fn.push(normal - NORMAL_FORCE);
                 self.acc_fr.push(fr);
                 self.acc_keep.push(normal > 0.5 && self.arm_contact);
@@ -430,33 +464,30 @@ impl TaskScene for LatchScene {
 }
 
 /// The TCP pose at polar angle `phi` and polar radius `r` about the pivot, height `z`, with
-/// the finger face parallel to the arm (yaw = `phi` + [`contact_lag`]).
+/// the finger face parallel to the arm (yaw = `phi` + [`LatchTruth::lag`]).
 pub fn polar_pose(t: &LatchTruth, phi: f64, r: f64, z: f64) -> Pose {
     tool_down(
         t.pivot[0] + r * phi.cos(),
         t.pivot[1] + r * phi.sin(),
         z,
-        phi + contact_lag(),
+        phi + t.lag(),
     )
 }
 
-/// The start polar radius (m): the finger starts on the contact circle.
-pub fn start_polar_radius() -> f64 {
-    contact_polar_radius()
-}
-
-/// The start gap as an angle about the pivot (rad): [`START_GAP`] / [`contact_polar_radius`].
-pub fn start_gap_angle() -> f64 {
-    START_GAP / contact_polar_radius()
+/// The start gap as an angle about the pivot (rad): [`START_GAP`] /
+/// [`contact_polar_radius`]`(contact_radius)`.
+pub fn start_gap_angle(contact_radius: f64) -> f64 {
+    START_GAP / contact_polar_radius(contact_radius)
 }
 
 /// Polar angle of the finger centre (world, rad) when the handle is at its end-stop: the
 /// start angle plus the gap plus the quarter turn.
 pub fn end_stop_phi(t: &LatchTruth) -> f64 {
-    t.start_phi + start_gap_angle() + FRAC_PI_2
+    t.start_phi + start_gap_angle(t.contact_radius) + FRAC_PI_2
 }
 
-/// The hover pose above the finger's start position (same before and after the turn).
+/// The hover pose above the finger's start position (same before and after the turn); the
+/// finger starts on the contact circle.
 pub fn hover_pose(t: &LatchTruth) -> Pose {
-    polar_pose(t, t.start_phi, start_polar_radius(), HOVER_Z)
+    polar_pose(t, t.start_phi, t.polar_radius(), HOVER_Z)
 }

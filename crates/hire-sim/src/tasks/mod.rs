@@ -173,11 +173,24 @@ pub trait TaskScene: Send {
 }
 
 /// Build a scene for `kind`.
-pub fn build(kind: TaskKind, rng: &mut ChaCha8Rng, variation: Variation) -> Box<dyn TaskScene> {
+pub fn build(
+    kind: TaskKind,
+    rng: &mut ChaCha8Rng,
+    variation: Variation,
+    overlay: &crate::overlay::SceneOverlay,
+) -> Box<dyn TaskScene> {
     match kind {
-        TaskKind::Transparent => Box::new(transparent::TransparentScene::random(rng, variation)),
-        TaskKind::Connector => Box::new(connector::ConnectorScene::random(rng, variation)),
-        TaskKind::Latch => Box::new(latch::LatchScene::random(rng, variation)),
+        TaskKind::Transparent => Box::new(transparent::TransparentScene::random(
+            rng,
+            variation,
+            &overlay.transparent,
+        )),
+        TaskKind::Connector => Box::new(connector::ConnectorScene::random(
+            rng,
+            variation,
+            &overlay.connector,
+        )),
+        TaskKind::Latch => Box::new(latch::LatchScene::random(rng, variation, &overlay.latch)),
     }
 }
 

@@ -82,6 +82,7 @@ pub struct TransparentTruth {
 /// The transparent pick-and-place scene.
 pub struct TransparentScene {
     shape: Shape,
+    friction: f64,
     height: f64,
     pos: [f64; 2],
     yaw: f64,
@@ -105,17 +106,25 @@ pub struct TransparentScene {
 
 impl TransparentScene {
     /// A randomized scene.
-    pub fn random(rng: &mut ChaCha8Rng, variation: Variation) -> Self {
+    ///
+    /// `overlay` sets the training distribution's object ranges and the object friction
+    /// ([`crate::overlay`]); an unseen variation keeps its own object.
+    pub fn random(
+        rng: &mut ChaCha8Rng,
+        variation: Variation,
+        overlay: &crate::overlay::TransparentOverlay,
+    ) -> Self {
+        use crate::overlay::draw;
         let tx = 0.12 + rng.random_range(-0.02..0.02);
         let ty = rng.random_range(-0.02..0.02);
         let hp = rng.random_range(0.005..0.02);
         let (shape, height, pos, yaw) = match variation {
             Variation::Train => (
                 Shape::Cylinder {
-                    r: rng.random_range(0.02..0.025),
+                    r: draw(rng, overlay.object_radius),
                 },
-                rng.random_range(0.05..0.10),
-                [rng.random_range(-0.02..0.02), rng.random_range(-0.02..0.02)],
+                draw(rng, overlay.object_height),
+                [draw(rng, overlay.object_x), draw(rng, overlay.object_y)],
                 0.0,
             ),
             Variation::Unseen(0) => (
@@ -144,6 +153,7 @@ impl TransparentScene {
             height,
             pos,
             yaw,
+            friction: overlay.object_friction,
             target: [tx, ty, hp],
             body: None,
             coll: None,
@@ -269,7 +279,7 @@ impl TaskScene for TransparentScene {
             shape
                 .translation(Vector::new(0.0, 0.0, h2 as f32))
                 .density((0.05 / vol) as f32)
-                .friction(0.8)
+                .friction(self.friction as f32)
                 .user_data(crate::camera::material::encode(0.9, true)),
             Some(body),
         );
