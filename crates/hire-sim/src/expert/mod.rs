@@ -16,13 +16,18 @@
 
 pub mod connector;
 pub mod latch;
+mod record;
+mod shadow;
 pub mod transparent;
 
+pub use record::{Labels, Recorder};
+pub use shadow::Shadow;
+
 use crate::{Result, Sim, SimConfig, TaskKind};
-use hire_core::dataset::{ContactInterval, Episode, EpisodeMeta, ExecutorSample, ReasonerSample};
+use hire_core::dataset::Episode;
 use hire_core::{
-    interpolate_pose, Action, ActionChunk, Authority, AuthorityArbiter, ContactEntry,
-    HybridCommand, HybridController, Instant, Limits, Pose, WrenchSample,
+    interpolate_pose, Action, ActionChunk, Authority, AuthorityArbiter, HybridCommand,
+    HybridController, Instant, Limits, Pose,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -201,6 +206,8 @@ pub fn script_for(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
 ///
 /// `arbiter` and `controller` are the caller's (in practice hire-ime's contact-hysteresis
 /// arbiter and hybrid controller; [`crate::testing`] has minimal ones). Both are reset first.
+/// The expert both acts and labels; [`Shadow`] records the same labels while something else
+/// acts.
 pub fn run_episode(
     task: TaskKind,
     seed: u64,
@@ -216,82 +223,26 @@ pub fn run_episode(
     controller.reset();
     let limits = Limits::default();
     let dt = sim.dt();
-    let mut wrench: Vec<WrenchSample> = Vec::new();
-    let mut reasoner: Vec<ReasonerSample> = Vec::new();
-    let mut executor: Vec<ExecutorSample> = Vec::new();
-    let mut intervals: Vec<ContactInterval> = Vec::new();
-    let mut auth = Authority::Reasoner;
+    let mut recorder = Recorder::new(task, rec);
     let mut chunk: Option<ActionChunk> = None;
     let mut hybrid = HybridCommand::motion(sim.tcp_pose(), sim.robot_state().gripper);
-    let mut open_interval: Option<ContactInterval> = None;
-    let mut exec_count = 0usize;
     let mut tail_after_finish = 0u32;
     loop {
         let t = sim.time();
-        let tus = t.as_micros();
-        let mut switched = false;
-        if let Some(s) = sim.poll_wrench() {
-            wrench.push(s);
-            let a = arbiter.update(&s);
-            if a != auth {
-                switched = true;
-                auth = a;
-                controller.reset();
-                match a {
-                    Authority::Executor => {
-                        let trace: Vec<WrenchSample> =
-                            wrench.iter().rev().take(20).rev().cloned().collect();
-                        open_interval = Some(ContactInterval {
-                            start: t,
-                            end: t,
-                            entry: ContactEntry {
-                                t,
-                                tcp_pose: sim.tcp_pose(),
-                                trace,
-                            },
-                            manifold: task.manifold().into(),
-                            manifold_params: script.manifold_params(&sim),
-                        });
-                    }
-                    Authority::Reasoner => {
-                        if let Some(mut iv) = open_interval.take() {
-                            iv.end = t;
-                            intervals.push(iv);
-                        }
-                        chunk = None;
-                    }
-                }
+        let sample = sim.poll_wrench();
+        let labels = recorder.tick(&sim, sample.as_slice(), script.as_mut(), arbiter);
+        if labels.switched {
+            controller.reset();
+            if labels.auth == Authority::Reasoner {
+                chunk = None;
             }
         }
-        let tick = script.tick(&sim, auth);
-        if tick.request_release {
-            arbiter.request_release();
-        }
-        let ts = t.as_secs_f64();
-        // 5 Hz reasoner samples (always recorded; `in_contact` tells them apart).
-        if tus.is_multiple_of(200_000) {
-            let target = make_chunk(script.as_ref(), t, rec);
-            let obs = if rec.images {
-                sim.observation()
-            } else {
-                let mut o = sim.observation_without_images();
-                o.views.clear();
-                o
-            };
-            reasoner.push(ReasonerSample {
-                obs,
-                target: target.clone(),
-                stage: sim.current_stage(),
-                decision: sim.decision_point(),
-                in_contact: auth == Authority::Executor,
-            });
-            if auth == Authority::Reasoner {
-                chunk = Some(target);
-            }
-        }
-        match auth {
+        match labels.auth {
             Authority::Reasoner => {
-                if chunk.is_none() || switched {
+                if labels.chunk.is_some() {
+                    chunk = labels.chunk;
+                }
+                if chunk.is_none() || labels.switched {
                     chunk = Some(make_chunk(script.as_ref(), t, rec));
                 }
                 if let Some(a) = chunk.as_ref().and_then(|c| c.sample(t)) {
@@ -299,24 +250,11 @@ pub fn run_episode(
                 }
             }
             Authority::Executor => {
-                if tus.is_multiple_of(20_000) || switched {
-                    hybrid = script.contact(&sim);
-                    let interval = intervals.len();
-                    let wrist = (rec.images
-                        && rec.executor_image_stride > 0
-                        && exec_count.is_multiple_of(rec.executor_image_stride))
-                    .then(|| sim.render(crate::View::Wrist));
-                    exec_count += 1;
-                    executor.push(ExecutorSample {
-                        state: sim.robot_state(),
-                        wrist,
-                        expert: hybrid.clone(),
-                        interval,
-                    });
+                if let Some(h) = labels.hybrid {
+                    hybrid = h;
                 }
             }
         }
-        let _ = ts;
         let state = sim.robot_state();
         let bc = controller.step(&hybrid, &state, dt);
         let bc = limits
@@ -334,36 +272,10 @@ pub fn run_episode(
             }
         }
     }
-    if let Some(mut iv) = open_interval.take() {
-        iv.end = sim.time();
-        intervals.push(iv);
-    }
-    let mut metrics = sim.metrics();
-    if let Some(f) = sim.failure() {
-        metrics.insert(format!("failure.{f}"), 1.0);
-    }
-    if let Some(p) = script.perturbation() {
-        metrics.insert(format!("perturbation.{}", fault_name(p)), 1.0);
-    }
-    let faults = sim.sensor_fault_counts();
-    metrics.insert("sensor.dropouts".into(), faults[0] as f64);
-    Ok(Episode {
-        meta: EpisodeMeta {
-            task: task.name().into(),
-            seed,
-            instruction: sim.instruction(),
-            stages: sim.stage_outcomes(),
-            metrics,
-            duration_s: sim.time().as_secs_f64(),
-        },
-        wrench,
-        reasoner,
-        executor,
-        intervals,
-    })
+    Ok(recorder.finish(&sim, script.as_ref()))
 }
 
-fn fault_name(f: Fault) -> &'static str {
+pub(crate) fn fault_name(f: Fault) -> &'static str {
     match f {
         Fault::LatchInwardDrift => "latch-inward-drift",
         Fault::LatchOutwardDrift => "latch-outward-drift",
@@ -372,7 +284,8 @@ fn fault_name(f: Fault) -> &'static str {
     }
 }
 
-fn make_chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
+/// The expert's chunk at `t`: `rec.chunk_len` waypoints of its plan, `rec.chunk_dt` apart.
+pub(crate) fn make_chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
     let ts = t.as_secs_f64();
     ActionChunk {
         t0: t,

@@ -1,0 +1,94 @@
+//! The expert in the loop: a task's scripted expert *shadows* an episode that something else
+//! (a trained policy through hire-robot's runtime) drives, and records at every tick what it
+//! would command in the state the simulator is actually in (DAgger-style labels).
+//!
+//! ```
+//! use hire_sim::expert::{RecordConfig, Shadow};
+//! use hire_sim::testing::HysteresisArbiter;
+//! use hire_sim::{Sim, SimConfig, TaskKind};
+//! let mut sim = Sim::new(TaskKind::Latch, 3, SimConfig::default()).unwrap();
+//! let rec = RecordConfig { images: false, ..Default::default() };
+//! let mut shadow = Shadow::new(&sim, &rec, Box::new(HysteresisArbiter::default()));
+//! let hold = sim.limits().hold(&sim.tcp_pose(), 0.0);
+//! for _ in 0..500 {
+//!     let s = sim.poll_wrench();
+//!     shadow.tick(&sim, s.as_slice());           // before the step, as the expert would act
+//!     sim.step(&hold);                            // the "policy" holds still
+//! }
+//! let ep = shadow.finish(&sim);
+//! assert_eq!(ep.reasoner.len(), 3);               // 5 Hz labels at 0, 0.2, 0.4 s
+//! assert_eq!(ep.meta.metrics["labels.shadow"], 1.0);
+//! ```
+//!
+//! # How the labels behave when the policy is off the expert's plan
+//! The scripts were written to act, so their state machines advance on what they observe
+//! (their own arbiter's authority, fed the real wrench stream, and the simulator's truth), and
+//! their free-space plans are timed paths:
+//! - **Free space** (every task): the label is the plan's waypoints at `t + k·0.1 s`, absolute
+//!   world poses; a policy that lags sees targets further along the path (or its end, held),
+//!   never a target relative to where the expert would have been. Paths are planned from the
+//!   pose the robot is actually at when a phase begins.
+//! - **Contact**: phases advance on the expert arbiter's authority, i.e. on the contact the
+//!   *policy* makes (2 N for 20 ms). Latch: after onset the expert labels "turn" from the
+//!   finger's actual polar angle, bounded lead ≈ 3.5 mm of arc; at the end-stop (handle ≥ 89°,
+//!   or > 80° against > 5 N tangential) it labels 0.3 s more push, then a 0.3 s unload ramp,
+//!   then "lift" with a release request, and in free space "return via the start hover to
+//!   home" from where the tool is. A contact lost for > 0.3 s during the turn is labelled "re-
+//!   approach behind the arm at its current angle". Connector and transparent label their
+//!   press/slide/probe commands from the truth in the same way (insertion toward the true
+//!   hole axis; probe unload and the retreat to the grasp hover); see each script.
+//! - The experts label with their nominal script: no approach noise (`noise = 0`) and no
+//!   injected perturbation.
+//! - Release requests go to the expert's own arbiter (they end the labelled contact
+//!   interval); the policy's arbiter never sees them.
+
+use super::{script_for, ExpertConfig, Labels, RecordConfig, Recorder, Script};
+use crate::Sim;
+use hire_core::dataset::Episode;
+use hire_core::{AuthorityArbiter, WrenchSample};
+
+/// A scripted expert labelling an episode that something else drives.
+pub struct Shadow {
+    script: Box<dyn Script>,
+    arbiter: Box<dyn AuthorityArbiter>,
+    recorder: Recorder,
+}
+
+impl Shadow {
+    /// The expert of `sim`'s task at its current (initial) state; `arbiter` decides the
+    /// expert's authority from the wrench stream (hire-bench uses the demonstrations' own,
+    /// hire-ime's `contact-hysteresis`), reset here.
+    pub fn new(sim: &Sim, rec: &RecordConfig, mut arbiter: Box<dyn AuthorityArbiter>) -> Self {
+        let cfg = ExpertConfig {
+            noise: 0.0,
+            recovery_prob: 0.0,
+            fault: None,
+        };
+        arbiter.reset();
+        Shadow {
+            script: script_for(sim, &cfg),
+            arbiter,
+            recorder: Recorder::new(sim.task(), rec),
+        }
+    }
+
+    /// Label one tick of `sim`, before its physics step; `samples` are the F/T samples that
+    /// arrived at this tick.
+    pub fn tick(&mut self, sim: &Sim, samples: &[WrenchSample]) -> Labels {
+        self.recorder
+            .tick(sim, samples, self.script.as_mut(), self.arbiter.as_mut())
+    }
+
+    /// The expert's chunk for time `t` from its current plan (what it would command in free
+    /// space now, between the 5 Hz labels).
+    pub fn plan_chunk(&self, t: hire_core::Instant) -> hire_core::ActionChunk {
+        super::make_chunk(self.script.as_ref(), t, self.recorder.record_config())
+    }
+
+    /// The labelled episode (metric `labels.shadow` = 1 marks it as not the expert's own).
+    pub fn finish(self, sim: &Sim) -> Episode {
+        let mut ep = self.recorder.finish(sim, self.script.as_ref());
+        ep.meta.metrics.insert("labels.shadow".into(), 1.0);
+        ep
+    }
+}
