@@ -12,6 +12,11 @@
 //! assert_eq!(c.id(), "hire+no-cce__latch__s3");
 //! assert_eq!(c.variant(), "hire+no-cce");
 //! assert_eq!(Cell::parse_id(&c.id()).unwrap(), c);
+//! // Under a sim overlay (evaluation on another layout; trained as the plain cell):
+//! let o = Cell::new("hire", None, "latch", 0).with_overlay(Some("latch-shifted"));
+//! assert_eq!(o.id(), "hire__latch__s0__latch-shifted");
+//! assert_eq!(Cell::parse_id(&o.id()).unwrap(), o);
+//! assert_eq!(o.training_cell(), Cell::new("hire", None, "latch", 0));
 //! ```
 
 use crate::{Error, Result};
@@ -32,6 +37,10 @@ pub struct Cell {
     pub task: String,
     /// Seed for demos, training and evaluation of this cell.
     pub seed: u64,
+    /// The sim overlay the cell is evaluated under ([`crate::overlay`]), if any; the cell
+    /// trains as its [`Cell::training_cell`].
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overlay: Option<String>,
 }
 
 impl Cell {
@@ -42,7 +51,19 @@ impl Cell {
             ablation: ablation.map(Into::into),
             task: task.into(),
             seed,
+            overlay: None,
         }
+    }
+
+    /// This cell evaluated under the sim overlay `overlay` (or under none).
+    pub fn with_overlay(mut self, overlay: Option<&str>) -> Self {
+        self.overlay = overlay.map(Into::into);
+        self
+    }
+
+    /// The cell whose training this cell uses: itself without its overlay.
+    pub fn training_cell(&self) -> Cell {
+        self.clone().with_overlay(None)
     }
 
     /// The method with its ablation, e.g. `hire` or `hire+shuffled-history`: one row of a table.
@@ -53,23 +74,32 @@ impl Cell {
         }
     }
 
-    /// A file-name-safe id, unique per cell: `<variant>__<task>__s<seed>`.
+    /// A file-name-safe id, unique per cell: `<variant>__<task>__s<seed>`, with
+    /// `__<overlay>` appended under a sim overlay.
     pub fn id(&self) -> String {
-        format!("{}__{}__s{}", self.variant(), self.task, self.seed)
+        let base = format!("{}__{}__s{}", self.variant(), self.task, self.seed);
+        match &self.overlay {
+            Some(o) => format!("{base}__{o}"),
+            None => base,
+        }
     }
 
     /// The inverse of [`Cell::id`].
     pub fn parse_id(id: &str) -> Result<Cell> {
         let bad = || {
             Error::Invalid(format!(
-                "`{id}` is not a cell id (<method>[+<ablation>]__<task>__s<seed>)"
+                "`{id}` is not a cell id (<method>[+<ablation>]__<task>__s<seed>[__<overlay>])"
             ))
         };
         let mut parts = id.split("__");
-        let (variant, task, seed) = match (parts.next(), parts.next(), parts.next(), parts.next()) {
-            (Some(v), Some(t), Some(s), None) => (v, t, s),
+        let (variant, task, seed) = match (parts.next(), parts.next(), parts.next()) {
+            (Some(v), Some(t), Some(s)) => (v, t, s),
             _ => return Err(bad()),
         };
+        let overlay = parts.next();
+        if parts.next().is_some() || overlay.is_some_and(|o| !crate::overlay::valid_name(o)) {
+            return Err(bad());
+        }
         let seed = seed
             .strip_prefix('s')
             .and_then(|s| s.parse::<u64>().ok())
@@ -81,7 +111,7 @@ impl Cell {
         if method.is_empty() || task.is_empty() || ablation == Some("") {
             return Err(bad());
         }
-        Ok(Cell::new(method, ablation, task, seed))
+        Ok(Cell::new(method, ablation, task, seed).with_overlay(overlay))
     }
 }
 
@@ -271,6 +301,15 @@ pub struct Provenance {
     pub host: String,
     /// Logical cores available to the process.
     pub cores: usize,
+    /// The sim overlay the cell was evaluated under ([`crate::overlay`]); absent: the
+    /// training distribution.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub sim_overlay: Option<crate::overlay::OverlayStamp>,
+    /// The training protocol that made the cell's policy ([`crate::protocol`]), e.g. `bc`
+    /// or `dagger(rounds=2, rollouts=4, steps=100, beta=0)`; results written before the field
+    /// existed read as `bc`.
+    #[serde(default = "crate::protocol::bc_name")]
+    pub protocol: String,
 }
 
 /// Everything a cell produced.
@@ -316,6 +355,8 @@ impl CellResult {
                 commit: String::new(),
                 host: String::new(),
                 cores: 0,
+                sim_overlay: None,
+                protocol: crate::protocol::bc_name(),
             },
         }
     }
@@ -368,6 +409,25 @@ impl CellResult {
     }
 }
 
+/// What a runner's cells are made under, beyond the cell itself: recorded in every result's
+/// [`Provenance`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Conditions {
+    /// The sim overlay of the evaluation, if any.
+    pub sim_overlay: Option<crate::overlay::OverlayStamp>,
+    /// The training protocol's name ([`crate::protocol::Protocol::name`]).
+    pub protocol: String,
+}
+
+impl Default for Conditions {
+    fn default() -> Self {
+        Conditions {
+            sim_overlay: None,
+            protocol: crate::protocol::bc_name(),
+        }
+    }
+}
+
 /// Runs one cell: demos → train → eval for the cell's method, ablation, task and seed.
 ///
 /// Implementations must be deterministic in the cell (same cell, same result up to wall
@@ -378,4 +438,8 @@ pub trait CellRunner: Sync {
     fn name(&self) -> &str;
     /// Run the cell. `CellResult::provenance` and `wall_time_s` are filled in by the matrix.
     fn run(&self, cell: &Cell) -> Result<CellResult>;
+    /// The overlay and protocol this runner's cells are made under (default: none, `bc`).
+    fn conditions(&self) -> Conditions {
+        Conditions::default()
+    }
 }

@@ -53,13 +53,14 @@ fn one_cell(
 )> {
     let p = load_profile(g, exp)?;
     let method = exp.method(&one.method, one.ablation.as_deref())?;
+    let runner = runner_for(g, exp, &p)?;
     let cell = Cell::new(
         &one.method,
         one.ablation.as_deref(),
         &one.task,
         seed_of(g, &p),
-    );
-    let runner = runner_for(g, exp, &p)?;
+    )
+    .with_overlay(runner.overlay.as_ref().map(|o| o.name.as_str()));
     Ok((cell, method, runner))
 }
 
@@ -75,11 +76,15 @@ pub(crate) fn train(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
 pub(crate) fn eval(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
     let (cell, _, runner) = one_cell(g, exp, one)?;
     let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
+    let c = hire_bench::cell::CellRunner::conditions(&runner);
     println!(
-        "{}: {} rollouts, {} decisions",
+        "{}: {} rollouts, {} decisions (protocol {}, sim overlay {})",
         cell.id(),
         r.episodes.len(),
-        r.decisions.len()
+        r.decisions.len(),
+        c.protocol,
+        c.sim_overlay
+            .map_or("none".to_string(), |o| format!("{} ({})", o.name, o.hash))
     );
     Ok(())
 }
@@ -316,12 +321,21 @@ pub(crate) fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result
             .with_context(|| format!("ablation `{a}`"))?;
         hire_bench::config::check_plugins(&cfg).with_context(|| format!("ablation `{a}`"))?;
     }
-    let plan = Plan::new(&p.profile.name, &methods, &ablations, &tasks, &seeds);
+    let overlay = crate::sim_overlay(g)?;
+    let plan = Plan::new(&p.profile.name, &methods, &ablations, &tasks, &seeds).with_conditions(
+        overlay.as_ref().map(|o| o.name.as_str()),
+        &p.protocol.name(),
+    );
     let shard = match &m.shard {
         Some(s) => Some(ShardSpec::parse(s)?),
         None => ShardSpec::from_env(m.shard_count)?,
     };
-    let out = out_dir(g, &p);
+    // Overlay results go beside the plain run's, which keeps the demos and checkpoints.
+    let base = out_dir(g, &p);
+    let out = match &overlay {
+        Some(o) => base.join(format!("overlay-{}", o.name)),
+        None => base.clone(),
+    };
     if m.dry_run {
         for c in plan.shard_cells(shard) {
             println!("{}", c.id());
@@ -334,12 +348,17 @@ pub(crate) fn run_matrix(g: &Global, exp: &Experiment, m: &MatrixArgs) -> Result
     opts.progress = !g.no_progress;
     let summary = match m.runner {
         RunnerKind::Synthetic => {
+            if overlay.is_some() || !p.protocol.is_bc() {
+                bail!("the synthetic runner fabricates results: --sim-overlay and a `[protocol]` other than bc need `--runner pipeline`");
+            }
             eprintln!("note: the synthetic runner fabricates results to test the machinery; they mean nothing");
             matrix::run_matrix(&plan, &SyntheticRunner::new(p.profile.clone()), &opts)?
         }
         RunnerKind::Pipeline => {
             let runner =
-                pipeline::default_runner(exp.clone(), p.profile.clone(), out.join("work"))?;
+                pipeline::default_runner(exp.clone(), p.profile.clone(), base.join("work"))?
+                    .with_protocol(p.protocol.clone())
+                    .with_overlay(overlay);
             matrix::run_matrix(&plan, &runner, &opts)?
         }
     };

@@ -293,6 +293,8 @@ pub struct ProfileConfig {
     pub profile: Profile,
     /// `[matrix]`.
     pub matrix: MatrixSelection,
+    /// `[protocol]` (default: behaviour cloning), see [`crate::protocol`].
+    pub protocol: crate::protocol::Protocol,
     /// The file it came from.
     pub file: String,
 }
@@ -300,9 +302,11 @@ pub struct ProfileConfig {
 impl ProfileConfig {
     /// Parse and check a loaded document.
     pub fn from_doc(doc: &ConfigDoc) -> Result<Self> {
-        check_keys(doc, "", &["profile", "matrix"])?;
+        check_keys(doc, "", &["profile", "matrix", "protocol"])?;
         let profile: Profile = doc.get("profile")?;
         let matrix: MatrixSelection = doc.get("matrix")?;
+        let protocol: crate::protocol::Protocol = doc.get_or_default("protocol")?;
+        protocol.validate(doc.source_of("protocol"))?;
         let bad = |key: &str, msg: String| -> Error { doc.site(key).error(msg).into() };
         if profile.seeds.is_empty() {
             return Err(bad("profile.seeds", "at least one seed is needed".into()));
@@ -327,6 +331,7 @@ impl ProfileConfig {
         Ok(ProfileConfig {
             profile,
             matrix,
+            protocol,
             file: doc.name().to_string(),
         })
     }

@@ -30,15 +30,19 @@
 
 pub mod cell;
 pub mod config;
+pub mod dagger;
 pub mod error;
 pub mod interop;
 pub mod matrix;
 pub mod method;
 pub mod metrics;
+pub mod overlay;
 pub mod perturb;
 pub mod pipeline;
+pub mod protocol;
 pub mod provenance;
 pub mod report;
+pub mod shadow;
 pub mod sim_pipeline;
 pub mod stats;
 pub mod synthetic;

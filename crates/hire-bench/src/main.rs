@@ -43,6 +43,11 @@ struct Global {
     /// No progress bars.
     #[arg(long, global = true)]
     no_progress: bool,
+    /// Evaluate on the task layouts of this sim overlay (`eval`, `matrix`; keys and ranges in
+    /// docs/tasks.md#sim-overlays). Training stays on the training distribution; matrix
+    /// results go to <out>/overlay-<name>, reusing <out>/work.
+    #[arg(long, global = true)]
+    sim_overlay: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -218,13 +223,34 @@ fn seed_of(g: &Global, p: &ProfileConfig) -> u64 {
     g.seed.unwrap_or(p.profile.seeds[0])
 }
 
-/// The pipeline runner of the profile, working under `<out>/work`.
+/// The pipeline runner of the profile, working under `<out>/work`, with the profile's
+/// protocol and `--sim-overlay`.
 fn runner_for(g: &Global, exp: &Experiment, p: &ProfileConfig) -> Result<pipeline::PipelineRunner> {
-    Ok(pipeline::default_runner(
-        exp.clone(),
-        p.profile.clone(),
-        out_dir(g, p).join("work"),
-    )?)
+    Ok(
+        pipeline::default_runner(exp.clone(), p.profile.clone(), out_dir(g, p).join("work"))?
+            .with_protocol(p.protocol.clone())
+            .with_overlay(sim_overlay(g)?),
+    )
+}
+
+/// `--sim-overlay`, loaded and checked.
+fn sim_overlay(g: &Global) -> Result<Option<hire_bench::overlay::SimOverlay>> {
+    g.sim_overlay
+        .as_deref()
+        .map(|p| hire_bench::overlay::SimOverlay::load(p).context("--sim-overlay"))
+        .transpose()
+}
+
+/// Refuse `--sim-overlay` for a command that does not evaluate.
+fn no_overlay(g: &Global, command: &str) -> Result<()> {
+    if g.sim_overlay.is_some() {
+        bail!(
+            "`{command}` does not take --sim-overlay: an overlay changes the evaluation scenes \
+             only (demos and training use the training distribution); use it with `eval` or \
+             `matrix`"
+        );
+    }
+    Ok(())
 }
 
 fn main() -> std::process::ExitCode {
@@ -251,8 +277,14 @@ fn run(cli: Cli) -> Result<()> {
             hire_bench::link_plugins();
             print!("{}", hire_core::registry::listing());
         }
-        Command::Demos { tasks, record } => demos(g, &exp, tasks, record.as_deref())?,
-        Command::Train(one) => train(g, &exp, one)?,
+        Command::Demos { tasks, record } => {
+            no_overlay(g, "demos")?;
+            demos(g, &exp, tasks, record.as_deref())?
+        }
+        Command::Train(one) => {
+            no_overlay(g, "train")?;
+            train(g, &exp, one)?
+        }
         Command::Eval(one) => eval(g, &exp, one)?,
         Command::Matrix(m) => run_matrix(g, &exp, m)?,
         Command::Merge { inputs } => {
@@ -273,6 +305,7 @@ fn run(cli: Cli) -> Result<()> {
             task,
             checkpoint,
         } => {
+            no_overlay(g, "episode")?;
             let one = EpisodeArgs {
                 backend,
                 method,
@@ -292,7 +325,10 @@ fn run(cli: Cli) -> Result<()> {
             methods,
             ablations,
             record,
-        } => quickstart(g, &exp, methods, ablations, record.as_deref())?,
+        } => {
+            no_overlay(g, "run")?;
+            quickstart(g, &exp, methods, ablations, record.as_deref())?
+        }
     }
     Ok(())
 }

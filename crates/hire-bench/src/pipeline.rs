@@ -14,8 +14,10 @@
 //! work dir, so a resumed matrix does not redo them. Until the crates provide their parts,
 //! [`PipelineRunner::unavailable`] fails every step with [`Error::Missing`] naming the part.
 
-use crate::cell::{Cell, CellResult, CellRunner};
+use crate::cell::{Cell, CellResult, CellRunner, Conditions};
 use crate::config::{Experiment, MethodConfig, Profile};
+use crate::overlay::SimOverlay;
+use crate::protocol::Protocol;
 use crate::{Error, Result};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -50,6 +52,55 @@ pub trait Trainer: Sync {
         demos: &Path,
         dir: &Path,
     ) -> Result<()>;
+
+    /// Like [`Trainer::train`], on the demos plus every episode of the `labelled` dataset dirs
+    /// (expert-labelled rollouts, [`crate::protocol`]); `steps` is the new total, and `dir`
+    /// holds the checkpoint to continue from. A trainer that cannot aggregate data says so.
+    #[allow(clippy::too_many_arguments)]
+    fn train_aggregated(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        steps: u64,
+        demos: &Path,
+        labelled: &[PathBuf],
+        dir: &Path,
+    ) -> Result<()> {
+        if labelled.is_empty() {
+            return self.train(method, task, seed, steps, demos, dir);
+        }
+        Err(Error::Missing {
+            step: "train",
+            part: "a trainer that aggregates expert-labelled episodes with the demos",
+            detail: format!(
+                "method `{}`: implement `Trainer::train_aggregated`",
+                method.meta.name
+            ),
+        })
+    }
+}
+
+/// Labels the states a trained policy visits with the task's expert (the expert-in-the-loop
+/// protocol, [`crate::protocol`]).
+pub trait Labeller: Sync {
+    /// Roll the policy of `method` in `checkpoint` out on each of `seeds` (training-
+    /// distribution seeds, never evaluation ones) while the expert labels every state; with
+    /// probability `beta` (drawn per episode from `mix_seed`) the expert drives the episode
+    /// instead. Write the labelled episodes as a dataset into `dir` (created).
+    #[allow(clippy::too_many_arguments)]
+    fn label(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        checkpoint: &Path,
+        profile: &Profile,
+        seeds: &[u64],
+        beta: f64,
+        mix_seed: u64,
+        dir: &Path,
+    ) -> Result<()>;
 }
 
 /// Evaluates a trained policy.
@@ -63,6 +114,26 @@ pub trait Evaluator: Sync {
         profile: &Profile,
         checkpoint: &Path,
     ) -> Result<CellResult>;
+
+    /// [`Evaluator::eval`] with the rollouts (and held-out decision episodes) on the scenes of
+    /// `overlay` ([`crate::overlay`]); `None` is [`Evaluator::eval`]. An evaluator that cannot
+    /// change its scenes says so.
+    fn eval_under(
+        &self,
+        cell: &Cell,
+        method: &MethodConfig,
+        profile: &Profile,
+        checkpoint: &Path,
+        overlay: Option<&SimOverlay>,
+    ) -> Result<CellResult> {
+        match overlay {
+            None => self.eval(cell, method, profile, checkpoint),
+            Some(o) => Err(Error::Invalid(format!(
+                "this evaluator cannot apply the sim overlay {}",
+                o.file
+            ))),
+        }
+    }
 }
 
 /// A stand-in for a part that is not available in this build.
@@ -143,6 +214,12 @@ pub struct PipelineRunner {
     pub trainer: Box<dyn Trainer>,
     /// Evaluator.
     pub evaluator: Box<dyn Evaluator>,
+    /// Expert labeller of the `dagger` protocol (`None`: only `bc` can run).
+    pub labeller: Option<Box<dyn Labeller>>,
+    /// The training protocol (default: behaviour cloning).
+    pub protocol: Protocol,
+    /// The sim overlay every evaluation runs under, if any.
+    pub overlay: Option<SimOverlay>,
     locks: Mutex<BTreeMap<PathBuf, Arc<Mutex<()>>>>,
 }
 
@@ -166,8 +243,23 @@ impl PipelineRunner {
             demos,
             trainer,
             evaluator,
+            labeller: None,
+            protocol: Protocol::default(),
+            overlay: None,
             locks: Mutex::new(BTreeMap::new()),
         }
+    }
+
+    /// This runner with the training `protocol` ([`crate::protocol`]).
+    pub fn with_protocol(mut self, protocol: Protocol) -> Self {
+        self.protocol = protocol;
+        self
+    }
+
+    /// This runner evaluating under `overlay` ([`crate::overlay`]).
+    pub fn with_overlay(mut self, overlay: Option<SimOverlay>) -> Self {
+        self.overlay = overlay;
+        self
     }
 
     /// The pipeline as this build has it: every step reports the part it is missing.
@@ -190,16 +282,19 @@ impl PipelineRunner {
             .join(format!("s{seed}-n{}", self.profile.demos_per_task))
     }
 
-    /// The checkpoint dir of a cell.
+    /// The checkpoint dir of a cell's behaviour-cloning training (shared by every overlay
+    /// the cell is evaluated under, and the first round of `dagger`).
     pub fn checkpoint_dir(&self, cell: &Cell) -> PathBuf {
-        self.work.join("checkpoints").join(cell.id())
+        self.work
+            .join("checkpoints")
+            .join(cell.training_cell().id())
     }
 
     /// Run `make` into `dir` unless `dir` is already complete (has the marker file); one writer
     /// per dir at a time within this process. What an interrupted `make` left in `dir` is
     /// cleared first unless `resumable`: a resumable step (training) finds its own periodic
     /// checkpoints there and goes on from the last one.
-    fn cached(
+    pub(crate) fn cached(
         &self,
         dir: &Path,
         resumable: bool,
@@ -233,8 +328,18 @@ impl PipelineRunner {
         Ok(dir)
     }
 
-    /// Train (or reuse) the cell's checkpoint; returns its dir.
+    /// Train (or reuse) the cell's checkpoint under the runner's protocol; returns the dir of
+    /// the final checkpoint.
     pub fn run_train(&self, cell: &Cell, method: &MethodConfig) -> Result<PathBuf> {
+        let bc = self.run_bc(cell, method)?;
+        if self.protocol.is_bc() {
+            return Ok(bc);
+        }
+        crate::dagger::run_rounds(self, cell, method, &bc)
+    }
+
+    /// Train (or reuse) the cell's behaviour-cloning checkpoint; returns its dir.
+    fn run_bc(&self, cell: &Cell, method: &MethodConfig) -> Result<PathBuf> {
         self.trainer.check(method)?;
         let demos = self.run_demos(&cell.task, cell.seed)?;
         let dir = self.checkpoint_dir(cell);
@@ -267,8 +372,20 @@ impl CellRunner for PipelineRunner {
                 let method = self
                     .experiment
                     .method(&cell.method, cell.ablation.as_deref())?;
+                let overlay = self.overlay.as_ref();
+                if cell.overlay.as_deref() != overlay.map(|o| o.name.as_str()) {
+                    return Err(Error::Cell {
+                        cell: cell.id(),
+                        message: format!(
+                            "the cell names sim overlay {:?}, the runner has {:?}",
+                            cell.overlay,
+                            overlay.map(|o| &o.name)
+                        ),
+                    });
+                }
                 let ckpt = self.run_train(cell, &method)?;
-                self.evaluator.eval(cell, &method, &self.profile, &ckpt)
+                self.evaluator
+                    .eval_under(cell, &method, &self.profile, &ckpt, overlay)
             })
             .join()
             .unwrap_or_else(|_| {
@@ -278,6 +395,13 @@ impl CellRunner for PipelineRunner {
                 })
             })
         })
+    }
+
+    fn conditions(&self) -> Conditions {
+        Conditions {
+            sim_overlay: self.overlay.as_ref().map(SimOverlay::stamp),
+            protocol: self.protocol.name(),
+        }
     }
 }
 
@@ -291,7 +415,7 @@ pub fn default_runner(
     work: impl Into<PathBuf>,
 ) -> Result<PipelineRunner> {
     use crate::sim_pipeline::{SimDemos, SimEvaluator, SimTrainer};
-    Ok(PipelineRunner::new(
+    let mut runner = PipelineRunner::new(
         experiment,
         profile,
         work,
@@ -301,5 +425,7 @@ pub fn default_runner(
         }),
         Box::new(SimTrainer { progress: false }),
         Box::new(SimEvaluator { progress: false }),
-    ))
+    );
+    runner.labeller = Some(Box::new(crate::shadow::SimLabeller));
+    Ok(runner)
 }

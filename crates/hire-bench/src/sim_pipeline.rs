@@ -141,6 +141,27 @@ impl Trainer for SimTrainer {
         let episodes = successful_demos(demos)?;
         crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
     }
+
+    /// The successful demos plus every labelled episode (whatever its outcome: the targets
+    /// are the expert's), in dir order.
+    fn train_aggregated(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        steps: u64,
+        demos: &Path,
+        labelled: &[std::path::PathBuf],
+        dir: &Path,
+    ) -> Result<()> {
+        let mut episodes = successful_demos(demos)?;
+        for d in labelled {
+            let (_, eps) =
+                simdata::read_dataset(d).map_err(|e| step_err("train")(e.to_string()))?;
+            episodes.extend(eps.into_iter().filter(|e| !e.reasoner.is_empty()));
+        }
+        crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
+    }
 }
 
 /// Rolls trained policies out on the simulator.
@@ -159,9 +180,11 @@ fn rollout(
     variation: Variation,
     profile: &Profile,
     limits: &hire_core::Limits,
+    overlay: &hire_sim::SceneOverlay,
 ) -> Result<hire_robot::EpisodeRecord> {
     let sim_cfg = SimConfig {
         variation,
+        overlay: overlay.clone(),
         ..SimConfig::default()
     };
     let mut backend = hire_robot::sim::hire_sim_adapter::hire_sim_backend(kind, seed, sim_cfg)
@@ -199,6 +222,18 @@ impl Evaluator for SimEvaluator {
         profile: &Profile,
         checkpoint: &Path,
     ) -> Result<CellResult> {
+        self.eval_under(cell, method, profile, checkpoint, None)
+    }
+
+    fn eval_under(
+        &self,
+        cell: &Cell,
+        method: &MethodConfig,
+        profile: &Profile,
+        checkpoint: &Path,
+        overlay: Option<&crate::overlay::SimOverlay>,
+    ) -> Result<CellResult> {
+        let scene = overlay.map(|o| o.scene.clone()).unwrap_or_default();
         let kind = task_kind(&cell.task)?;
         let mut policy = load_policy(method, &cell.task, cell.seed, checkpoint)?;
         let limits = method.limits_for(&cell.task).clone();
@@ -226,7 +261,7 @@ impl Evaluator for SimEvaluator {
             }
         }
         for (seed, variation, split, object) in runs {
-            let rec = rollout(&mut policy, kind, seed, variation, profile, &limits)?;
+            let rec = rollout(&mut policy, kind, seed, variation, profile, &limits, &scene)?;
             result.episodes.push(EpisodeResult {
                 seed,
                 split,
@@ -243,6 +278,10 @@ impl Evaluator for SimEvaluator {
                 episodes: profile.rollouts_per_task.max(1),
                 seed: cell.seed + EVAL_SEED_OFFSET,
                 progress: self.progress,
+                sim: SimConfig {
+                    overlay: scene.clone(),
+                    ..SimConfig::default()
+                },
                 ..DatasetConfig::default()
             },
             &{

@@ -77,6 +77,7 @@ fn run_cell(method: &MethodConfig, task: &str, demos: &Path, work: &Path) {
         ablation: None,
         task: task.into(),
         seed: 0,
+        overlay: None,
     };
     let res = SimEvaluator::default()
         .eval(&cell, method, &prof, &ck)

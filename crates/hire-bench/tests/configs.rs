@@ -10,6 +10,7 @@ fn every_config_parses() {
     let exp = Experiment::new(common::configs_dir());
     let files = exp.all_files();
     let mut checked = 0;
+    let mut overlays = 0;
     for f in &files {
         let rel = f.strip_prefix(&exp.dir).unwrap();
         let stem = f.file_stem().unwrap().to_string_lossy().to_string();
@@ -60,6 +61,13 @@ fn every_config_parses() {
                     f.display()
                 );
             }
+            "overlays" => {
+                // Sim overlays (evaluation layouts), each outside the training distribution.
+                let o = hire_bench::overlay::SimOverlay::load(f)
+                    .unwrap_or_else(|e| panic!("{}: {e}", f.display()));
+                assert!(!o.scene.is_default(), "{}", f.display());
+                overlays += 1;
+            }
             other => panic!("unexpected config {} in `{other}`", f.display()),
         }
         checked += 1;
@@ -67,7 +75,7 @@ fn every_config_parses() {
     let (methods, ablations) = (exp.methods().unwrap(), exp.ablations().unwrap());
     assert_eq!(
         checked,
-        methods.len() + ablations.len() + 2 + 3,
+        methods.len() + ablations.len() + 3 + 3 + overlays,
         "{files:?}"
     );
 }

@@ -64,6 +64,8 @@ fn result(
         commit: "abc123".into(),
         host: "box".into(),
         cores: 8,
+        sim_overlay: None,
+        protocol: "bc".into(),
     };
     r
 }

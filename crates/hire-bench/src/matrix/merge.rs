@@ -52,7 +52,26 @@ pub fn merge(inputs: &[PathBuf], out: &Path) -> Result<MergeSummary> {
         if let Some(p) = read_plan(input)? {
             plan = Some(match plan {
                 None => p,
-                Some(old) if old.profile == p.profile => union_plan(&old, &p),
+                Some(old)
+                    if old.profile == p.profile
+                        && old.overlay == p.overlay
+                        && old.protocol == p.protocol =>
+                {
+                    union_plan(&old, &p)
+                }
+                Some(old) if old.profile == p.profile => {
+                    return Err(Error::Conflict {
+                        message: format!(
+                            "{} is under sim overlay {:?} and protocol `{}`, other inputs under \
+                             {:?} and `{}`",
+                            input.display(),
+                            p.overlay,
+                            p.protocol,
+                            old.overlay,
+                            old.protocol
+                        ),
+                    })
+                }
                 Some(old) => {
                     return Err(Error::Conflict {
                         message: format!(

@@ -20,6 +20,16 @@ pub struct Plan {
     pub tasks: Vec<String>,
     /// Seeds.
     pub seeds: Vec<u64>,
+    /// The sim overlay every cell is evaluated under ([`crate::overlay`]), if any.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub overlay: Option<String>,
+    /// The training protocol's name ([`crate::protocol`]); `bc` is not written.
+    #[serde(default = "crate::protocol::bc_name", skip_serializing_if = "is_bc")]
+    pub protocol: String,
+}
+
+fn is_bc(p: &str) -> bool {
+    p == "bc"
 }
 
 impl Plan {
@@ -46,7 +56,17 @@ impl Plan {
             ablations: dedup(ablations),
             tasks: dedup(tasks),
             seeds: dedup(seeds),
+            overlay: None,
+            protocol: crate::protocol::bc_name(),
         }
+    }
+
+    /// This plan with its cells evaluated under sim overlay `overlay` and trained by
+    /// `protocol` (a [`crate::protocol::Protocol::name`]).
+    pub fn with_conditions(mut self, overlay: Option<&str>, protocol: &str) -> Plan {
+        self.overlay = overlay.map(Into::into);
+        self.protocol = protocol.into();
+        self
     }
 
     /// All cells, in the plan's fixed order.
@@ -62,7 +82,9 @@ impl Plan {
         for (m, a) in &variants {
             for t in &self.tasks {
                 for s in &self.seeds {
-                    out.push(Cell::new(m, a.as_deref(), t, *s));
+                    out.push(
+                        Cell::new(m, a.as_deref(), t, *s).with_overlay(self.overlay.as_deref()),
+                    );
                 }
             }
         }
@@ -196,4 +218,5 @@ pub(super) fn union_plan(a: &Plan, b: &Plan) -> Plan {
         &cat(&a.tasks, &b.tasks),
         &seeds,
     )
+    .with_conditions(a.overlay.as_deref(), &a.protocol)
 }

@@ -88,6 +88,17 @@ fn run_cell(
     cell: &Cell,
 ) -> Result<CellResult> {
     let start = Instant::now();
+    let conditions = runner.conditions();
+    let overlay = conditions.sim_overlay.as_ref().map(|o| o.name.as_str());
+    if cell.overlay.as_deref() != overlay {
+        return Err(Error::Cell {
+            cell: cell.id(),
+            message: format!(
+                "the cell is planned under sim overlay {:?} but the runner evaluates under {:?}",
+                cell.overlay, overlay
+            ),
+        });
+    }
     let mut r = runner.run(cell)?;
     if r.cell != *cell {
         return Err(Error::Cell {
@@ -103,6 +114,8 @@ fn run_cell(
         commit: opts.commit.clone(),
         host: opts.host.clone(),
         cores: opts.cores,
+        sim_overlay: conditions.sim_overlay,
+        protocol: conditions.protocol,
     };
     Ok(r)
 }
@@ -138,7 +151,7 @@ pub fn run_matrix(
     let cells = plan.shard_cells(opts.shard);
     let mut todo = Vec::new();
     for c in &cells {
-        if !finished(out, c, &plan.profile)? {
+        if !finished(out, c, plan)? {
             todo.push(c.clone());
         }
     }

@@ -125,24 +125,47 @@ pub(super) fn record_plan(out: &Path, plan: &Plan) -> Result<()> {
                 ),
             })
         }
+        Some(old) if old.overlay != plan.overlay || old.protocol != plan.protocol => {
+            return Err(Error::Conflict {
+                message: format!(
+                    "{} holds results under sim overlay {:?} and protocol `{}`, not {:?} and \
+                     `{}`: use another --out",
+                    out.display(),
+                    old.overlay,
+                    old.protocol,
+                    plan.overlay,
+                    plan.protocol
+                ),
+            })
+        }
         Some(old) => union_plan(&old, plan),
     };
     write_json(&out.join(PLAN_FILE), &merged)
 }
 
-/// Whether `out` already holds a finished result for `cell` under `profile`.
-pub(super) fn finished(out: &Path, cell: &Cell, profile: &str) -> Result<bool> {
+/// Whether `out` already holds a finished result for `cell` under `plan`'s profile and
+/// protocol.
+pub(super) fn finished(out: &Path, cell: &Cell, plan: &Plan) -> Result<bool> {
     let path = cell_path(out, cell);
     if !path.exists() {
         return Ok(false);
     }
+    let (profile, protocol) = (&plan.profile, &plan.protocol);
     match read_result(&path) {
-        Ok(r) if r.cell == *cell && r.provenance.profile == profile => Ok(true),
+        Ok(r)
+            if r.cell == *cell
+                && r.provenance.profile == *profile
+                && r.provenance.protocol == *protocol =>
+        {
+            Ok(true)
+        }
         Ok(r) if r.cell == *cell => Err(Error::Conflict {
             message: format!(
-                "{} was produced with profile `{}`, not `{profile}`: use another --out",
+                "{} was produced with profile `{}` and protocol `{}`, not `{profile}` and \
+                 `{protocol}`: use another --out",
                 path.display(),
-                r.provenance.profile
+                r.provenance.profile,
+                r.provenance.protocol
             ),
         }),
         // A foreign or unreadable file cannot be a result of this cell: run it again.

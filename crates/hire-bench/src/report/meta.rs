@@ -17,6 +17,13 @@ pub struct ReportMeta {
     pub seeds: Vec<u64>,
     /// Runners that produced the results (`synthetic` means the numbers mean nothing).
     pub runners: Vec<String>,
+    /// Training protocols of the results (`bc`, `dagger(…)`).
+    #[serde(default)]
+    pub protocols: Vec<String>,
+    /// Sim overlays the results were evaluated under, `name (hash)`; `none` is the training
+    /// distribution.
+    #[serde(default)]
+    pub sim_overlays: Vec<String>,
     /// Commits that produced the results.
     pub commits: Vec<String>,
     /// Machines that produced the results, `host (N cores)`.
@@ -71,6 +78,13 @@ impl ReportMeta {
                 .into_iter()
                 .collect(),
             runners: set(&|r| r.provenance.runner.clone()),
+            protocols: set(&|r| r.provenance.protocol.clone()),
+            sim_overlays: set(&|r| {
+                r.provenance
+                    .sim_overlay
+                    .as_ref()
+                    .map_or("none".into(), |o| format!("{} ({})", o.name, o.hash))
+            }),
             commits: set(&|r| r.provenance.commit.clone()),
             machines: set(&|r| format!("{} ({} cores)", r.provenance.host, r.provenance.cores)),
             report_commit: report_commit.into(),
@@ -106,6 +120,19 @@ pub(super) fn markdown(r: &Report, s: &mut String) {
     let _ = writeln!(s, "- Profile: {}", list(&m.profiles));
     let _ = writeln!(s, "- Seeds: {}", list(&seeds));
     let _ = writeln!(s, "- Runner: {}", list(&m.runners));
+    let _ = writeln!(s, "- Training protocol: {}", list(&m.protocols));
+    let _ = writeln!(
+        s,
+        "- Sim overlay: {}",
+        if m.sim_overlays.iter().all(|o| o == "none") {
+            "none (the training distribution)".to_string()
+        } else {
+            format!(
+                "{} (evaluated on layouts outside the training distribution)",
+                list(&m.sim_overlays)
+            )
+        }
+    );
     let _ = writeln!(s, "- Results produced at commit: {}", list(&m.commits));
     let _ = writeln!(s, "- Results produced on: {}", list(&m.machines));
     let _ = writeln!(

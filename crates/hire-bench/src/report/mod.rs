@@ -231,6 +231,22 @@ pub fn write_report(
             results_dir.display()
         )));
     }
+    let conditions: BTreeSet<(String, Option<String>)> = results
+        .iter()
+        .map(|r| {
+            let o = r.provenance.sim_overlay.as_ref().map(|o| o.hash.clone());
+            (r.provenance.protocol.clone(), o)
+        })
+        .collect();
+    if conditions.len() > 1 {
+        return Err(Error::Conflict {
+            message: format!(
+                "{} mixes results of different protocols or sim overlays ({conditions:?}): \
+                 report them from separate dirs",
+                results_dir.display()
+            ),
+        });
+    }
     let plan = crate::matrix::read_plan(results_dir)?;
     let variants: Vec<String> = results
         .iter()

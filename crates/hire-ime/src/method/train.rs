@@ -105,9 +105,24 @@ pub fn train_ime(
     let dim = ManifoldPlugin::build(mpart, &probe.entry)?.transverse_dim();
     let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(mpart, &iv.entry);
     let mut net_cfg = p.net_config(dim, cce_dim);
-    net_cfg.rho_scale = match p.rho_scale {
-        Some(s) => s,
-        None => rho_rms(&net_cfg, req.episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale),
+    // A resumed IME keeps the scale it was built with (training data may have grown since,
+    // e.g. under an expert-in-the-loop protocol); a fresh one takes it from the data.
+    let resumed = req.dir.join(IME_DIR);
+    let resumed_scale = if ime::checkpoint::LAYOUT.exists(&resumed) {
+        Some(
+            ime::checkpoint::read_meta(&resumed)
+                .map_err(|e| hire_core::Error::invalid("IME checkpoint", e.to_string()))?
+                .net
+                .rho_scale,
+        )
+    } else {
+        None
+    };
+    net_cfg.rho_scale = match (p.rho_scale, resumed_scale) {
+        (Some(s), _) | (None, Some(s)) => s,
+        (None, None) => {
+            rho_rms(&net_cfg, req.episodes, &manifold_for)?.unwrap_or(net_cfg.rho_scale)
+        }
     };
     let ime_seed = p.ime_seed.unwrap_or(req.seed);
     let no_cce = p.ablation().no_cce;

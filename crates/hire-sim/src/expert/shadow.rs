@@ -25,18 +25,27 @@
 //! (their own arbiter's authority, fed the real wrench stream, and the simulator's truth), and
 //! their free-space plans are timed paths:
 //! - **Free space** (every task): the label is the plan's waypoints at `t + k·0.1 s`, absolute
-//!   world poses; a policy that lags sees targets further along the path (or its end, held),
-//!   never a target relative to where the expert would have been. Paths are planned from the
-//!   pose the robot is actually at when a phase begins.
-//! - **Contact**: phases advance on the expert arbiter's authority, i.e. on the contact the
-//!   *policy* makes (2 N for 20 ms). Latch: after onset the expert labels "turn" from the
-//!   finger's actual polar angle, bounded lead ≈ 3.5 mm of arc; at the end-stop (handle ≥ 89°,
-//!   or > 80° against > 5 N tangential) it labels 0.3 s more push, then a 0.3 s unload ramp,
-//!   then "lift" with a release request, and in free space "return via the start hover to
-//!   home" from where the tool is. A contact lost for > 0.3 s during the turn is labelled "re-
-//!   approach behind the arm at its current angle". Connector and transparent label their
-//!   press/slide/probe commands from the truth in the same way (insertion toward the true
-//!   hole axis; probe unload and the retreat to the grasp hover); see each script.
+//!   world poses. Paths are planned from the pose the robot is actually at when a phase
+//!   begins, but they are timed: a policy that lags sees targets further along the path (or
+//!   its held end), never where the expert itself would have been.
+//! - **Contact** phases begin on the expert arbiter's authority, i.e. on the contact the
+//!   *policy* makes (‖F‖ > 2 N for 20 ms), wherever it is.
+//! - **Latch**: after onset the expert labels "press 3 N and turn" from the finger's actual
+//!   polar angle (lead bounded at ≈ 3.5 mm of arc); at the end-stop (handle ≥ 89°, or > 80°
+//!   against > 5 N tangential) 0.3 s more push, a 0.3 s unload ramp, then "lift" with a release
+//!   request, and in free space "return via the start hover to home" from where the tool is.
+//!   Contact lost for > 0.3 s during the turn is labelled "re-approach behind the arm at its
+//!   current angle". These labels are sane wherever the policy is (tests/shadow.rs checks the
+//!   end-stop case with a policy that keeps pressing).
+//! - **Connector**: the first contact starts "insert": 6 N down while sliding from the
+//!   contact point toward the true hole axis at 5 mm/s; no entry within 0.8 s (or a jam) is
+//!   labelled "back off and re-aim", a lost contact "re-approach"; seated and clicked →
+//!   "extract", then "return through the hover to home". Sane from any contact on the block.
+//! - **Transparent** (weakest): the first contact is taken as the probe of the object top
+//!   (its height sets the grasp height), and after the probe the labels follow one timed path
+//!   (hover, open, descend, close, lift, carry, lower) that does not check the grasp until the
+//!   place contact. A policy that touches the table first, or does not close on the object, is
+//!   labelled with a wrong grasp height or a carry of nothing.
 //! - The experts label with their nominal script: no approach noise (`noise = 0`) and no
 //!   injected perturbation.
 //! - Release requests go to the expert's own arbiter (they end the labelled contact
@@ -86,8 +95,11 @@ impl Shadow {
     }
 
     /// The labelled episode (metric `labels.shadow` = 1 marks it as not the expert's own).
+    /// Metrics that are undefined for the episode (NaN, e.g. a latch turn that never
+    /// started) are left out, so the episode can be stored and read back.
     pub fn finish(self, sim: &Sim) -> Episode {
         let mut ep = self.recorder.finish(sim, self.script.as_ref());
+        ep.meta.metrics.retain(|_, v| v.is_finite());
         ep.meta.metrics.insert("labels.shadow".into(), 1.0);
         ep
     }

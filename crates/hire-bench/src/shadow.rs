@@ -1,0 +1,227 @@
+//! Expert-labelled rollouts of a trained policy on the simulator (the `dagger` protocol's
+//! data, [`crate::protocol`]).
+//!
+//! # How it works
+//! 1. [`ShadowBackend`] wraps hire-robot's simulated backend: the runtime drives it exactly as
+//!    in evaluation ([`hire_robot::run_episode`], the method's own policy, controller and
+//!    arbiter), and before every physics step the task's scripted expert
+//!    ([`hire_sim::expert::Shadow`]) reads the same simulator and labels the state with what
+//!    it would command: the 5 Hz chunk from its plan, the 50 Hz hybrid command in contact, its
+//!    release requests (to its own `contact-hysteresis` arbiter, fed the same F/T samples the
+//!    runtime polls).
+//! 2. [`shadow_rollout`] returns the labelled [`Episode`]: the states the *policy* visited,
+//!    the targets the *expert* gave, recorded by the same recorder as the demos.
+//! 3. [`SimLabeller`] runs a round's seeds (with probability β an expert episode instead) and
+//!    writes them as a dataset dir.
+
+use crate::config::{MethodConfig, Profile};
+use crate::pipeline::Labeller;
+use crate::sim_pipeline::{expert_parts, load_policy};
+use crate::{Error, Result};
+use hire_core::dataset::Episode;
+use hire_core::{BackendCommand, Image, Policy, RobotState, WrenchSample};
+use hire_robot::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
+use hire_robot::sim::SimBackend;
+use hire_sim::dataset::{self as simdata, DatasetConfig, Manifest, ManifestEntry};
+use hire_sim::expert::{ExpertConfig, RecordConfig, Shadow};
+use hire_sim::{Sim, SimConfig, TaskKind};
+use rand::{Rng, SeedableRng};
+use std::path::Path;
+
+fn err(e: impl std::fmt::Display) -> Error {
+    Error::Step {
+        step: "dagger",
+        message: e.to_string(),
+    }
+}
+
+/// A simulated backend whose every physics step is labelled by the task's expert.
+pub struct ShadowBackend {
+    inner: SimBackend<Sim>,
+    rec: RecordConfig,
+    shadow: Option<Shadow>,
+    pending: Vec<WrenchSample>,
+}
+
+impl ShadowBackend {
+    /// A backend over a `task` episode of `seed` under `sim`.
+    pub fn new(task: TaskKind, seed: u64, sim: SimConfig, rec: RecordConfig) -> Result<Self> {
+        let inner =
+            hire_robot::sim::hire_sim_adapter::hire_sim_backend(task, seed, sim).map_err(err)?;
+        let mut b = ShadowBackend {
+            inner,
+            rec,
+            shadow: None,
+            pending: Vec::new(),
+        };
+        b.start_shadow()?;
+        Ok(b)
+    }
+
+    fn start_shadow(&mut self) -> Result<()> {
+        let sim = self.inner.world();
+        let (arbiter, _) = expert_parts(&sim.limits())?;
+        self.shadow = Some(Shadow::new(sim, &self.rec, arbiter));
+        self.pending.clear();
+        Ok(())
+    }
+
+    /// The labelled episode so far.
+    pub fn finish(mut self) -> Result<Episode> {
+        let shadow = self
+            .shadow
+            .take()
+            .ok_or_else(|| err("the shadow expert was not started"))?;
+        Ok(shadow.finish(self.inner.world()))
+    }
+}
+
+impl RobotBackend for ShadowBackend {
+    fn name(&self) -> &str {
+        self.inner.name()
+    }
+    fn clock(&self) -> ClockKind {
+        self.inner.clock()
+    }
+    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
+        let s = self.inner.reset(seed)?;
+        self.start_shadow()
+            .map_err(|e| hire_robot::Error::backend(self.inner.name(), e.to_string()))?;
+        Ok(s)
+    }
+    fn state(&mut self) -> hire_robot::Result<RobotState> {
+        self.inner.state()
+    }
+    fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
+        let s = self.inner.poll_wrench()?;
+        self.pending.extend(s);
+        Ok(s)
+    }
+    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
+        self.inner.send(cmd)
+    }
+    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
+        self.inner.set_mode(mode)
+    }
+    fn stop(&mut self) -> hire_robot::Result<()> {
+        self.inner.stop()
+    }
+    fn render(&mut self, view: &str) -> hire_robot::Result<Option<Image>> {
+        self.inner.render(view)
+    }
+    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
+        let h = self.inner.world().dt();
+        let n = (dt / h).round().max(1.0) as u64;
+        for _ in 0..n {
+            if let Some(sh) = self.shadow.as_mut() {
+                sh.tick(self.inner.world(), &self.pending);
+            }
+            self.pending.clear();
+            self.inner.advance(h)?;
+        }
+        Ok(())
+    }
+    fn instruction(&self) -> String {
+        self.inner.instruction()
+    }
+    fn task_status(&mut self) -> TaskStatus {
+        self.inner.task_status()
+    }
+    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
+        self.inner.decision_point()
+    }
+}
+
+/// One episode of `policy` on a `task` scene of `seed` (training distribution), run by the
+/// evaluation's runtime settings: the runtime's record and the expert's labels.
+pub fn shadow_rollout(
+    policy: &mut Policy,
+    task: TaskKind,
+    seed: u64,
+    profile: &Profile,
+    limits: &hire_core::Limits,
+) -> Result<(hire_robot::EpisodeRecord, Episode)> {
+    let mut backend =
+        ShadowBackend::new(task, seed, SimConfig::default(), RecordConfig::default())?;
+    let mut rt = hire_robot::RuntimeConfig {
+        limits: limits.clone(),
+        ..hire_robot::RuntimeConfig::default()
+    };
+    rt.episode.max_duration_s = profile.max_episode_s;
+    let rec = hire_robot::run_episode(policy, &mut backend, &rt, seed).map_err(err)?;
+    Ok((rec, backend.finish()?))
+}
+
+/// The sim pipeline's [`Labeller`].
+#[derive(Debug, Clone, Default)]
+pub struct SimLabeller;
+
+impl Labeller for SimLabeller {
+    fn label(
+        &self,
+        method: &MethodConfig,
+        task: &str,
+        seed: u64,
+        checkpoint: &Path,
+        profile: &Profile,
+        seeds: &[u64],
+        beta: f64,
+        mix_seed: u64,
+        dir: &Path,
+    ) -> Result<()> {
+        let kind: TaskKind = task.parse().map_err(err)?;
+        let mut policy = load_policy(method, task, seed, checkpoint)?;
+        let limits = method.limits_for(task).clone();
+        let mut mix = rand_chacha::ChaCha8Rng::seed_from_u64(mix_seed);
+        std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
+        let mut entries = Vec::new();
+        for (i, &s) in seeds.iter().enumerate() {
+            let expert_drives = mix.random::<f64>() < beta;
+            let ep = if expert_drives {
+                let l = hire_sim::Sim::new(kind, s, SimConfig::default())
+                    .map_err(err)?
+                    .limits();
+                let (mut arb, mut ctl) = expert_parts(&l)?;
+                hire_sim::expert::run_episode(
+                    kind,
+                    s,
+                    &SimConfig::default(),
+                    &ExpertConfig::default(),
+                    &RecordConfig::default(),
+                    arb.as_mut(),
+                    ctl.as_mut(),
+                )
+                .map_err(err)?
+            } else {
+                shadow_rollout(&mut policy, kind, s, profile, &limits)?.1
+            };
+            let file = simdata::episode_stem(i);
+            simdata::write_episode(&dir.join(&file), &ep).map_err(err)?;
+            entries.push(ManifestEntry {
+                file,
+                seed: s,
+                stages: ep.meta.stages.iter().map(|x| x.success).collect(),
+                duration_s: ep.meta.duration_s,
+            });
+        }
+        let manifest = Manifest {
+            format: simdata::FORMAT.into(),
+            task: task.into(),
+            stage_names: kind.stage_names().iter().map(|s| s.to_string()).collect(),
+            config: DatasetConfig {
+                episodes: seeds.len(),
+                seed,
+                progress: false,
+                ..DatasetConfig::default()
+            },
+            episodes: entries,
+        };
+        let path = dir.join("manifest.json");
+        let bytes = serde_json::to_vec_pretty(&manifest).map_err(|source| Error::Json {
+            path: path.clone(),
+            what: "dataset manifest",
+            source,
+        })?;
+        crate::matrix::write_atomic(&path, &bytes)
+    }
+}
