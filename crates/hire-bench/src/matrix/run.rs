@@ -89,6 +89,17 @@ fn run_cell(
     stamp: CellStamp,
 ) -> Result<CellResult> {
     let start = Instant::now();
+    let conditions = runner.conditions();
+    let overlay = conditions.sim_overlay.as_ref().map(|o| o.name.as_str());
+    if cell.overlay.as_deref() != overlay {
+        return Err(Error::Cell {
+            cell: cell.id(),
+            message: format!(
+                "the cell is planned under sim overlay {:?} but the runner evaluates under {:?}",
+                cell.overlay, overlay
+            ),
+        });
+    }
     let mut r = runner.run(cell)?;
     if r.cell != *cell {
         return Err(Error::Cell {
@@ -107,6 +118,8 @@ fn run_cell(
         config_hash: stamp.config_hash,
         profile_hash: stamp.profile_hash,
         seeds: stamp.seeds,
+        sim_overlay: conditions.sim_overlay,
+        protocol: conditions.protocol,
     };
     Ok(r)
 }
@@ -145,7 +158,7 @@ pub fn run_matrix(
         // A runner that cannot stamp a cell (its config does not load) lets the cell run and
         // fail with that error.
         let stamp = runner.stamp(c).unwrap_or_default();
-        if !finished(out, c, &plan.profile, &stamp)? {
+        if !finished(out, c, plan, &stamp)? {
             todo.push((c.clone(), stamp));
         }
     }
