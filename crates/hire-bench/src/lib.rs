@@ -10,6 +10,9 @@
 //! 3. [`pipeline`] is the real runner (demos → train → eval); its three parts plug in as
 //!    traits. [`synthetic`] is a deterministic stand-in for testing the machinery.
 //! 4. [`report`] turns a results dir into the paper's tables and figures.
+//! 5. Conditions every method shares: a profile's training [`protocol`] (`bc`, or `dagger`:
+//!    expert-labelled rollouts of the trained policy, [`dagger`], [`shadow`]) and the
+//!    evaluation's sim [`overlay`] (layouts outside the training distribution).
 //!
 //! ```
 //! use hire_bench::cell::CellRunner;

@@ -7,7 +7,9 @@
 //!   from a demo directory and writes a checkpoint directory;
 //! - [`Evaluator`] (hire-robot's cross-rate runtime on the simulated backend): rolls the
 //!   checkpoint out and fills a [`CellResult`] (stage outcomes, metrics, decision predictions,
-//!   wrench traces).
+//!   wrench traces); under a sim overlay ([`crate::overlay`]) on the overlaid scenes;
+//! - [`Labeller`] (the `dagger` protocol only, [`crate::protocol`], [`crate::dagger`]): rolls
+//!   a trained policy out with the expert labelling the states it visits.
 //!
 //! Demos are generated once per (task, seed, count) and shared by every method's cell (the
 //! methods train on the same data); checkpoints are kept per cell. Both are cached under the

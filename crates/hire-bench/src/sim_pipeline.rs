@@ -142,8 +142,9 @@ impl Trainer for SimTrainer {
         crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
     }
 
-    /// The successful demos plus every labelled episode (whatever its outcome: the targets
-    /// are the expert's), in dir order.
+    /// The successful demos plus every shadow-labelled episode (whatever its outcome: the
+    /// targets are the expert's) and the expert-driven ones (β) that completed every stage,
+    /// like the demos, in dir order.
     fn train_aggregated(
         &self,
         method: &MethodConfig,
@@ -158,7 +159,13 @@ impl Trainer for SimTrainer {
         for d in labelled {
             let (_, eps) =
                 simdata::read_dataset(d).map_err(|e| step_err("train")(e.to_string()))?;
-            episodes.extend(eps.into_iter().filter(|e| !e.reasoner.is_empty()));
+            let shadow = |e: &Episode| e.meta.metrics.contains_key("labels.shadow");
+            let complete =
+                |e: &Episode| !e.meta.stages.is_empty() && e.meta.stages.iter().all(|s| s.success);
+            episodes.extend(
+                eps.into_iter()
+                    .filter(|e| !e.reasoner.is_empty() && (shadow(e) || complete(e))),
+            );
         }
         crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
     }
