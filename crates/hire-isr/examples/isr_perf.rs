@@ -3,6 +3,7 @@
 //! forward + backward + AdamW) with the threads given.
 //!
 //! `cargo run --release -p hire-isr --example isr_perf -- [decisions] [train_steps] [train_threads]`
+//! (0 decisions skips the decision timing.)
 //! (`RAYON_NUM_THREADS` is set by the example: 1 for decisions, `train_threads` for training.)
 
 use candle_core::Device;
@@ -39,6 +40,14 @@ fn main() -> anyhow::Result<()> {
         cfg.num_bins()?
     );
 
+    if decisions > 0 {
+        decide(model, decisions)?;
+    }
+    train(&cfg, &norm, &data, steps, threads)
+}
+
+/// Decision latency at batch 1 on one thread.
+fn decide(model: IsrModel, decisions: usize) -> anyhow::Result<()> {
     std::env::set_var("RAYON_NUM_THREADS", "1");
     let mut r = IsrReasoner::new(model, 0)?;
     let log = perf::wrench_log(30.0, 1);
@@ -60,9 +69,19 @@ fn main() -> anyhow::Result<()> {
         pct(&mut ts, 0.99),
         pct(&mut ts, 1.0)
     );
+    Ok(())
+}
 
+/// Train-step time at batch 32 with `threads` matmul threads.
+fn train(
+    cfg: &IsrConfig,
+    norm: &hire_isr::NormStats,
+    data: &hire_isr::IsrDataset,
+    steps: usize,
+    threads: usize,
+) -> anyhow::Result<()> {
     std::env::set_var("RAYON_NUM_THREADS", threads.to_string());
-    let model = IsrModel::new(&cfg, &norm, &Device::Cpu)?;
+    let model = IsrModel::new(cfg, norm, &Device::Cpu)?;
     let tc = TrainConfig {
         steps: steps + 3,
         batch_size: 32,
@@ -71,12 +90,12 @@ fn main() -> anyhow::Result<()> {
     };
     let mut tr = Trainer::new(model, tc)?;
     for _ in 0..3 {
-        tr.train_step(&data)?;
+        tr.train_step(data)?;
     }
     let mut st = Vec::new();
     for _ in 0..steps {
         let t0 = std::time::Instant::now();
-        tr.train_step(&data)?;
+        tr.train_step(data)?;
         st.push(t0.elapsed().as_secs_f64() * 1e3);
     }
     let med = pct(&mut st, 0.5);

@@ -29,8 +29,8 @@
 //! ```
 
 use crate::nn::{
-    attention, gelu, linear, merge_heads, sinusoidal, split_heads, split_heads_t, KeyMask,
-    LayerNorm, Linear, Mlp,
+    attention, linear, merge_heads, sinusoidal, split_heads, split_heads_t, KeyMask, LayerNorm,
+    Linear, Mlp,
 };
 use candle_core::{Module, Result, Tensor, D};
 use candle_nn::VarBuilder;
@@ -75,6 +75,13 @@ impl CausalConv {
             proj: linear(c_in * kernel, c_out, vb.pp("proj"))?,
             kernel,
         })
+    }
+}
+
+impl CausalConv {
+    /// `gelu(conv(x)) ⊙ mask` for `x [B, T, C_in]`, `mask [B, T]` (one fused graph node).
+    pub fn forward_gelu_masked(&self, x: &Tensor, mask: &Tensor) -> Result<Tensor> {
+        crate::fused::causal_conv_gelu(x, self.proj.weight(), self.proj.bias(), self.kernel, mask)
     }
 }
 
@@ -183,6 +190,19 @@ impl ResampleLayer {
         let out = (&qt + self.ffn.forward(&self.ln.forward(&qt)?)?)?;
         Ok((out, w))
     }
+
+    /// [`ResampleLayer::forward`] without the weights, the attention as one fused node.
+    fn forward_fused(&self, q: &Tensor, x: &Tensor, mask: &Tensor) -> Result<Tensor> {
+        let y = crate::fused::attention(
+            &self.wq.forward(q)?,
+            &self.wk.forward(x)?,
+            &self.wv.forward(x)?,
+            Some(mask),
+            self.heads,
+        )?;
+        let qt = (q + y)?;
+        &qt + self.ffn.forward(&self.ln.forward(&qt)?)?
+    }
 }
 
 /// HIRE's Force Perceiver (`force-perceiver`), see the module docs.
@@ -255,21 +275,35 @@ impl ForcePerceiver {
         )?;
         let mut x = Tensor::cat(&[w, te], D::Minus1)?.broadcast_mul(&m)?;
         for c in &self.convs {
-            x = gelu(&c.forward(&x)?)?.broadcast_mul(&m)?;
+            x = c.forward_gelu_masked(&x, &h.mask)?;
         }
         Ok(x)
+    }
+
+    /// The learned queries, one copy per batch row: `[B, K, dim]`.
+    fn batch_queries(&self, b: usize) -> Result<Tensor> {
+        let (k, d) = self.queries.dims2()?;
+        self.queries
+            .unsqueeze(0)?
+            .broadcast_as((b, k, d))?
+            .contiguous()
+    }
+
+    /// Tokens `[B, K, out_dim]` (the attention as one fused node per layer; the same values
+    /// as [`ForcePerceiver::forward_with_attention`]'s).
+    pub fn tokens(&self, h: &HistoryTensors) -> Result<Tensor> {
+        let x = self.features(h)?;
+        let mut q = self.batch_queries(x.dim(0)?)?;
+        for l in &self.layers {
+            q = l.forward_fused(&q, &x, &h.mask)?;
+        }
+        self.w_o.forward(&q)
     }
 
     /// Tokens `[B, K, out_dim]` and each layer's attention weights `[B, H, K, T]`.
     pub fn forward_with_attention(&self, h: &HistoryTensors) -> Result<(Tensor, Vec<Tensor>)> {
         let x = self.features(h)?;
-        let b = x.dim(0)?;
-        let (k, d) = self.queries.dims2()?;
-        let mut q = self
-            .queries
-            .unsqueeze(0)?
-            .broadcast_as((b, k, d))?
-            .contiguous()?;
+        let mut q = self.batch_queries(x.dim(0)?)?;
         let mut ws = Vec::new();
         let mask = KeyMask::new(&h.mask)?;
         for l in &self.layers {
@@ -289,7 +323,7 @@ impl HistoryEncoder for ForcePerceiver {
         self.out_dim
     }
     fn forward(&self, h: &HistoryTensors, _train: bool) -> Result<Tensor> {
-        Ok(self.forward_with_attention(h)?.0)
+        self.tokens(h)
     }
 }
 

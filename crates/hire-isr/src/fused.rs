@@ -3,7 +3,7 @@
 //! loop and a short backward, which matters at ISR sizes where elementwise traffic, not
 //! FLOPs, dominates. Non-f32 or non-CPU inputs fall back to the primitive-op versions.
 
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, D};
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, CustomOp3, Layout, Result, Shape, Tensor, D};
 
 /// The sigmoid-GELU slope: `gelu(x) = x · σ(A x)`.
 pub const GELU_A: f32 = 1.702;
@@ -251,4 +251,1131 @@ pub fn causal_taps(x: &Tensor, k: usize) -> Result<Tensor> {
         return Tensor::cat(&taps, D::Minus1);
     }
     x.contiguous()?.apply_op1(CausalTaps { k })
+}
+
+// ---------------------------------------------------------------------------------------------
+// Matmul-based kernels with their own backward: a linear layer and a causal conv + GELU + mask.
+// They call the `gemm` crate (candle's CPU matmul engine) directly, so a layer is one graph
+// node instead of 3–6 (reshape, matmul, broadcast add, im2col, GELU, mask), the bias gradient
+// is a row sum instead of a strided reduction, and no input gradient is computed for an input
+// that needs none (candle's matmul backward always computes both).
+
+fn gemm_par() -> gemm::Parallelism {
+    match candle_core::utils::get_num_threads() {
+        0 | 1 => gemm::Parallelism::None,
+        n => gemm::Parallelism::Rayon(n),
+    }
+}
+
+/// A strided `rows × cols` f32 matrix view: element `(i, j)` is `data[i * rs + j * cs]`.
+#[derive(Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    rs: usize,
+    cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// Row-major `[rows, cols]`.
+    fn rows(data: &'a [f32], cols: usize) -> Self {
+        Mat {
+            data,
+            rs: cols,
+            cs: 1,
+        }
+    }
+    /// The transpose of a row-major `[rows, cols]` matrix.
+    fn t(data: &'a [f32], cols: usize) -> Self {
+        Mat {
+            data,
+            rs: 1,
+            cs: cols,
+        }
+    }
+    fn holds(&self, rows: usize, cols: usize) -> bool {
+        rows == 0 || cols == 0 || self.data.len() > (rows - 1) * self.rs + (cols - 1) * self.cs
+    }
+}
+
+/// `dst [m, n]` (row-major, row stride `dst_rs`) = `A [m, k] · B [k, n]`, added to `dst` when
+/// `acc`.
+#[allow(clippy::too_many_arguments)]
+fn sgemm(
+    m: usize,
+    n: usize,
+    k: usize,
+    dst: &mut [f32],
+    dst_rs: usize,
+    acc: bool,
+    a: Mat<'_>,
+    b: Mat<'_>,
+    par: gemm::Parallelism,
+) -> Result<()> {
+    if m == 0 || n == 0 {
+        return Ok(());
+    }
+    let dst_ok = dst.len() >= (m - 1) * dst_rs + n && dst_rs >= n;
+    if !dst_ok || !a.holds(m, k) || !b.holds(k, n) {
+        candle_core::bail!("fused gemm: buffers too small for [{m}, {k}] · [{k}, {n}]");
+    }
+    if k == 0 {
+        if !acc {
+            for r in 0..m {
+                dst[r * dst_rs..r * dst_rs + n].fill(0.0);
+            }
+        }
+        return Ok(());
+    }
+    // SAFETY: the bounds of every element the product reads or writes are checked above.
+    unsafe {
+        gemm::gemm(
+            m,
+            n,
+            k,
+            dst.as_mut_ptr(),
+            1,
+            dst_rs as isize,
+            acc,
+            a.data.as_ptr(),
+            a.cs as isize,
+            a.rs as isize,
+            b.data.as_ptr(),
+            b.cs as isize,
+            b.rs as isize,
+            1.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+    Ok(())
+}
+
+/// Run `f` on the f32 data of `t` (made contiguous first).
+fn read<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> Result<R>) -> Result<R> {
+    let t = t.contiguous()?;
+    let (s, l) = t.storage_and_layout();
+    match &*s {
+        candle_core::Storage::Cpu(c) => f(f32_slice(c, l)?),
+        _ => candle_core::bail!("fused op: CPU tensors only"),
+    }
+}
+
+fn cpu_tensor(v: Vec<f32>, shape: impl Into<Shape>) -> Result<Tensor> {
+    Tensor::from_vec(v, shape.into(), &candle_core::Device::Cpu)
+}
+
+/// Column sums of a row-major `[rows, n]` matrix.
+fn col_sums(g: &[f32], n: usize) -> Vec<f32> {
+    let mut out = vec![0f32; n];
+    for row in g.chunks_exact(n.max(1)) {
+        for (o, v) in out.iter_mut().zip(row) {
+            *o += v;
+        }
+    }
+    out
+}
+
+/// `rows` copies of the bias `b [n]`, row-major.
+fn bias_rows(b: &[f32], rows: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(rows * b.len());
+    for _ in 0..rows {
+        out.extend_from_slice(b);
+    }
+    out
+}
+
+fn linear_dims(x: &Layout, w: &Layout, b: &Layout) -> Result<(usize, usize, usize)> {
+    let k = last_dim(x);
+    let (wk, n) = match w.shape().dims() {
+        [wk, n] => (*wk, *n),
+        d => candle_core::bail!("fused linear: weight must be [in, out], got {d:?}"),
+    };
+    if wk != k || b.shape().elem_count() != n {
+        candle_core::bail!(
+            "fused linear: input width {k}, weight {:?}, bias {:?}",
+            w.shape().dims(),
+            b.shape().dims()
+        );
+    }
+    Ok((x.shape().elem_count() / k.max(1), k, n))
+}
+
+struct LinearOp {
+    /// Whether the input needs a gradient.
+    dx: bool,
+}
+
+impl CustomOp3 for LinearOp {
+    fn name(&self) -> &'static str {
+        "hire-linear"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (rows, k, n) = linear_dims(l1, l2, l3)?;
+        let (x, w, b) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
+        let mut y = bias_rows(b, rows);
+        sgemm(
+            rows,
+            n,
+            k,
+            &mut y,
+            n,
+            true,
+            Mat::rows(x, k),
+            Mat::rows(w, n),
+            gemm_par(),
+        )?;
+        let mut dims = l1.shape().dims().to_vec();
+        if let Some(d) = dims.last_mut() {
+            *d = n;
+        }
+        Ok((CpuStorage::F32(y), Shape::from(dims)))
+    }
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        _b: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (k, n) = w.dims2()?;
+        let rows = g.elem_count() / n.max(1);
+        let par = gemm_par();
+        read(g, |g| {
+            let dx = if self.dx {
+                let mut dx = vec![0f32; rows * k];
+                read(w, |w| {
+                    sgemm(
+                        rows,
+                        k,
+                        n,
+                        &mut dx,
+                        k,
+                        false,
+                        Mat::rows(g, n),
+                        Mat::t(w, n),
+                        par,
+                    )
+                })?;
+                Some(cpu_tensor(dx, x.shape().clone())?)
+            } else {
+                None
+            };
+            let mut dw = vec![0f32; k * n];
+            read(x, |x| {
+                sgemm(
+                    k,
+                    n,
+                    rows,
+                    &mut dw,
+                    n,
+                    false,
+                    Mat::t(x, k),
+                    Mat::rows(g, n),
+                    par,
+                )
+            })?;
+            let db = col_sums(g, n);
+            Ok((dx, Some(cpu_tensor(dw, (k, n))?), Some(cpu_tensor(db, n)?)))
+        })
+    }
+}
+
+/// `x W + b` over the last dim of `x` (`W: [in, out]`, `b: [out]`) as one graph node.
+pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    if !usable(x) || !usable(w) || !usable(b) {
+        let (k, n) = w.dims2()?;
+        let dims = x.dims().to_vec();
+        let rows = x.elem_count() / k.max(1);
+        let y = x.reshape((rows, k))?.matmul(w)?.broadcast_add(b)?;
+        let mut out = dims;
+        if let Some(l) = out.last_mut() {
+            *l = n;
+        }
+        return y.reshape(out);
+    }
+    let op = LinearOp { dx: x.track_op() };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
+}
+
+/// Causal im2col of `x [B, T, C]` into `[B·T, k·C]` (see [`causal_taps`]).
+fn taps_of(x: &[f32], b: usize, t: usize, c: usize, k: usize) -> Vec<f32> {
+    let mut out = vec![0f32; b * t * k * c];
+    for bi in 0..b {
+        for ti in 0..t {
+            let dst = &mut out[(bi * t + ti) * k * c..(bi * t + ti + 1) * k * c];
+            for j in 0..k {
+                if let Some(src_t) = (ti + j).checked_sub(k - 1) {
+                    let src = &x[(bi * t + src_t) * c..(bi * t + src_t + 1) * c];
+                    dst[j * c..(j + 1) * c].copy_from_slice(src);
+                }
+            }
+        }
+    }
+    out
+}
+
+/// The adjoint of [`taps_of`]: `[B·T, k·C]` → `[B, T, C]`.
+fn untaps(g: &[f32], b: usize, t: usize, c: usize, k: usize) -> Vec<f32> {
+    let kc = k * c;
+    let mut dx = vec![0f32; b * t * c];
+    for bi in 0..b {
+        for ti in 0..t {
+            let src = &g[(bi * t + ti) * kc..(bi * t + ti + 1) * kc];
+            for j in 0..k {
+                if let Some(dst_t) = (ti + j).checked_sub(k - 1) {
+                    let dst = &mut dx[(bi * t + dst_t) * c..(bi * t + dst_t + 1) * c];
+                    for (d, v) in dst.iter_mut().zip(&src[j * c..(j + 1) * c]) {
+                        *d += v;
+                    }
+                }
+            }
+        }
+    }
+    dx
+}
+
+struct ConvGelu {
+    k: usize,
+    /// Whether the input needs a gradient.
+    dx: bool,
+    /// Per bin `[B·T]`: 1 valid, 0 padding.
+    mask: Vec<f32>,
+    /// The forward's im2col and `mask · gelu'(pre-activation)`, for the backward.
+    saved: std::sync::Mutex<Option<(Vec<f32>, Vec<f32>)>>,
+}
+
+impl ConvGelu {
+    /// `(taps, pre-activation)` of `x [B, T, C]`.
+    fn pre(
+        &self,
+        x: &[f32],
+        dims: (usize, usize, usize),
+        w: &[f32],
+        bias: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>)> {
+        let (b, t, c) = dims;
+        let n = bias.len();
+        let kc = self.k * c;
+        let taps = taps_of(x, b, t, c, self.k);
+        let mut pre = bias_rows(bias, b * t);
+        sgemm(
+            b * t,
+            n,
+            kc,
+            &mut pre,
+            n,
+            true,
+            Mat::rows(&taps, kc),
+            Mat::rows(w, n),
+            gemm_par(),
+        )?;
+        Ok((taps, pre))
+    }
+}
+
+impl CustomOp3 for ConvGelu {
+    fn name(&self) -> &'static str {
+        "hire-causal-conv-gelu"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, t, c) = dims3(l1)?;
+        let n = l3.shape().elem_count();
+        if l2.shape().dims() != [self.k * c, n] || self.mask.len() != b * t {
+            candle_core::bail!(
+                "causal conv: input {:?}, weight {:?}, {} mask values",
+                l1.shape().dims(),
+                l2.shape().dims(),
+                self.mask.len()
+            );
+        }
+        let (x, w, bias) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
+        let (taps, mut pre) = self.pre(x, (b, t, c), w, bias)?;
+        let mut dact = vec![0f32; pre.len()];
+        for ((row, drow), m) in pre
+            .chunks_exact_mut(n)
+            .zip(dact.chunks_exact_mut(n))
+            .zip(&self.mask)
+        {
+            for (v, d) in row.iter_mut().zip(drow.iter_mut()) {
+                let s = sigmoid(GELU_A * *v);
+                *d = m * (s + GELU_A * *v * s * (1.0 - s));
+                *v *= s * m;
+            }
+        }
+        if let Ok(mut slot) = self.saved.lock() {
+            *slot = Some((taps, dact));
+        }
+        Ok((CpuStorage::F32(pre), Shape::from((b, t, n))))
+    }
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        bias: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (b, t, c) = x.dims3()?;
+        let (kc, n) = w.dims2()?;
+        let saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        let (taps, dact) = match saved {
+            Some(s) => s,
+            None => {
+                // Backward run twice: recompute what the forward saved.
+                let (taps, pre) = read(x, |xs| {
+                    read(w, |ws| read(bias, |bs| self.pre(xs, (b, t, c), ws, bs)))
+                })?;
+                let mut dact = pre;
+                for (row, m) in dact.chunks_exact_mut(n).zip(&self.mask) {
+                    for v in row.iter_mut() {
+                        let s = sigmoid(GELU_A * *v);
+                        *v = m * (s + GELU_A * *v * s * (1.0 - s));
+                    }
+                }
+                (taps, dact)
+            }
+        };
+        let par = gemm_par();
+        let gp: Vec<f32> = read(g, |g| Ok(g.iter().zip(&dact).map(|(g, d)| g * d).collect()))?;
+        drop(dact);
+        let mut dw = vec![0f32; kc * n];
+        sgemm(
+            kc,
+            n,
+            b * t,
+            &mut dw,
+            n,
+            false,
+            Mat::t(&taps, kc),
+            Mat::rows(&gp, n),
+            par,
+        )?;
+        drop(taps);
+        let db = col_sums(&gp, n);
+        let dx = if self.dx {
+            let mut gt = vec![0f32; b * t * kc];
+            read(w, |w| {
+                sgemm(
+                    b * t,
+                    kc,
+                    n,
+                    &mut gt,
+                    kc,
+                    false,
+                    Mat::rows(&gp, n),
+                    Mat::t(w, n),
+                    par,
+                )
+            })?;
+            Some(cpu_tensor(untaps(&gt, b, t, c, self.k), (b, t, c))?)
+        } else {
+            None
+        };
+        Ok((dx, Some(cpu_tensor(dw, (kc, n))?), Some(cpu_tensor(db, n)?)))
+    }
+}
+
+/// `gelu(causal_conv(x)) ⊙ mask` as one graph node: `x [B, T, C]`, `w [k·C, out]` (taps as in
+/// [`causal_taps`]), `b [out]`, `mask [B, T]` (not differentiated) → `[B, T, out]`.
+pub fn causal_conv_gelu(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    k: usize,
+    mask: &Tensor,
+) -> Result<Tensor> {
+    let k = k.max(1);
+    if !usable(x) || !usable(w) || !usable(b) || !usable(mask) {
+        let y = linear(&causal_taps(x, k)?, w, b)?;
+        return gelu(&y)?.broadcast_mul(&mask.unsqueeze(D::Minus1)?);
+    }
+    let op = ConvGelu {
+        k,
+        dx: x.track_op(),
+        mask: mask.flatten_all()?.to_vec1::<f32>()?,
+        saved: std::sync::Mutex::new(None),
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
+}
+
+// ---------------------------------------------------------------------------------------------
+// Multi-head attention as one graph node: the heads are read in place from `[B, N, H·Dh]`
+// (no split/merge copies), the weights of the forward are kept for the backward, and the
+// batch is split over the matmul threads.
+
+/// Sizes of one attention call: batch, queries, keys, heads, head width.
+#[derive(Clone, Copy, Debug)]
+struct Geom {
+    b: usize,
+    n: usize,
+    m: usize,
+    h: usize,
+    dh: usize,
+}
+
+/// Where one operand lives: per-batch stride, row stride and column offset (the heads are
+/// `dh`-wide column blocks from the offset on).
+#[derive(Clone, Copy, Debug)]
+struct Operand {
+    bs: usize,
+    rs: usize,
+    off: usize,
+}
+
+impl Operand {
+    fn head<'a>(&self, data: &'a [f32], bi: usize, hi: usize, dh: usize) -> Mat<'a> {
+        let start = bi * self.bs + self.off + hi * dh;
+        Mat {
+            data: &data[start.min(data.len())..],
+            rs: self.rs,
+            cs: 1,
+        }
+    }
+    fn head_t<'a>(&self, data: &'a [f32], bi: usize, hi: usize, dh: usize) -> Mat<'a> {
+        let start = bi * self.bs + self.off + hi * dh;
+        Mat {
+            data: &data[start.min(data.len())..],
+            rs: 1,
+            cs: self.rs,
+        }
+    }
+}
+
+/// Run `f(batch index, chunks...)` over the batch on up to `get_num_threads()` threads; each
+/// item of `work` is one batch's mutable output chunks.
+fn over_batches<T: Send>(work: Vec<T>, f: impl Fn(usize, T) -> Result<()> + Sync) -> Result<()> {
+    let threads = candle_core::utils::get_num_threads().clamp(1, work.len().max(1));
+    if threads <= 1 {
+        return work.into_iter().enumerate().try_for_each(|(i, w)| f(i, w));
+    }
+    let len = work.len();
+    let mut groups: Vec<Vec<(usize, T)>> = (0..threads).map(|_| Vec::new()).collect();
+    for (i, w) in work.into_iter().enumerate() {
+        groups[i * threads / len].push((i, w));
+    }
+    std::thread::scope(|s| {
+        let handles: Vec<_> = groups
+            .into_iter()
+            .map(|g| {
+                let f = &f;
+                s.spawn(move || g.into_iter().try_for_each(|(i, w)| f(i, w)))
+            })
+            .collect();
+        handles.into_iter().try_for_each(|h| {
+            h.join()
+                .unwrap_or_else(|_| candle_core::bail!("attention thread panicked"))
+        })
+    })
+}
+
+struct AttnInputs<'a> {
+    q: &'a [f32],
+    k: &'a [f32],
+    v: &'a [f32],
+    oq: Operand,
+    ok: Operand,
+    ov: Operand,
+    mask: Option<&'a [f32]>,
+    g: Geom,
+}
+
+/// Forward: `y [B, N, H·Dh]` and the weights `[B, H, N, M]` (masked keys exactly 0).
+fn attn_fwd(a: &AttnInputs<'_>) -> Result<(Vec<f32>, Vec<f32>)> {
+    let Geom { b, n, m, h, dh } = a.g;
+    let d = h * dh;
+    let scale = 1.0 / (dh as f32).sqrt();
+    let mut y = vec![0f32; b * n * d];
+    let mut w = vec![0f32; b * h * n * m];
+    let work: Vec<(&mut [f32], &mut [f32])> = y
+        .chunks_mut((n * d).max(1))
+        .zip(w.chunks_mut((h * n * m).max(1)))
+        .collect();
+    over_batches(work, |bi, (yb, wb)| {
+        let mb = a.mask.map(|mk| &mk[bi * m..(bi + 1) * m]);
+        for hi in 0..h {
+            let s = &mut wb[hi * n * m..(hi + 1) * n * m];
+            sgemm(
+                n,
+                m,
+                dh,
+                s,
+                m,
+                false,
+                a.oq.head(a.q, bi, hi, dh),
+                a.ok.head_t(a.k, bi, hi, dh),
+                gemm::Parallelism::None,
+            )?;
+            for row in s.chunks_exact_mut(m.max(1)) {
+                match mb {
+                    Some(mk) => {
+                        for (x, mv) in row.iter_mut().zip(mk) {
+                            *x = *x * scale + (mv - 1.0) * 1e9;
+                        }
+                    }
+                    None => row.iter_mut().for_each(|x| *x *= scale),
+                }
+                let mx = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+                let mut sum = 0.0;
+                for x in row.iter_mut() {
+                    *x = (*x - mx).exp();
+                    sum += *x;
+                }
+                let inv = 1.0 / sum;
+                match mb {
+                    Some(mk) => row.iter_mut().zip(mk).for_each(|(x, mv)| *x *= inv * mv),
+                    None => row.iter_mut().for_each(|x| *x *= inv),
+                }
+            }
+            sgemm(
+                n,
+                dh,
+                m,
+                &mut yb[hi * dh..],
+                d,
+                false,
+                Mat::rows(s, m),
+                a.ov.head(a.v, bi, hi, dh),
+                gemm::Parallelism::None,
+            )?;
+        }
+        Ok(())
+    })?;
+    Ok((y, w))
+}
+
+/// Backward: `(dq [B, N, D], dk [B, M, D], dv [B, M, D])` from `dy [B, N, D]` and the forward's
+/// weights. The softmax Jacobian uses the masked weights: with a 0/1 mask they equal the
+/// softmax on valid keys and are exactly 0 on masked ones, as the softmax itself is there.
+fn attn_bwd(a: &AttnInputs<'_>, w: &[f32], dy: &[f32]) -> Result<(Vec<f32>, Vec<f32>, Vec<f32>)> {
+    let Geom { b, n, m, h, dh } = a.g;
+    let d = h * dh;
+    let scale = 1.0 / (dh as f32).sqrt();
+    let mut dq = vec![0f32; b * n * d];
+    let mut dk = vec![0f32; b * m * d];
+    let mut dv = vec![0f32; b * m * d];
+    let work: Vec<_> = dq
+        .chunks_mut((n * d).max(1))
+        .zip(dk.chunks_mut((m * d).max(1)))
+        .zip(dv.chunks_mut((m * d).max(1)))
+        .collect();
+    let dyo = Operand {
+        bs: n * d,
+        rs: d,
+        off: 0,
+    };
+    over_batches(work, |bi, ((dqb, dkb), dvb)| {
+        let mut ds = vec![0f32; n * m];
+        for hi in 0..h {
+            let wb = &w[(bi * h + hi) * n * m..(bi * h + hi + 1) * n * m];
+            let dyh = dyo.head(dy, bi, hi, dh);
+            // dv = wᵀ dy
+            sgemm(
+                m,
+                dh,
+                n,
+                &mut dvb[hi * dh..],
+                d,
+                false,
+                Mat::t(wb, m),
+                dyh,
+                gemm::Parallelism::None,
+            )?;
+            // dw = dy vᵀ
+            sgemm(
+                n,
+                m,
+                dh,
+                &mut ds,
+                m,
+                false,
+                dyh,
+                a.ov.head_t(a.v, bi, hi, dh),
+                gemm::Parallelism::None,
+            )?;
+            let mb = a.mask.map(|mk| &mk[bi * m..(bi + 1) * m]);
+            for (dr, wr) in ds.chunks_exact_mut(m.max(1)).zip(wb.chunks_exact(m.max(1))) {
+                if let Some(mk) = mb {
+                    dr.iter_mut().zip(mk).for_each(|(x, mv)| *x *= mv);
+                }
+                let dot: f32 = dr.iter().zip(wr).map(|(x, p)| x * p).sum();
+                dr.iter_mut()
+                    .zip(wr)
+                    .for_each(|(x, p)| *x = p * (*x - dot) * scale);
+            }
+            // dq = ds k ; dk = dsᵀ q
+            sgemm(
+                n,
+                dh,
+                m,
+                &mut dqb[hi * dh..],
+                d,
+                false,
+                Mat::rows(&ds, m),
+                a.ok.head(a.k, bi, hi, dh),
+                gemm::Parallelism::None,
+            )?;
+            sgemm(
+                m,
+                dh,
+                n,
+                &mut dkb[hi * dh..],
+                d,
+                false,
+                Mat::t(&ds, m),
+                a.oq.head(a.q, bi, hi, dh),
+                gemm::Parallelism::None,
+            )?;
+        }
+        Ok(())
+    })?;
+    Ok((dq, dk, dv))
+}
+
+fn attn_check(g: &Geom, lens: [(usize, usize, Operand); 3]) -> Result<()> {
+    for (len, rows, o) in lens {
+        let need = (g.b.max(1) - 1) * o.bs + (rows.max(1) - 1) * o.rs + o.off + g.h * g.dh;
+        if g.b > 0 && rows > 0 && len < need {
+            candle_core::bail!("fused attention: operand of {len} values, needs {need}");
+        }
+    }
+    Ok(())
+}
+
+struct CrossAttn {
+    heads: usize,
+    mask: Option<Vec<f32>>,
+    saved: std::sync::Mutex<Option<Vec<f32>>>,
+}
+
+impl CrossAttn {
+    fn geom(&self, q: &[usize], k: &[usize], v: &[usize]) -> Result<Geom> {
+        match (q, k, v) {
+            ([b, n, d], [bk, m, dk], [bv, mv, dv])
+                if b == bk
+                    && b == bv
+                    && m == mv
+                    && d == dk
+                    && d == dv
+                    && d % self.heads.max(1) == 0 =>
+            {
+                Ok(Geom {
+                    b: *b,
+                    n: *n,
+                    m: *m,
+                    h: self.heads,
+                    dh: d / self.heads,
+                })
+            }
+            _ => candle_core::bail!(
+                "fused attention: q {q:?}, k {k:?}, v {v:?} with {} heads",
+                self.heads
+            ),
+        }
+    }
+    fn inputs<'a>(
+        &'a self,
+        g: Geom,
+        q: &'a [f32],
+        k: &'a [f32],
+        v: &'a [f32],
+    ) -> Result<AttnInputs<'a>> {
+        let d = g.h * g.dh;
+        let oq = Operand {
+            bs: g.n * d,
+            rs: d,
+            off: 0,
+        };
+        let okv = Operand {
+            bs: g.m * d,
+            rs: d,
+            off: 0,
+        };
+        attn_check(
+            &g,
+            [(q.len(), g.n, oq), (k.len(), g.m, okv), (v.len(), g.m, okv)],
+        )?;
+        if let Some(mk) = &self.mask {
+            if mk.len() != g.b * g.m {
+                candle_core::bail!(
+                    "fused attention: {} mask values for [{}, {}] keys",
+                    mk.len(),
+                    g.b,
+                    g.m
+                );
+            }
+        }
+        Ok(AttnInputs {
+            q,
+            k,
+            v,
+            oq,
+            ok: okv,
+            ov: okv,
+            mask: self.mask.as_deref(),
+            g,
+        })
+    }
+}
+
+impl CustomOp3 for CrossAttn {
+    fn name(&self) -> &'static str {
+        "hire-attention"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.geom(l1.shape().dims(), l2.shape().dims(), l3.shape().dims())?;
+        let (q, k, v) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
+        let (y, w) = attn_fwd(&self.inputs(g, q, k, v)?)?;
+        if let Ok(mut s) = self.saved.lock() {
+            *s = Some(w);
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+    fn bwd(
+        &self,
+        q: &Tensor,
+        k: &Tensor,
+        v: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let g = self.geom(q.dims(), k.dims(), v.dims())?;
+        let saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        let (dq, dk, dv) = read(q, |qs| {
+            read(k, |ks| {
+                read(v, |vs| {
+                    let a = self.inputs(g, qs, ks, vs)?;
+                    let w = match saved {
+                        Some(w) => w,
+                        None => attn_fwd(&a)?.1,
+                    };
+                    read(dy, |dys| attn_bwd(&a, &w, dys))
+                })
+            })
+        })?;
+        let t = |v: Vec<f32>, like: &Tensor, need: bool| -> Result<Option<Tensor>> {
+            if need {
+                Ok(Some(cpu_tensor(v, like.shape().clone())?))
+            } else {
+                Ok(None)
+            }
+        };
+        Ok((
+            t(dq, q, q.track_op())?,
+            t(dk, k, k.track_op())?,
+            t(dv, v, v.track_op())?,
+        ))
+    }
+}
+
+/// Masked multi-head attention `softmax(q kᵀ/√Dh + M) v` as one graph node, heads read in
+/// place: `q [B, N, D]`, `k, v [B, M, D]`, `mask [B, M]` of 0/1 (masked keys get exactly zero
+/// weight, a query with no valid key gets a zero output) → `[B, N, D]` (heads merged).
+pub fn attention(
+    q: &Tensor,
+    k: &Tensor,
+    v: &Tensor,
+    mask: Option<&Tensor>,
+    heads: usize,
+) -> Result<Tensor> {
+    let all = usable(q) && usable(k) && usable(v) && mask.is_none_or(usable);
+    if !all {
+        let split = |x: &Tensor| -> Result<Tensor> {
+            let (b, n, d) = x.dims3()?;
+            x.reshape((b, n, heads, d / heads))?
+                .transpose(1, 2)?
+                .contiguous()
+        };
+        let (qh, kh, vh) = (split(q)?, split(k)?, split(v)?);
+        let dh = qh.dim(D::Minus1)?;
+        let s = (qh.matmul(&kh.t()?)? * (1.0 / (dh as f64).sqrt()))?;
+        let w = match mask {
+            Some(mk) => {
+                let (b, m) = mk.dims2()?;
+                let mul = mk.reshape((b, 1, 1, m))?;
+                softmax(&s.broadcast_add(&((&mul - 1.0)? * 1e9)?)?)?.broadcast_mul(&mul)?
+            }
+            None => softmax(&s)?,
+        };
+        let y = w.matmul(&vh)?;
+        let (b, h, n, dh) = y.dims4()?;
+        return y.transpose(1, 2)?.contiguous()?.reshape((b, n, h * dh));
+    }
+    let op = CrossAttn {
+        heads: heads.max(1),
+        mask: mask
+            .map(|m| m.flatten_all()?.to_vec1::<f32>())
+            .transpose()?,
+        saved: std::sync::Mutex::new(None),
+    };
+    q.contiguous()?
+        .apply_op3(&k.contiguous()?, &v.contiguous()?, op)
+}
+
+struct QkvAttn {
+    heads: usize,
+    mask: Option<Vec<f32>>,
+    saved: std::sync::Mutex<Option<Vec<f32>>>,
+}
+
+impl QkvAttn {
+    fn geom(&self, dims: &[usize]) -> Result<Geom> {
+        match dims {
+            [b, n, d3] if d3 % (3 * self.heads.max(1)) == 0 => Ok(Geom {
+                b: *b,
+                n: *n,
+                m: *n,
+                h: self.heads,
+                dh: d3 / 3 / self.heads,
+            }),
+            d => candle_core::bail!("fused self-attention: qkv {d:?} with {} heads", self.heads),
+        }
+    }
+    fn inputs<'a>(&'a self, g: Geom, qkv: &'a [f32]) -> Result<AttnInputs<'a>> {
+        let d = g.h * g.dh;
+        let o = |off| Operand {
+            bs: g.n * 3 * d,
+            rs: 3 * d,
+            off,
+        };
+        let (oq, ok, ov) = (o(0), o(d), o(2 * d));
+        attn_check(
+            &g,
+            [
+                (qkv.len(), g.n, oq),
+                (qkv.len(), g.n, ok),
+                (qkv.len(), g.n, ov),
+            ],
+        )?;
+        if let Some(mk) = &self.mask {
+            if mk.len() != g.b * g.m {
+                candle_core::bail!(
+                    "fused self-attention: {} mask values for [{}, {}] keys",
+                    mk.len(),
+                    g.b,
+                    g.m
+                );
+            }
+        }
+        Ok(AttnInputs {
+            q: qkv,
+            k: qkv,
+            v: qkv,
+            oq,
+            ok,
+            ov,
+            mask: self.mask.as_deref(),
+            g,
+        })
+    }
+}
+
+impl CustomOp1 for QkvAttn {
+    fn name(&self) -> &'static str {
+        "hire-self-attention"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let g = self.geom(l.shape().dims())?;
+        let (y, w) = attn_fwd(&self.inputs(g, f32_slice(s, l)?)?)?;
+        if let Ok(mut s) = self.saved.lock() {
+            *s = Some(w);
+        }
+        Ok((CpuStorage::F32(y), Shape::from((g.b, g.n, g.h * g.dh))))
+    }
+    fn bwd(&self, qkv: &Tensor, _res: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
+        let g = self.geom(qkv.dims())?;
+        let d = g.h * g.dh;
+        let saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        let (dq, dk, dv) = read(qkv, |x| {
+            let a = self.inputs(g, x)?;
+            let w = match saved {
+                Some(w) => w,
+                None => attn_fwd(&a)?.1,
+            };
+            read(dy, |dys| attn_bwd(&a, &w, dys))
+        })?;
+        let mut out = Vec::with_capacity(g.b * g.n * 3 * d);
+        for ((q, k), v) in dq
+            .chunks_exact(d)
+            .zip(dk.chunks_exact(d))
+            .zip(dv.chunks_exact(d))
+        {
+            out.extend_from_slice(q);
+            out.extend_from_slice(k);
+            out.extend_from_slice(v);
+        }
+        Ok(Some(cpu_tensor(out, qkv.shape().clone())?))
+    }
+}
+
+/// Masked multi-head self-attention from one fused projection `qkv [B, N, 3D]` (queries, keys,
+/// values side by side, as [`crate::nn::SelfAttention`] computes them) → `[B, N, D]`, one
+/// graph node (see [`attention`]).
+pub fn self_attention(qkv: &Tensor, mask: Option<&Tensor>, heads: usize) -> Result<Tensor> {
+    if !(usable(qkv) && mask.is_none_or(usable)) {
+        let d = qkv.dim(D::Minus1)? / 3;
+        let part = |i: usize| qkv.narrow(D::Minus1, i * d, d);
+        return attention(&part(0)?, &part(1)?, &part(2)?, mask, heads);
+    }
+    let op = QkvAttn {
+        heads: heads.max(1),
+        mask: mask
+            .map(|m| m.flatten_all()?.to_vec1::<f32>())
+            .transpose()?,
+        saved: std::sync::Mutex::new(None),
+    };
+    qkv.contiguous()?.apply_op1(op)
+}
+
+struct LayerNormOp {
+    eps: f32,
+    /// The forward's `x̂` and `1/√(var + ε)` per row, for the backward.
+    saved: std::sync::Mutex<Option<(Vec<f32>, Vec<f32>)>>,
+}
+
+impl LayerNormOp {
+    fn normalize(&self, x: &[f32], d: usize) -> (Vec<f32>, Vec<f32>) {
+        let mut xh = vec![0f32; x.len()];
+        let mut rs = Vec::with_capacity(x.len() / d.max(1));
+        for (xi, yi) in x.chunks_exact(d).zip(xh.chunks_exact_mut(d)) {
+            let mean = xi.iter().sum::<f32>() / d as f32;
+            let var = xi.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / d as f32;
+            let r = 1.0 / (var + self.eps).sqrt();
+            for (y, v) in yi.iter_mut().zip(xi) {
+                *y = (v - mean) * r;
+            }
+            rs.push(r);
+        }
+        (xh, rs)
+    }
+}
+
+impl CustomOp3 for LayerNormOp {
+    fn name(&self) -> &'static str {
+        "hire-layer-norm"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let d = last_dim(l1);
+        let (x, gamma, beta) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
+        if gamma.len() != d || beta.len() != d {
+            candle_core::bail!(
+                "layer norm: width {d}, gamma {}, beta {}",
+                gamma.len(),
+                beta.len()
+            );
+        }
+        let (xh, rs) = self.normalize(x, d);
+        let mut y = vec![0f32; x.len()];
+        for (yi, hi) in y.chunks_exact_mut(d).zip(xh.chunks_exact(d)) {
+            for (((o, h), g), b) in yi.iter_mut().zip(hi).zip(gamma).zip(beta) {
+                *o = h * g + b;
+            }
+        }
+        if let Ok(mut s) = self.saved.lock() {
+            *s = Some((xh, rs));
+        }
+        Ok((CpuStorage::F32(y), l1.shape().clone()))
+    }
+    fn bwd(
+        &self,
+        x: &Tensor,
+        gamma: &Tensor,
+        _beta: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let d = gamma.elem_count().max(1);
+        let saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        let (xh, rs) = match saved {
+            Some(s) => s,
+            None => read(x, |xs| Ok(self.normalize(xs, d)))?,
+        };
+        let (dx, dg, db) = read(g, |g| {
+            read(gamma, |gm| {
+                let mut dx = vec![0f32; g.len()];
+                let mut dg = vec![0f32; d];
+                let mut db = vec![0f32; d];
+                let mut gg = vec![0f32; d];
+                for (((gi, hi), r), dxi) in g
+                    .chunks_exact(d)
+                    .zip(xh.chunks_exact(d))
+                    .zip(&rs)
+                    .zip(dx.chunks_exact_mut(d))
+                {
+                    let (mut m1, mut m2) = (0f32, 0f32);
+                    for j in 0..d {
+                        dg[j] += gi[j] * hi[j];
+                        db[j] += gi[j];
+                        gg[j] = gi[j] * gm[j];
+                        m1 += gg[j];
+                        m2 += gg[j] * hi[j];
+                    }
+                    let (m1, m2) = (m1 / d as f32, m2 / d as f32);
+                    for j in 0..d {
+                        dxi[j] = r * (gg[j] - m1 - hi[j] * m2);
+                    }
+                }
+                Ok((dx, dg, db))
+            })
+        })?;
+        let dx = if x.track_op() {
+            Some(cpu_tensor(dx, x.shape().clone())?)
+        } else {
+            None
+        };
+        Ok((dx, Some(cpu_tensor(dg, d)?), Some(cpu_tensor(db, d)?)))
+    }
+}
+
+/// Layer normalization over the last dim with its affine part, `γ ⊙ (x − mean)/√(var + ε) + β`,
+/// as one graph node.
+pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result<Tensor> {
+    if !(usable(x) && usable(gamma) && usable(beta)) {
+        return layer_norm_core(x, eps)?
+            .broadcast_mul(gamma)?
+            .broadcast_add(beta);
+    }
+    let op = LayerNormOp {
+        eps: eps as f32,
+        saved: std::sync::Mutex::new(None),
+    };
+    x.contiguous()?
+        .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)
 }

@@ -26,20 +26,20 @@ impl Linear {
     }
 }
 
+impl Linear {
+    /// The weight `[in, out]`.
+    pub fn weight(&self) -> &Tensor {
+        &self.w
+    }
+    /// The bias `[out]`.
+    pub fn bias(&self) -> &Tensor {
+        &self.b
+    }
+}
+
 impl Module for Linear {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let dims = x.dims().to_vec();
-        let k = dims.last().copied().unwrap_or(0);
-        let rows: usize = dims[..dims.len().saturating_sub(1)].iter().product();
-        let y = x
-            .reshape((rows, k))?
-            .matmul(&self.w)?
-            .broadcast_add(&self.b)?;
-        let mut out = dims;
-        if let Some(l) = out.last_mut() {
-            *l = self.out_dim();
-        }
-        y.reshape(out)
+        crate::fused::linear(x, &self.w, &self.b)
     }
 }
 
@@ -56,8 +56,8 @@ pub fn linear(in_dim: usize, out_dim: usize, vb: VarBuilder) -> Result<Linear> {
     })
 }
 
-/// Layer normalization over the last dim with a backward pass (fused core
-/// [`crate::fused::layer_norm_core`], then `γ ⊙ · + β`; candle's fused `LayerNorm` has none).
+/// Layer normalization over the last dim with a backward pass (one fused node,
+/// [`crate::fused::layer_norm`]; candle's fused `LayerNorm` has none).
 #[derive(Debug, Clone)]
 pub struct LayerNorm {
     gamma: Tensor,
@@ -78,9 +78,7 @@ impl LayerNorm {
 
 impl Module for LayerNorm {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        crate::fused::layer_norm_core(x, self.eps)?
-            .broadcast_mul(&self.gamma)?
-            .broadcast_add(&self.beta)
+        crate::fused::layer_norm(x, &self.gamma, &self.beta, self.eps)
     }
 }
 
@@ -145,6 +143,8 @@ pub fn merge_heads(x: &Tensor) -> Result<Tensor> {
 /// A key-validity mask prepared once for several attention calls.
 #[derive(Debug, Clone)]
 pub struct KeyMask {
+    /// `[B, M]`, 1 valid, 0 padding.
+    pub keys: Tensor,
     /// `[B, 1, 1, M]`, 1 valid, 0 padding.
     pub mul: Tensor,
     /// `[B, 1, 1, M]`, 0 valid, −1e9 padding.
@@ -157,7 +157,11 @@ impl KeyMask {
         let (b, m) = mask.dims2()?;
         let mul = mask.reshape((b, 1, 1, m))?;
         let bias = ((&mul - 1.0)? * 1e9)?;
-        Ok(KeyMask { mul, bias })
+        Ok(KeyMask {
+            keys: mask.clone(),
+            mul,
+            bias,
+        })
     }
 }
 
@@ -205,25 +209,23 @@ impl MultiHeadAttention {
         })
     }
 
-    /// Project keys/values once (`[B, M, D]` → `kᵀ [B, H, Dh, M]`, `v [B, H, M, Dh]`), for
-    /// reuse across calls.
+    /// Project keys/values once (`[B, M, D]` each, heads side by side), for reuse across
+    /// calls.
     pub fn kv(&self, mem: &Tensor) -> Result<(Tensor, Tensor)> {
-        Ok((
-            split_heads_t(&self.k.forward(mem)?, self.heads)?,
-            split_heads(&self.v.forward(mem)?, self.heads)?,
-        ))
+        Ok((self.k.forward(mem)?, self.v.forward(mem)?))
     }
 
-    /// Attend from `x [B, N, D]` to precomputed keys/values.
+    /// Attend from `x [B, N, D]` to precomputed keys/values (one fused attention node,
+    /// [`crate::fused::attention`]).
     pub fn forward_kv(
         &self,
         x: &Tensor,
         kv: &(Tensor, Tensor),
         mask: Option<&KeyMask>,
     ) -> Result<Tensor> {
-        let q = split_heads(&self.q.forward(x)?, self.heads)?;
-        let (y, _) = attention(&q, &kv.0, &kv.1, mask)?;
-        self.o.forward(&merge_heads(&y)?)
+        let q = self.q.forward(x)?;
+        let y = crate::fused::attention(&q, &kv.0, &kv.1, mask.map(|m| &m.keys), self.heads)?;
+        self.o.forward(&y)
     }
 
     /// Attend from `x [B, N, D]` to `mem [B, M, D]`.
@@ -252,17 +254,12 @@ impl SelfAttention {
         })
     }
 
-    /// Self-attention over `x [B, N, D]` with an optional key mask.
+    /// Self-attention over `x [B, N, D]` with an optional key mask (one fused attention node
+    /// over the `qkv` projection, [`crate::fused::self_attention`]).
     pub fn forward(&self, x: &Tensor, mask: Option<&KeyMask>) -> Result<Tensor> {
-        let (b, n, d) = x.dims3()?;
-        let (h, dh) = (self.heads, d / self.heads);
-        let y = self.qkv.forward(x)?.reshape((b, n, 3, h, dh))?;
-        let part = |i: usize| y.narrow(2, i, 1)?.squeeze(2); // [B, N, H, Dh]
-        let q = part(0)?.transpose(1, 2)?.contiguous()?;
-        let kt = part(1)?.permute((0, 2, 3, 1))?.contiguous()?;
-        let v = part(2)?.transpose(1, 2)?.contiguous()?;
-        let (o, _) = attention(&q, &kt, &v, mask)?;
-        self.o.forward(&merge_heads(&o)?)
+        let qkv = self.qkv.forward(x)?;
+        let y = crate::fused::self_attention(&qkv, mask.map(|m| &m.keys), self.heads)?;
+        self.o.forward(&y)
     }
 }
 

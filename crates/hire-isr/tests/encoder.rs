@@ -109,6 +109,7 @@ fn padded_bins_get_zero_attention_and_do_not_matter() {
     let h = history(2, 30, 12, 0.0);
     let (tokens, ws) = enc.forward_with_attention(&h).unwrap();
     assert_eq!(tokens.dims(), &[2, 4, 24]);
+    assert!(max_diff(&tokens, &enc.forward(&h, false).unwrap()) < 1e-5);
     assert_eq!(ws.len(), 2);
     for w in &ws {
         assert_eq!(w.dims(), &[2, 2, 4, 30]);
@@ -139,7 +140,7 @@ fn padded_bins_get_zero_attention_and_do_not_matter() {
     )
     .unwrap();
     let t2 = enc.forward(&h2, false).unwrap();
-    let diff = (tokens - t2)
+    let diff = (enc.forward(&h, false).unwrap() - t2)
         .unwrap()
         .abs()
         .unwrap()
@@ -367,4 +368,310 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
         .to_scalar::<f32>()
         .unwrap();
     assert!(e < 1e-6, "gradient differs by {e}");
+}
+
+/// Max |a − b| over all elements.
+fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+    (a - b)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .flatten_all()
+        .unwrap()
+        .max(0)
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap()
+}
+
+#[test]
+fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
+    use candle_core::{Var, D};
+    let d = Device::Cpu;
+    let rn = |seed, shape: &[usize]| {
+        Var::from_tensor(&hire_isr::synthetic::randn(seed, 0f32, 1.0, shape, &d).unwrap()).unwrap()
+    };
+    let (b, t, c, k, n) = (2, 9, 3, 4, 5);
+    let x = rn(110, &[b, t, c]);
+    let mut mask = vec![1f32; b * t];
+    mask[0] = 0.0;
+    mask[b * t - 2] = 0.0;
+    let mask = Tensor::from_vec(mask, (b, t), &d).unwrap();
+    let wl = rn(111, &[c, n]);
+    let bl = rn(112, &[n]);
+    let wc = rn(113, &[k * c, n]);
+    let bc = rn(114, &[n]);
+    let probe = hire_isr::synthetic::randn(115, 0f32, 1.0, (b, t, n), &d).unwrap();
+    type F<'a> = Box<dyn Fn(bool) -> Tensor + 'a>;
+    let cases: [(&str, F<'_>, &Var, &Var); 2] = [
+        (
+            "linear",
+            Box::new(|fused| {
+                if fused {
+                    hire_isr::fused::linear(x.as_tensor(), wl.as_tensor(), bl.as_tensor()).unwrap()
+                } else {
+                    x.as_tensor()
+                        .reshape((b * t, c))
+                        .unwrap()
+                        .matmul(wl.as_tensor())
+                        .unwrap()
+                        .broadcast_add(bl.as_tensor())
+                        .unwrap()
+                        .reshape((b, t, n))
+                        .unwrap()
+                }
+            }),
+            &wl,
+            &bl,
+        ),
+        (
+            "causal conv + gelu + mask",
+            Box::new(|fused| {
+                if fused {
+                    hire_isr::fused::causal_conv_gelu(
+                        x.as_tensor(),
+                        wc.as_tensor(),
+                        bc.as_tensor(),
+                        k,
+                        &mask,
+                    )
+                    .unwrap()
+                } else {
+                    let xp = x.as_tensor().pad_with_zeros(1, k - 1, 0).unwrap();
+                    let taps: Vec<Tensor> = (0..k).map(|j| xp.narrow(1, j, t).unwrap()).collect();
+                    let y = Tensor::cat(&taps, D::Minus1)
+                        .unwrap()
+                        .reshape((b * t, k * c))
+                        .unwrap()
+                        .matmul(wc.as_tensor())
+                        .unwrap()
+                        .broadcast_add(bc.as_tensor())
+                        .unwrap()
+                        .reshape((b, t, n))
+                        .unwrap();
+                    (&y * candle_nn::ops::sigmoid(&(&y * 1.702).unwrap()).unwrap())
+                        .unwrap()
+                        .broadcast_mul(&mask.unsqueeze(2).unwrap())
+                        .unwrap()
+                }
+            }),
+            &wc,
+            &bc,
+        ),
+    ];
+    for (name, f, w, bias) in cases {
+        let (ya, yb) = (f(true), f(false));
+        assert_eq!(ya.dims(), yb.dims(), "{name}");
+        let e = max_diff(&ya, &yb);
+        assert!(e < 1e-5, "{name} forward differs by {e}");
+        let ga = (ya * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gb = (yb * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for (what, v) in [("input", &x), ("weight", w), ("bias", bias)] {
+            let (a, b) = (
+                ga.get(v.as_tensor()).unwrap(),
+                gb.get(v.as_tensor()).unwrap(),
+            );
+            assert!(
+                a.abs()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+                    > 0.0,
+                "{name}: no {what} gradient"
+            );
+            let e = max_diff(a, b);
+            assert!(e < 1e-4, "{name} {what} gradient differs by {e}");
+        }
+    }
+    // An input that needs no gradient gets none (its product is skipped).
+    let data = x.as_tensor().detach();
+    let y = hire_isr::fused::linear(&data, wl.as_tensor(), bl.as_tensor()).unwrap();
+    let g = y.sum_all().unwrap().backward().unwrap();
+    assert!(g.get(&data).is_none() && g.get(wl.as_tensor()).is_some());
+}
+
+#[test]
+fn fused_attention_matches_primitive_ops_with_gradients() {
+    use candle_core::Var;
+    use hire_isr::nn::{attention, split_heads, split_heads_t, KeyMask};
+    let d = Device::Cpu;
+    let rn = |seed, shape: &[usize]| {
+        Var::from_tensor(&hire_isr::synthetic::randn(seed, 0f32, 1.0, shape, &d).unwrap()).unwrap()
+    };
+    let (b, n, m, dim, heads) = (3, 4, 7, 8, 2);
+    let (q, k, v) = (
+        rn(120, &[b, n, dim]),
+        rn(121, &[b, m, dim]),
+        rn(122, &[b, m, dim]),
+    );
+    // Row 0: two padded keys; row 1: all valid; row 2: no valid key (zero output).
+    let mut mv = vec![1f32; b * m];
+    mv[1] = 0.0;
+    mv[5] = 0.0;
+    mv[2 * m..].iter_mut().for_each(|x| *x = 0.0);
+    let mask = Tensor::from_vec(mv, (b, m), &d).unwrap();
+    let probe = hire_isr::synthetic::randn(123, 0f32, 1.0, (b, n, dim), &d).unwrap();
+    let fused = hire_isr::fused::attention(
+        q.as_tensor(),
+        k.as_tensor(),
+        v.as_tensor(),
+        Some(&mask),
+        heads,
+    )
+    .unwrap();
+    let (y, _) = attention(
+        &split_heads(q.as_tensor(), heads).unwrap(),
+        &split_heads_t(k.as_tensor(), heads).unwrap(),
+        &split_heads(v.as_tensor(), heads).unwrap(),
+        Some(&KeyMask::new(&mask).unwrap()),
+    )
+    .unwrap();
+    let prim = y.transpose(1, 2).unwrap().reshape((b, n, dim)).unwrap();
+    assert!(max_diff(&fused, &prim) < 1e-5);
+    assert_eq!(
+        fused
+            .narrow(0, 2, 1)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap(),
+        0.0,
+        "a query with no valid key attends to nothing"
+    );
+    let ga = (&fused * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let gb = (&prim * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for (what, x) in [("q", &q), ("k", &k), ("v", &v)] {
+        let e = max_diff(
+            ga.get(x.as_tensor()).unwrap(),
+            gb.get(x.as_tensor()).unwrap(),
+        );
+        assert!(e < 1e-4, "{what} gradient differs by {e}");
+    }
+    // Self-attention from one qkv projection equals attention on its three parts.
+    let qkv = rn(124, &[b, m, 3 * dim]);
+    let sa = hire_isr::fused::self_attention(qkv.as_tensor(), Some(&mask), heads).unwrap();
+    let part = |i: usize| qkv.as_tensor().narrow(2, i * dim, dim).unwrap();
+    let ca = hire_isr::fused::attention(&part(0), &part(1), &part(2), Some(&mask), heads).unwrap();
+    assert!(max_diff(&sa, &ca) < 1e-6);
+    let probe = hire_isr::synthetic::randn(125, 0f32, 1.0, (b, m, dim), &d).unwrap();
+    let ga = (&sa * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let gb = (&ca * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let e = max_diff(
+        ga.get(qkv.as_tensor()).unwrap(),
+        gb.get(qkv.as_tensor()).unwrap(),
+    );
+    assert!(e < 1e-5, "qkv gradient differs by {e}");
+}
+
+#[test]
+fn fused_force_perceiver_tokens_equal_the_weights_path() {
+    let vm = VarMap::new();
+    let vb = VarBuilder::from_varmap(&vm, candle_core::DType::F32, &Device::Cpu);
+    let enc = ForcePerceiver::new(&ForcePerceiverParams::default(), vb, 32).unwrap();
+    seeded_init(&vm, 3).unwrap();
+    let d = Device::Cpu;
+    let (b, t) = (2, 60);
+    let mut mv = vec![1f32; b * t];
+    mv[..25].iter_mut().for_each(|x| *x = 0.0);
+    let h = HistoryTensors {
+        wrench: hire_isr::synthetic::randn(130, 0f32, 3.0, (b, t, 6), &d).unwrap(),
+        t_rel: (Tensor::arange(0f32, t as f32, &d).unwrap() * -0.04)
+            .unwrap()
+            .unsqueeze(0)
+            .unwrap()
+            .repeat((b, 1))
+            .unwrap(),
+        mask: Tensor::from_vec(mv, (b, t), &d).unwrap(),
+    };
+    let fused = enc.tokens(&h).unwrap();
+    let (prim, _) = enc.forward_with_attention(&h).unwrap();
+    let e = max_diff(&fused, &prim);
+    assert!(e < 1e-4, "tokens differ by {e}");
+}
+
+#[test]
+fn fused_layer_norm_matches_primitive_ops_with_gradients() {
+    use candle_core::{Var, D};
+    let d = Device::Cpu;
+    let rn = |seed, shape: &[usize], s: f32| {
+        Var::from_tensor(&hire_isr::synthetic::randn(seed, 0f32, s, shape, &d).unwrap()).unwrap()
+    };
+    let (x, g, b) = (
+        rn(140, &[3, 5, 16], 2.0),
+        rn(141, &[16], 1.0),
+        rn(142, &[16], 1.0),
+    );
+    let probe = hire_isr::synthetic::randn(143, 0f32, 1.0, (3, 5, 16), &d).unwrap();
+    let fused =
+        hire_isr::fused::layer_norm(x.as_tensor(), g.as_tensor(), b.as_tensor(), 1e-5).unwrap();
+    let xt = x.as_tensor();
+    let xc = xt
+        .broadcast_sub(&xt.mean_keepdim(D::Minus1).unwrap())
+        .unwrap();
+    let sd = (xc.sqr().unwrap().mean_keepdim(D::Minus1).unwrap() + 1e-5)
+        .unwrap()
+        .sqrt()
+        .unwrap();
+    let prim = xc
+        .broadcast_div(&sd)
+        .unwrap()
+        .broadcast_mul(g.as_tensor())
+        .unwrap()
+        .broadcast_add(b.as_tensor())
+        .unwrap();
+    assert!(max_diff(&fused, &prim) < 1e-5);
+    let ga = (&fused * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    let gb = (&prim * &probe)
+        .unwrap()
+        .sum_all()
+        .unwrap()
+        .backward()
+        .unwrap();
+    for (what, v) in [("x", &x), ("gamma", &g), ("beta", &b)] {
+        let e = max_diff(
+            ga.get(v.as_tensor()).unwrap(),
+            gb.get(v.as_tensor()).unwrap(),
+        );
+        assert!(e < 1e-4, "{what} gradient differs by {e}");
+    }
 }
