@@ -5,7 +5,7 @@
 #     steps of the action expert, no grad;
 #   - train step at batch 32: flow loss + 0.1 * forecast loss, backward, AdamW.
 # Inputs are given as tensors (the Rust side's resampling and tokenization take < 0.1 ms).
-# Run: python3 bench/reference/isr_reference.py [threads]
+# Run: python3 bench/reference/isr_reference.py [decision_threads] [train_threads] [decisions (0 = skip)]
 import sys, time, math, torch, torch.nn as nn
 
 T, K, D_P, HEADS_P, L_P, FFN = 500, 8, 64, 4, 2, 4
@@ -197,12 +197,13 @@ if __name__ == "__main__":
     torch.set_num_threads(t1)
     hist, obs = inputs(1)
     eps = torch.randn(1, H, A)
-    with torch.no_grad():
-        ts = []
-        for i in range(n_dec + 20):
-            t0 = time.perf_counter(); a, c = m.decide(hist, obs, eps); a.numpy(); c.numpy()
-            if i >= 20: ts.append(time.perf_counter() - t0)
-    print("torch decision B=1 threads=%d: median=%.2fms p99=%.2fms" % ((t1,) + stats(ts)))
+    if n_dec > 0:
+        with torch.no_grad():
+            ts = []
+            for i in range(n_dec + 20):
+                t0 = time.perf_counter(); a, c = m.decide(hist, obs, eps); a.numpy(); c.numpy()
+                if i >= 20: ts.append(time.perf_counter() - t0)
+        print("torch decision B=1 threads=%d: median=%.2fms p99=%.2fms" % ((t1,) + stats(ts)))
     torch.set_num_threads(t2)
     hist, obs = inputs(32)
     act, eps, tau = torch.randn(32, H, A), torch.randn(32, H, A), torch.rand(32)

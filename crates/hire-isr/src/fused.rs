@@ -367,6 +367,65 @@ fn cpu_tensor(v: Vec<f32>, shape: impl Into<Shape>) -> Result<Tensor> {
     Tensor::from_vec(v, shape.into(), &candle_core::Device::Cpu)
 }
 
+/// Run `f(first_row, a_rows, b_rows)` over row blocks of `a` (`wa` wide) and `b` (`wb` wide, as
+/// many rows), on up to `get_num_threads()` threads when the work is large enough to pay for them.
+fn par_rows2(
+    a: &mut [f32],
+    wa: usize,
+    b: &mut [f32],
+    wb: usize,
+    f: impl Fn(usize, &mut [f32], &mut [f32]) + Sync,
+) {
+    let (wa, wb) = (wa.max(1), wb.max(1));
+    let rows = a.len() / wa;
+    let threads = candle_core::utils::get_num_threads().clamp(1, rows.max(1));
+    if threads <= 1 || rows * (wa + wb) < (1 << 16) {
+        f(0, a, b);
+        return;
+    }
+    let per = rows.div_ceil(threads);
+    std::thread::scope(|s| {
+        for (i, (ca, cb)) in a
+            .chunks_mut(per * wa)
+            .zip(b.chunks_mut(per * wb))
+            .enumerate()
+        {
+            let f = &f;
+            s.spawn(move || f(i * per, ca, cb));
+        }
+    });
+}
+
+/// [`par_rows2`] over one output.
+fn par_rows(a: &mut [f32], wa: usize, f: impl Fn(usize, &mut [f32]) + Sync) {
+    let wa = wa.max(1);
+    let rows = a.len() / wa;
+    let threads = candle_core::utils::get_num_threads().clamp(1, rows.max(1));
+    if threads <= 1 || rows * wa < (1 << 16) {
+        f(0, a);
+        return;
+    }
+    let per = rows.div_ceil(threads);
+    std::thread::scope(|s| {
+        for (i, ca) in a.chunks_mut(per * wa).enumerate() {
+            let f = &f;
+            s.spawn(move || f(i * per, ca));
+        }
+    });
+}
+
+/// `g ⊙ d` (same lengths), row-parallel.
+fn mul_rows(g: &[f32], d: &[f32], n: usize) -> Vec<f32> {
+    let mut out = vec![0f32; g.len()];
+    par_rows(&mut out, n, |r0, chunk| {
+        let o = r0 * n.max(1);
+        for (i, v) in chunk.iter_mut().enumerate() {
+            *v = g[o + i] * d[o + i];
+        }
+    });
+    out
+}
+
 /// Column sums of a row-major `[rows, n]` matrix.
 fn col_sums(g: &[f32], n: usize) -> Vec<f32> {
     let mut out = vec![0f32; n];
@@ -406,6 +465,21 @@ fn linear_dims(x: &Layout, w: &Layout, b: &Layout) -> Result<(usize, usize, usiz
 struct LinearOp {
     /// Whether the input needs a gradient.
     dx: bool,
+    /// `Some`: a GELU follows; holds `gelu'(pre-activation)` from the forward for the backward.
+    gelu: Option<std::sync::Mutex<Option<Vec<f32>>>>,
+}
+
+/// `y ← gelu(y)` in place (rows `n` wide), returning `gelu'(y)`.
+fn gelu_in_place(y: &mut [f32], n: usize) -> Vec<f32> {
+    let mut d = vec![0f32; y.len()];
+    par_rows2(y, n, &mut d, n, |_, ya, da| {
+        for (v, d) in ya.iter_mut().zip(da.iter_mut()) {
+            let s = sigmoid(GELU_A * *v);
+            *d = s + GELU_A * *v * s * (1.0 - s);
+            *v *= s;
+        }
+    });
+    d
 }
 
 impl CustomOp3 for LinearOp {
@@ -435,6 +509,12 @@ impl CustomOp3 for LinearOp {
             Mat::rows(w, n),
             gemm_par(),
         )?;
+        if let Some(slot) = &self.gelu {
+            let d = gelu_in_place(&mut y, n);
+            if let Ok(mut s) = slot.lock() {
+                *s = Some(d);
+            }
+        }
         let mut dims = l1.shape().dims().to_vec();
         if let Some(d) = dims.last_mut() {
             *d = n;
@@ -445,14 +525,52 @@ impl CustomOp3 for LinearOp {
         &self,
         x: &Tensor,
         w: &Tensor,
-        _b: &Tensor,
+        b: &Tensor,
         _res: &Tensor,
         g: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let (k, n) = w.dims2()?;
         let rows = g.elem_count() / n.max(1);
         let par = gemm_par();
-        read(g, |g| {
+        let gp: Option<Vec<f32>> = match &self.gelu {
+            None => None,
+            Some(slot) => {
+                let d = match slot.lock().ok().and_then(|mut s| s.take()) {
+                    Some(d) => d,
+                    None => {
+                        // Backward run twice: recompute the pre-activation.
+                        let mut pre = read(x, |xs| {
+                            read(w, |ws| {
+                                read(b, |bs| {
+                                    let mut y = bias_rows(bs, rows);
+                                    sgemm(
+                                        rows,
+                                        n,
+                                        k,
+                                        &mut y,
+                                        n,
+                                        true,
+                                        Mat::rows(xs, k),
+                                        Mat::rows(ws, n),
+                                        par,
+                                    )?;
+                                    Ok(y)
+                                })
+                            })
+                        })?;
+                        gelu_in_place(&mut pre, n)
+                    }
+                };
+                Some(read(g, |g| {
+                    Ok(g.iter().zip(&d).map(|(g, d)| g * d).collect())
+                })?)
+            }
+        };
+        let g = match gp {
+            Some(v) => cpu_tensor(v, g.shape().clone())?,
+            None => g.clone(),
+        };
+        read(&g, |g| {
             let dx = if self.dx {
                 let mut dx = vec![0f32; rows * k];
                 read(w, |w| {
@@ -505,45 +623,66 @@ pub fn linear(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
         }
         return y.reshape(out);
     }
-    let op = LinearOp { dx: x.track_op() };
+    let op = LinearOp {
+        dx: x.track_op(),
+        gelu: None,
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
+}
+
+/// `gelu(x W + b)` ([`linear`] then [`gelu`]) as one graph node.
+pub fn linear_gelu(x: &Tensor, w: &Tensor, b: &Tensor) -> Result<Tensor> {
+    if !usable(x) || !usable(w) || !usable(b) {
+        return gelu(&linear(x, w, b)?);
+    }
+    let op = LinearOp {
+        dx: x.track_op(),
+        gelu: Some(std::sync::Mutex::new(None)),
+    };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
 }
 
 /// Causal im2col of `x [B, T, C]` into `[B·T, k·C]` (see [`causal_taps`]).
 fn taps_of(x: &[f32], b: usize, t: usize, c: usize, k: usize) -> Vec<f32> {
-    let mut out = vec![0f32; b * t * k * c];
-    for bi in 0..b {
-        for ti in 0..t {
-            let dst = &mut out[(bi * t + ti) * k * c..(bi * t + ti + 1) * k * c];
+    let kc = k * c;
+    let mut out = vec![0f32; b * t * kc];
+    par_rows(&mut out, kc, |r0, chunk| {
+        for (i, dst) in chunk.chunks_exact_mut(kc.max(1)).enumerate() {
+            let (bi, ti) = ((r0 + i) / t, (r0 + i) % t);
             for j in 0..k {
+                // tap j reads bin ti − (k − 1) + j
                 if let Some(src_t) = (ti + j).checked_sub(k - 1) {
                     let src = &x[(bi * t + src_t) * c..(bi * t + src_t + 1) * c];
                     dst[j * c..(j + 1) * c].copy_from_slice(src);
                 }
             }
         }
-    }
+    });
     out
 }
 
-/// The adjoint of [`taps_of`]: `[B·T, k·C]` → `[B, T, C]`.
+/// The adjoint of [`taps_of`]: `[B·T, k·C]` → `[B, T, C]` (bin `s` gathers tap `j` of bin
+/// `s + k − 1 − j`).
 fn untaps(g: &[f32], b: usize, t: usize, c: usize, k: usize) -> Vec<f32> {
     let kc = k * c;
     let mut dx = vec![0f32; b * t * c];
-    for bi in 0..b {
-        for ti in 0..t {
-            let src = &g[(bi * t + ti) * kc..(bi * t + ti + 1) * kc];
+    par_rows(&mut dx, c, |r0, chunk| {
+        for (i, dst) in chunk.chunks_exact_mut(c.max(1)).enumerate() {
+            let (bi, si) = ((r0 + i) / t, (r0 + i) % t);
             for j in 0..k {
-                if let Some(dst_t) = (ti + j).checked_sub(k - 1) {
-                    let dst = &mut dx[(bi * t + dst_t) * c..(bi * t + dst_t + 1) * c];
-                    for (d, v) in dst.iter_mut().zip(&src[j * c..(j + 1) * c]) {
+                let src_t = si + k - 1 - j;
+                if src_t < t {
+                    let src =
+                        &g[(bi * t + src_t) * kc + j * c..(bi * t + src_t) * kc + (j + 1) * c];
+                    for (d, v) in dst.iter_mut().zip(src) {
                         *d += v;
                     }
                 }
             }
         }
-    }
+    });
     dx
 }
 
@@ -612,17 +751,20 @@ impl CustomOp3 for ConvGelu {
         let (x, w, bias) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
         let (taps, mut pre) = self.pre(x, (b, t, c), w, bias)?;
         let mut dact = vec![0f32; pre.len()];
-        for ((row, drow), m) in pre
-            .chunks_exact_mut(n)
-            .zip(dact.chunks_exact_mut(n))
-            .zip(&self.mask)
-        {
-            for (v, d) in row.iter_mut().zip(drow.iter_mut()) {
-                let s = sigmoid(GELU_A * *v);
-                *d = m * (s + GELU_A * *v * s * (1.0 - s));
-                *v *= s * m;
+        let mask = &self.mask;
+        par_rows2(&mut pre, n, &mut dact, n, |r0, pa, da| {
+            for ((row, drow), m) in pa
+                .chunks_exact_mut(n.max(1))
+                .zip(da.chunks_exact_mut(n.max(1)))
+                .zip(&mask[r0..])
+            {
+                for (v, d) in row.iter_mut().zip(drow.iter_mut()) {
+                    let s = sigmoid(GELU_A * *v);
+                    *d = m * (s + GELU_A * *v * s * (1.0 - s));
+                    *v *= s * m;
+                }
             }
-        }
+        });
         if let Ok(mut slot) = self.saved.lock() {
             *slot = Some((taps, dact));
         }
@@ -657,7 +799,7 @@ impl CustomOp3 for ConvGelu {
             }
         };
         let par = gemm_par();
-        let gp: Vec<f32> = read(g, |g| Ok(g.iter().zip(&dact).map(|(g, d)| g * d).collect()))?;
+        let gp: Vec<f32> = read(g, |g| Ok(mul_rows(g, &dact, n)))?;
         drop(dact);
         let mut dw = vec![0f32; kc * n];
         sgemm(
@@ -1378,4 +1520,434 @@ pub fn layer_norm(x: &Tensor, gamma: &Tensor, beta: &Tensor, eps: f64) -> Result
     };
     x.contiguous()?
         .apply_op3(&gamma.contiguous()?, &beta.contiguous()?, op)
+}
+
+struct GruSeq {
+    /// The forward's states `h_0..h_T` and per step `r, z, n, (h W_hhᵀ + b_hh)_n`, for the
+    /// backward.
+    saved: std::sync::Mutex<Option<GruSaved>>,
+}
+
+struct GruSaved {
+    hs: Vec<f32>,
+    r: Vec<f32>,
+    z: Vec<f32>,
+    n: Vec<f32>,
+    hn: Vec<f32>,
+}
+
+impl GruSeq {
+    /// Run the recurrence over `xi [B, T, 3H]` (input projections with their bias).
+    fn run(
+        &self,
+        xi: &[f32],
+        whh: &[f32],
+        bhh: &[f32],
+        b: usize,
+        t: usize,
+        h: usize,
+    ) -> Result<GruSaved> {
+        let bh = b * h;
+        let mut s = GruSaved {
+            hs: vec![0f32; (t + 1) * bh],
+            r: vec![0f32; t * bh],
+            z: vec![0f32; t * bh],
+            n: vec![0f32; t * bh],
+            hn: vec![0f32; t * bh],
+        };
+        for ti in 0..t {
+            let mut hh = bias_rows(bhh, b);
+            let (prev, next) = s.hs.split_at_mut((ti + 1) * bh);
+            let prev = &prev[ti * bh..];
+            sgemm(
+                b,
+                3 * h,
+                h,
+                &mut hh,
+                3 * h,
+                true,
+                Mat::rows(prev, h),
+                Mat::t(whh, h),
+                gemm::Parallelism::None,
+            )?;
+            for bi in 0..b {
+                let x = &xi[(bi * t + ti) * 3 * h..(bi * t + ti + 1) * 3 * h];
+                let g = &hh[bi * 3 * h..(bi + 1) * 3 * h];
+                for j in 0..h {
+                    let o = ti * bh + bi * h + j;
+                    let r = sigmoid(x[j] + g[j]);
+                    let z = sigmoid(x[h + j] + g[h + j]);
+                    let nn = (x[2 * h + j] + r * g[2 * h + j]).tanh();
+                    next[bi * h + j] = z * prev[bi * h + j] + (1.0 - z) * nn;
+                    (s.r[o], s.z[o], s.n[o], s.hn[o]) = (r, z, nn, g[2 * h + j]);
+                }
+            }
+        }
+        Ok(s)
+    }
+}
+
+fn gru_dims(x: &[usize], w: &[usize], bias: &[usize]) -> Result<(usize, usize, usize)> {
+    match (x, w, bias) {
+        ([b, t, h3], [wr, h], [bl]) if *h3 == 3 * h && wr == h3 && bl == h3 => Ok((*b, *t, *h)),
+        _ => candle_core::bail!("fused GRU: xi {x:?}, w_hh {w:?}, b_hh {bias:?}"),
+    }
+}
+
+impl CustomOp3 for GruSeq {
+    fn name(&self) -> &'static str {
+        "hire-gru"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let (b, t, h) = gru_dims(l1.shape().dims(), l2.shape().dims(), l3.shape().dims())?;
+        let s = self.run(
+            f32_slice(s1, l1)?,
+            f32_slice(s2, l2)?,
+            f32_slice(s3, l3)?,
+            b,
+            t,
+            h,
+        )?;
+        let last = s.hs[t * b * h..].to_vec();
+        if let Ok(mut slot) = self.saved.lock() {
+            *slot = Some(s);
+        }
+        Ok((CpuStorage::F32(last), Shape::from((b, h))))
+    }
+    fn bwd(
+        &self,
+        xi: &Tensor,
+        whh: &Tensor,
+        bhh: &Tensor,
+        _res: &Tensor,
+        g: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let (b, t, h) = gru_dims(xi.dims(), whh.dims(), bhh.dims())?;
+        let bh = b * h;
+        let saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        let s = match saved {
+            Some(s) => s,
+            None => read(xi, |x| {
+                read(whh, |w| read(bhh, |bb| self.run(x, w, bb, b, t, h)))
+            })?,
+        };
+        let mut dxi = vec![0f32; b * t * 3 * h];
+        let mut dw = vec![0f32; 3 * h * h];
+        let mut db = vec![0f32; 3 * h];
+        let mut dh = read(g, |g| Ok(g.to_vec()))?;
+        let mut dhh = vec![0f32; b * 3 * h];
+        read(whh, |w| {
+            for ti in (0..t).rev() {
+                let prev = &s.hs[ti * bh..(ti + 1) * bh];
+                let mut dprev = vec![0f32; bh];
+                for bi in 0..b {
+                    for j in 0..h {
+                        let o = ti * bh + bi * h + j;
+                        let (r, z, nn, hn) = (s.r[o], s.z[o], s.n[o], s.hn[o]);
+                        let d = dh[bi * h + j];
+                        let dz = d * (prev[bi * h + j] - nn);
+                        let dan = d * (1.0 - z) * (1.0 - nn * nn);
+                        let dar = dan * hn * r * (1.0 - r);
+                        let daz = dz * z * (1.0 - z);
+                        dprev[bi * h + j] = d * z;
+                        let x = &mut dxi[(bi * t + ti) * 3 * h..(bi * t + ti + 1) * 3 * h];
+                        (x[j], x[h + j], x[2 * h + j]) = (dar, daz, dan);
+                        let y = &mut dhh[bi * 3 * h..(bi + 1) * 3 * h];
+                        (y[j], y[h + j], y[2 * h + j]) = (dar, daz, dan * r);
+                    }
+                }
+                for (acc, v) in db.iter_mut().zip(col_sums(&dhh, 3 * h)) {
+                    *acc += v;
+                }
+                sgemm(
+                    3 * h,
+                    h,
+                    b,
+                    &mut dw,
+                    h,
+                    true,
+                    Mat::t(&dhh, 3 * h),
+                    Mat::rows(prev, h),
+                    gemm::Parallelism::None,
+                )?;
+                sgemm(
+                    b,
+                    h,
+                    3 * h,
+                    &mut dprev,
+                    h,
+                    true,
+                    Mat::rows(&dhh, 3 * h),
+                    Mat::rows(w, h),
+                    gemm::Parallelism::None,
+                )?;
+                dh = dprev;
+            }
+            Ok(())
+        })?;
+        Ok((
+            Some(cpu_tensor(dxi, (b, t, 3 * h))?),
+            Some(cpu_tensor(dw, (3 * h, h))?),
+            Some(cpu_tensor(db, 3 * h)?),
+        ))
+    }
+}
+
+/// The final state `h_T [B, H]` of a GRU (PyTorch's and candle's gate equations: `r, z = σ(..)`,
+/// `n = tanh(x_n + r ⊙ (h W_hnᵀ + b_hn))`, `h' = z ⊙ h + (1 − z) ⊙ n`) run from a zero state
+/// over input projections `xi [B, T, 3H]` (`x W_ihᵀ + b_ih`, gates `r, z, n`), recurrent weights
+/// `w_hh [3H, H]` and bias `b_hh [3H]`, as one graph node (backward through time inside).
+pub fn gru_final_state(xi: &Tensor, w_hh: &Tensor, b_hh: &Tensor) -> Result<Tensor> {
+    if !(usable(xi) && usable(w_hh) && usable(b_hh)) {
+        let (b, t, h3) = xi.dims3()?;
+        let h = h3 / 3;
+        let mut state = Tensor::zeros((b, h), xi.dtype(), xi.device())?;
+        for ti in 0..t {
+            let x = xi.narrow(1, ti, 1)?.squeeze(1)?;
+            let g = state.matmul(&w_hh.t()?)?.broadcast_add(b_hh)?;
+            let part = |v: &Tensor, i: usize| v.narrow(1, i * h, h);
+            let r = candle_nn::ops::sigmoid(&(part(&x, 0)? + part(&g, 0)?)?)?;
+            let z = candle_nn::ops::sigmoid(&(part(&x, 1)? + part(&g, 1)?)?)?;
+            let n = (part(&x, 2)? + (&r * part(&g, 2)?)?)?.tanh()?;
+            state = ((&z * &state)? + ((1.0 - &z)? * n)?)?;
+        }
+        return Ok(state);
+    }
+    let op = GruSeq {
+        saved: std::sync::Mutex::new(None),
+    };
+    xi.contiguous()?
+        .apply_op3(&w_hh.contiguous()?, &b_hh.contiguous()?, op)
+}
+
+/// Geometry of a 2-D convolution: input `[B, C, H, W]`, kernel `[O, C, K, K]`, stride, zero
+/// padding.
+#[derive(Clone, Copy, Debug)]
+struct ConvGeom {
+    b: usize,
+    c: usize,
+    h: usize,
+    w: usize,
+    o: usize,
+    k: usize,
+    stride: usize,
+    pad: usize,
+}
+
+impl ConvGeom {
+    fn out(&self) -> (usize, usize) {
+        let f = |n: usize| (n + 2 * self.pad).saturating_sub(self.k) / self.stride.max(1) + 1;
+        (f(self.h), f(self.w))
+    }
+    fn ckk(&self) -> usize {
+        self.c * self.k * self.k
+    }
+    /// im2col of batch item `x_b [C, H, W]` into `[OH·OW, C·K·K]`.
+    fn cols(&self, x: &[f32]) -> Vec<f32> {
+        let (oh, ow) = self.out();
+        let (k, ckk) = (self.k, self.ckk());
+        let mut cols = vec![0f32; oh * ow * ckk];
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let row = &mut cols[(oy * ow + ox) * ckk..(oy * ow + ox + 1) * ckk];
+                for ci in 0..self.c {
+                    for ky in 0..k {
+                        let iy = (oy * self.stride + ky).wrapping_sub(self.pad);
+                        if iy >= self.h {
+                            continue;
+                        }
+                        for kx in 0..k {
+                            let ix = (ox * self.stride + kx).wrapping_sub(self.pad);
+                            if ix < self.w {
+                                row[(ci * k + ky) * k + kx] = x[(ci * self.h + iy) * self.w + ix];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        cols
+    }
+    /// The adjoint of [`ConvGeom::cols`]: `[OH·OW, C·K·K]` added into `dx_b [C, H, W]`.
+    fn uncols(&self, cols: &[f32], dx: &mut [f32]) {
+        let (oh, ow) = self.out();
+        let (k, ckk) = (self.k, self.ckk());
+        for oy in 0..oh {
+            for ox in 0..ow {
+                let row = &cols[(oy * ow + ox) * ckk..(oy * ow + ox + 1) * ckk];
+                for ci in 0..self.c {
+                    for ky in 0..k {
+                        let iy = (oy * self.stride + ky).wrapping_sub(self.pad);
+                        if iy >= self.h {
+                            continue;
+                        }
+                        for kx in 0..k {
+                            let ix = (ox * self.stride + kx).wrapping_sub(self.pad);
+                            if ix < self.w {
+                                dx[(ci * self.h + iy) * self.w + ix] += row[(ci * k + ky) * k + kx];
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+struct Conv2dOp {
+    stride: usize,
+    pad: usize,
+    /// Whether the input needs a gradient.
+    dx: bool,
+}
+
+impl Conv2dOp {
+    fn geom(&self, x: &[usize], w: &[usize], bias: &[usize]) -> Result<ConvGeom> {
+        match (x, w, bias) {
+            ([b, c, h, wd], [o, wc, k, k2], [bo]) if c == wc && k == k2 && o == bo && *k > 0 => {
+                Ok(ConvGeom {
+                    b: *b,
+                    c: *c,
+                    h: *h,
+                    w: *wd,
+                    o: *o,
+                    k: *k,
+                    stride: self.stride.max(1),
+                    pad: self.pad,
+                })
+            }
+            _ => candle_core::bail!("fused conv2d: input {x:?}, kernel {w:?}, bias {bias:?}"),
+        }
+    }
+}
+
+impl CustomOp3 for Conv2dOp {
+    fn name(&self) -> &'static str {
+        "hire-conv2d"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+        s3: &CpuStorage,
+        l3: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let g = self.geom(l1.shape().dims(), l2.shape().dims(), l3.shape().dims())?;
+        let (x, w, bias) = (f32_slice(s1, l1)?, f32_slice(s2, l2)?, f32_slice(s3, l3)?);
+        let (oh, ow) = g.out();
+        let (p, ckk) = (oh * ow, g.ckk());
+        let mut y = vec![0f32; g.b * g.o * p];
+        let work: Vec<&mut [f32]> = y.chunks_mut((g.o * p).max(1)).collect();
+        over_batches(work, |bi, yb| {
+            let cols = g.cols(&x[bi * g.c * g.h * g.w..(bi + 1) * g.c * g.h * g.w]);
+            for (row, bv) in yb.chunks_exact_mut(p.max(1)).zip(bias) {
+                row.fill(*bv);
+            }
+            sgemm(
+                g.o,
+                p,
+                ckk,
+                yb,
+                p,
+                true,
+                Mat::rows(w, ckk),
+                Mat::t(&cols, ckk),
+                gemm::Parallelism::None,
+            )
+        })?;
+        Ok((CpuStorage::F32(y), Shape::from((g.b, g.o, oh, ow))))
+    }
+    fn bwd(
+        &self,
+        x: &Tensor,
+        w: &Tensor,
+        bias: &Tensor,
+        _res: &Tensor,
+        dy: &Tensor,
+    ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
+        let g = self.geom(x.dims(), w.dims(), bias.dims())?;
+        let (oh, ow) = g.out();
+        let (p, ckk, chw) = (oh * ow, g.ckk(), g.c * g.h * g.w);
+        let mut dx = vec![0f32; if self.dx { g.b * chw } else { 0 }];
+        let mut dw = vec![0f32; g.o * ckk];
+        let mut db = vec![0f32; g.o];
+        read(x, |xs| {
+            read(w, |ws| {
+                read(dy, |dys| {
+                    for bi in 0..g.b {
+                        let cols = g.cols(&xs[bi * chw..(bi + 1) * chw]);
+                        let dyb = &dys[bi * g.o * p..(bi + 1) * g.o * p];
+                        for (acc, row) in db.iter_mut().zip(dyb.chunks_exact(p.max(1))) {
+                            *acc += row.iter().sum::<f32>();
+                        }
+                        let par = gemm_par();
+                        sgemm(
+                            g.o,
+                            ckk,
+                            p,
+                            &mut dw,
+                            ckk,
+                            true,
+                            Mat::rows(dyb, p),
+                            Mat::rows(&cols, ckk),
+                            par,
+                        )?;
+                        if self.dx {
+                            let mut dcols = vec![0f32; p * ckk];
+                            sgemm(
+                                p,
+                                ckk,
+                                g.o,
+                                &mut dcols,
+                                ckk,
+                                false,
+                                Mat::t(dyb, p),
+                                Mat::rows(ws, ckk),
+                                par,
+                            )?;
+                            g.uncols(&dcols, &mut dx[bi * chw..(bi + 1) * chw]);
+                        }
+                    }
+                    Ok(())
+                })
+            })
+        })?;
+        let dx = if self.dx {
+            Some(cpu_tensor(dx, x.shape().clone())?)
+        } else {
+            None
+        };
+        Ok((
+            dx,
+            Some(cpu_tensor(dw, w.shape().clone())?),
+            Some(cpu_tensor(db, g.o)?),
+        ))
+    }
+}
+
+/// A 2-D convolution with bias, square kernel, equal stride and zero padding on both axes:
+/// `x [B, C, H, W]`, `w [O, C, K, K]` (candle's and PyTorch's layout), `b [O]` →
+/// `[B, O, OH, OW]`, as one graph node (im2col + matmul, with its own backward).
+pub fn conv2d(x: &Tensor, w: &Tensor, b: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+    if !(usable(x) && usable(w) && usable(b)) {
+        let y = x.conv2d(w, padding, stride.max(1), 1, 1)?;
+        return y.broadcast_add(&b.reshape((1, b.elem_count(), 1, 1))?);
+    }
+    let op = Conv2dOp {
+        stride,
+        pad: padding,
+        dx: x.track_op(),
+    };
+    x.contiguous()?
+        .apply_op3(&w.contiguous()?, &b.contiguous()?, op)
 }

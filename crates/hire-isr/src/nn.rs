@@ -101,7 +101,8 @@ impl Mlp {
 
 impl Module for Mlp {
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.fc2.forward(&gelu(&self.fc1.forward(x)?)?)
+        let h = crate::fused::linear_gelu(x, &self.fc1.w, &self.fc1.b)?;
+        self.fc2.forward(&h)
     }
 }
 

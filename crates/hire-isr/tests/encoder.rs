@@ -403,7 +403,7 @@ fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
     let bc = rn(114, &[n]);
     let probe = hire_isr::synthetic::randn(115, 0f32, 1.0, (b, t, n), &d).unwrap();
     type F<'a> = Box<dyn Fn(bool) -> Tensor + 'a>;
-    let cases: [(&str, F<'_>, &Var, &Var); 2] = [
+    let cases: [(&str, F<'_>, &Var, &Var); 3] = [
         (
             "linear",
             Box::new(|fused| {
@@ -419,6 +419,25 @@ fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
                         .unwrap()
                         .reshape((b, t, n))
                         .unwrap()
+                }
+            }),
+            &wl,
+            &bl,
+        ),
+        (
+            "linear + gelu",
+            Box::new(|fused| {
+                if fused {
+                    hire_isr::fused::linear_gelu(x.as_tensor(), wl.as_tensor(), bl.as_tensor())
+                        .unwrap()
+                } else {
+                    let y = x
+                        .as_tensor()
+                        .broadcast_matmul(wl.as_tensor())
+                        .unwrap()
+                        .broadcast_add(bl.as_tensor())
+                        .unwrap();
+                    (&y * candle_nn::ops::sigmoid(&(&y * 1.702).unwrap()).unwrap()).unwrap()
                 }
             }),
             &wl,

@@ -15,10 +15,9 @@
 
 use super::config::{ImeNetConfig, VisualEncoder};
 use candle_core::{Module, Result, Tensor, D};
-use candle_nn::rnn::{GRUConfig, GRUState, RNN};
+use candle_nn::rnn::GRUState;
 use candle_nn::{
-    conv2d, conv2d_no_bias, group_norm, linear, Conv2d, Conv2dConfig, GroupNorm, Linear,
-    VarBuilder, GRU,
+    conv2d, conv2d_no_bias, group_norm, linear, Conv2d, Conv2dConfig, GroupNorm, Linear, VarBuilder,
 };
 
 /// Per-tick physical features: 6 wrench + 6 relative motion values.
@@ -65,7 +64,13 @@ impl SmallCnn {
     fn forward(&self, img: &Tensor) -> Result<Tensor> {
         let mut x = img.clone();
         for c in &self.convs {
-            x = c.forward(&x)?.relu()?;
+            // One fused node (im2col + matmul with its own backward): candle's conv2d backward
+            // was most of the train step.
+            x = match c.bias() {
+                Some(b) => hire_isr::fused::conv2d(&x, c.weight(), b, 2, 1)?,
+                None => c.forward(&x)?,
+            }
+            .relu()?;
         }
         // Global average pool over H, W.
         let x = x.mean(D::Minus1)?.mean(D::Minus1)?;
@@ -210,6 +215,62 @@ fn max_pool_3x3_s2(x: &Tensor) -> Result<Tensor> {
     out.ok_or_else(|| candle_core::Error::Msg("empty pool window".into()))
 }
 
+/// A one-layer GRU with PyTorch's (and candle's) parameter names and gate equations
+/// (`weight_ih_l0 [3H, F]`, `weight_hh_l0 [3H, H]`, `bias_ih_l0`, `bias_hh_l0`; gates r, z, n),
+/// run over a whole history as one fused node ([`hire_isr::fused::gru_final_state`]).
+struct Gru {
+    w_ih: Tensor,
+    w_hh: Tensor,
+    b_ih: Tensor,
+    b_hh: Tensor,
+    hidden: usize,
+}
+
+impl Gru {
+    fn new(in_dim: usize, hidden: usize, vb: VarBuilder) -> Result<Self> {
+        let w = candle_nn::init::DEFAULT_KAIMING_UNIFORM;
+        let z = candle_nn::Init::Const(0.0);
+        Ok(Gru {
+            w_ih: vb.get_with_hints((3 * hidden, in_dim), "weight_ih_l0", w)?,
+            w_hh: vb.get_with_hints((3 * hidden, hidden), "weight_hh_l0", w)?,
+            b_ih: vb.get_with_hints(3 * hidden, "bias_ih_l0", z)?,
+            b_hh: vb.get_with_hints(3 * hidden, "bias_hh_l0", z)?,
+            hidden,
+        })
+    }
+
+    fn zero_state(&self, b: usize) -> Result<GRUState> {
+        Ok(GRUState {
+            h: Tensor::zeros((b, self.hidden), self.w_ih.dtype(), self.w_ih.device())?,
+        })
+    }
+
+    /// Input projections `[.., 3H]` of features `[.., F]`.
+    fn project(&self, x: &Tensor) -> Result<Tensor> {
+        hire_isr::fused::linear(x, &self.w_ih.t()?.contiguous()?, &self.b_ih)
+    }
+
+    /// One step from `state` (the same equations, primitive ops).
+    fn step(&self, x: &Tensor, state: &GRUState) -> Result<GRUState> {
+        let n = self.hidden;
+        let xi = self.project(x)?;
+        let hh = state.h.matmul(&self.w_hh.t()?)?.broadcast_add(&self.b_hh)?;
+        let part = |v: &Tensor, i: usize| v.narrow(1, i * n, n);
+        let r = candle_nn::ops::sigmoid(&(part(&xi, 0)? + part(&hh, 0)?)?)?;
+        let z = candle_nn::ops::sigmoid(&(part(&xi, 1)? + part(&hh, 1)?)?)?;
+        let c = (part(&xi, 2)? + (&r * part(&hh, 2)?)?)?.tanh()?;
+        let h = ((&z * &state.h)? + ((1.0 - &z)? * c)?)?;
+        Ok(GRUState { h })
+    }
+
+    fn over(&self, hist: &Tensor) -> Result<GRUState> {
+        let xi = self.project(hist)?;
+        Ok(GRUState {
+            h: hire_isr::fused::gru_final_state(&xi, &self.w_hh, &self.b_hh)?,
+        })
+    }
+}
+
 /// The visual branch.
 enum Visual {
     SmallCnn(SmallCnn),
@@ -229,7 +290,7 @@ impl Visual {
 pub struct ImeNet {
     cfg: ImeNetConfig,
     cnn: Option<Visual>,
-    gru: GRU,
+    gru: Gru,
     fuse: Linear,
     film: Linear,
     hidden: Linear,
@@ -252,12 +313,7 @@ impl ImeNet {
             )?))),
             VisualEncoder::None => None,
         };
-        let gru = candle_nn::gru(
-            PHYS_FEATURES,
-            cfg.gru_hidden,
-            GRUConfig::default(),
-            vb.pp("gru"),
-        )?;
+        let gru = Gru::new(PHYS_FEATURES, cfg.gru_hidden, vb.pp("gru"))?;
         let h = cfg.head_hidden;
         Ok(ImeNet {
             cnn,
@@ -339,13 +395,7 @@ impl ImeNet {
 
     /// The GRU run over a history `[B, T, 12]` from a zero state: its final state.
     pub fn gru_over(&self, hist: &Tensor) -> Result<GRUState> {
-        let (b, t, _) = hist.dims3()?;
-        let mut state = self.zero_state(b)?;
-        for i in 0..t {
-            let x = hist.narrow(1, i, 1)?.squeeze(1)?;
-            state = self.gru_step(&x, &state)?;
-        }
-        Ok(state)
+        self.gru.over(hist)
     }
 
     /// Full forward over a batch: images `[B, C, S, S]`, history `[B, T, 12]` (run from a zero
@@ -361,6 +411,107 @@ impl ImeNet {
 mod tests {
     use super::*;
     use candle_core::Device;
+
+    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
+        (a - b)
+            .unwrap()
+            .abs()
+            .unwrap()
+            .flatten_all()
+            .unwrap()
+            .max(0)
+            .unwrap()
+            .to_scalar::<f32>()
+            .unwrap()
+    }
+
+    #[test]
+    fn fused_gru_and_conv_match_step_by_step_and_candle_with_gradients() {
+        use candle_core::{DType, Var};
+        use candle_nn::VarMap;
+        let d = Device::Cpu;
+        let vm = VarMap::new();
+        let vb = VarBuilder::from_varmap(&vm, DType::F32, &d);
+        let gru = Gru::new(PHYS_FEATURES, 8, vb.pp("gru")).unwrap();
+        // Non-zero biases so that every term is exercised.
+        for (name, v) in vm.data().lock().unwrap().iter() {
+            if name.contains("bias") {
+                v.set(&Tensor::randn(0f32, 0.5, v.dims(), &d).unwrap())
+                    .unwrap();
+            }
+        }
+        let hist = Var::randn(0f32, 1.0, (3, 6, PHYS_FEATURES), &d).unwrap();
+        let fused = gru.over(hist.as_tensor()).unwrap().h;
+        let mut state = gru.zero_state(3).unwrap();
+        for i in 0..6 {
+            let x = hist
+                .as_tensor()
+                .narrow(1, i, 1)
+                .unwrap()
+                .squeeze(1)
+                .unwrap();
+            state = gru.step(&x, &state).unwrap();
+        }
+        assert!(max_diff(&fused, &state.h) < 1e-5);
+        let probe = Tensor::randn(0f32, 1.0, (3, 8), &d).unwrap();
+        let ga = (&fused * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gb = (&state.h * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let mut vars: Vec<Tensor> = vm
+            .all_vars()
+            .iter()
+            .map(|v| v.as_tensor().clone())
+            .collect();
+        vars.push(hist.as_tensor().clone());
+        for v in &vars {
+            let e = max_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+            assert!(e < 1e-4, "GRU gradient differs by {e}");
+        }
+        // The fused conv equals candle's conv2d + bias, gradients included (even sizes: candle's
+        // own conv2d backward fails on an odd input with stride 2).
+        let x = Var::randn(0f32, 1.0, (2, 3, 10, 8), &d).unwrap();
+        let w = Var::randn(0f32, 1.0, (4, 3, 3, 3), &d).unwrap();
+        let b = Var::randn(0f32, 1.0, 4, &d).unwrap();
+        let ya =
+            hire_isr::fused::conv2d(x.as_tensor(), w.as_tensor(), b.as_tensor(), 2, 1).unwrap();
+        let yb = x
+            .as_tensor()
+            .conv2d(w.as_tensor(), 1, 2, 1, 1)
+            .unwrap()
+            .broadcast_add(&b.as_tensor().reshape((1, 4, 1, 1)).unwrap())
+            .unwrap();
+        assert_eq!(ya.dims(), yb.dims());
+        assert!(max_diff(&ya, &yb) < 1e-4);
+        let probe = Tensor::randn(0f32, 1.0, ya.dims(), &d).unwrap();
+        let ga = (&ya * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        let gb = (&yb * &probe)
+            .unwrap()
+            .sum_all()
+            .unwrap()
+            .backward()
+            .unwrap();
+        for v in [&x, &w, &b] {
+            let e = max_diff(
+                ga.get(v.as_tensor()).unwrap(),
+                gb.get(v.as_tensor()).unwrap(),
+            );
+            assert!(e < 1e-3, "conv gradient differs by {e}");
+        }
+    }
 
     #[test]
     fn strided_view_pool_equals_candle_max_pool() {
