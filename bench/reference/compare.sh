@@ -33,6 +33,10 @@ for round in $(seq "$ROUNDS"); do
   } 2>&1 | tee -a "$LOG"
 done
 echo "load average after: $(cut -d' ' -f1-3 /proc/loadavg)"
+if awk -v n="$(nproc)" '{exit !($1 > n)}' /proc/loadavg; then
+  echo "warning: the machine was busier than its $(nproc) cores: the 2-thread numbers (PyTorch's"
+  echo "OpenMP threads spin under oversubscription) are not comparable; rerun on an idle machine."
+fi
 "$PY" - "$LOG" <<'PY'
 import re, sys
 text = open(sys.argv[1]).read()
@@ -40,8 +44,8 @@ def best(pattern):
     v = [float(x) for x in re.findall(pattern, text)]
     return min(v) if v else float("nan")
 rows = [
-    ("ISR train step, batch 32, 1 thread", r"train step \(batch 32, 1 threads.*?median ([\d.]+) ms", r"torch train step B=32 threads=1: median=([\d.]+)ms"),
-    ("ISR train step, batch 32, 2 threads", r"train step \(batch 32, 2 threads.*?median ([\d.]+) ms", r"torch train step B=32 threads=2: median=([\d.]+)ms"),
+    ("ISR train step, batch 32, 1 thread", r"(?m)^train step \(batch 32, 1 threads.*?median ([\d.]+) ms", r"torch train step B=32 threads=1: median=([\d.]+)ms"),
+    ("ISR train step, batch 32, 2 threads", r"(?m)^train step \(batch 32, 2 threads.*?median ([\d.]+) ms", r"torch train step B=32 threads=2: median=([\d.]+)ms"),
     ("ISR decision, batch 1, 1 thread", r"decision latency \(1 thread.*?p50 ([\d.]+) ms", r"torch decision B=1 threads=1: median=([\d.]+)ms"),
     ("IME train step, batch 32, 1 thread", r"ime train step \(batch 32, 1 threads.*?median ([\d.]+) ms", r"torch ime train step B=32 threads=1: median=([\d.]+)ms"),
     ("IME train step, batch 32, 2 threads", r"ime train step \(batch 32, 2 threads.*?median ([\d.]+) ms", r"torch ime train step B=32 threads=2: median=([\d.]+)ms"),
