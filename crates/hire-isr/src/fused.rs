@@ -1807,6 +1807,10 @@ struct Conv2dOp {
     pad: usize,
     /// Whether the input needs a gradient.
     dx: bool,
+    /// A ReLU follows (its backward reads the output).
+    relu: bool,
+    /// The forward's im2col per batch item, for the backward.
+    saved: std::sync::Mutex<Option<Vec<Vec<f32>>>>,
 }
 
 impl Conv2dOp {
@@ -1847,8 +1851,12 @@ impl CustomOp3 for Conv2dOp {
         let (oh, ow) = g.out();
         let (p, ckk) = (oh * ow, g.ckk());
         let mut y = vec![0f32; g.b * g.o * p];
-        let work: Vec<&mut [f32]> = y.chunks_mut((g.o * p).max(1)).collect();
-        over_batches(work, |bi, yb| {
+        let mut all_cols: Vec<Vec<f32>> = (0..g.b).map(|_| Vec::new()).collect();
+        let work: Vec<_> = y
+            .chunks_mut((g.o * p).max(1))
+            .zip(all_cols.iter_mut())
+            .collect();
+        over_batches(work, |bi, (yb, cb)| {
             let cols = g.cols(&x[bi * g.c * g.h * g.w..(bi + 1) * g.c * g.h * g.w]);
             for (row, bv) in yb.chunks_exact_mut(p.max(1)).zip(bias) {
                 row.fill(*bv);
@@ -1863,8 +1871,16 @@ impl CustomOp3 for Conv2dOp {
                 Mat::rows(w, ckk),
                 Mat::t(&cols, ckk),
                 gemm::Parallelism::None,
-            )
+            )?;
+            if self.relu {
+                yb.iter_mut().for_each(|v| *v = v.max(0.0));
+            }
+            *cb = cols;
+            Ok(())
         })?;
+        if let Ok(mut slot) = self.saved.lock() {
+            *slot = Some(all_cols);
+        }
         Ok((CpuStorage::F32(y), Shape::from((g.b, g.o, oh, ow))))
     }
     fn bwd(
@@ -1872,10 +1888,25 @@ impl CustomOp3 for Conv2dOp {
         x: &Tensor,
         w: &Tensor,
         bias: &Tensor,
-        _res: &Tensor,
+        res: &Tensor,
         dy: &Tensor,
     ) -> Result<(Option<Tensor>, Option<Tensor>, Option<Tensor>)> {
         let g = self.geom(x.dims(), w.dims(), bias.dims())?;
+        let mut saved = self.saved.lock().ok().and_then(|mut s| s.take());
+        // Through the ReLU: the gradient where the output is positive.
+        let dy = if self.relu {
+            let masked = read(dy, |d| {
+                read(res, |r| {
+                    Ok(d.iter()
+                        .zip(r)
+                        .map(|(d, r)| if *r > 0.0 { *d } else { 0.0 })
+                        .collect::<Vec<f32>>())
+                })
+            })?;
+            cpu_tensor(masked, dy.shape().clone())?
+        } else {
+            dy.clone()
+        };
         let (oh, ow) = g.out();
         let (p, ckk, chw) = (oh * ow, g.ckk(), g.c * g.h * g.w);
         let mut dx = vec![0f32; if self.dx { g.b * chw } else { 0 }];
@@ -1883,9 +1914,12 @@ impl CustomOp3 for Conv2dOp {
         let mut db = vec![0f32; g.o];
         read(x, |xs| {
             read(w, |ws| {
-                read(dy, |dys| {
+                read(&dy, |dys| {
                     for bi in 0..g.b {
-                        let cols = g.cols(&xs[bi * chw..(bi + 1) * chw]);
+                        let cols = match saved.as_mut().and_then(|c| c.get_mut(bi)) {
+                            Some(c) if !c.is_empty() => std::mem::take(c),
+                            _ => g.cols(&xs[bi * chw..(bi + 1) * chw]),
+                        };
                         let dyb = &dys[bi * g.o * p..(bi + 1) * g.o * p];
                         for (acc, row) in db.iter_mut().zip(dyb.chunks_exact(p.max(1))) {
                             *acc += row.iter().sum::<f32>();
@@ -1939,14 +1973,39 @@ impl CustomOp3 for Conv2dOp {
 /// `x [B, C, H, W]`, `w [O, C, K, K]` (candle's and PyTorch's layout), `b [O]` →
 /// `[B, O, OH, OW]`, as one graph node (im2col + matmul, with its own backward).
 pub fn conv2d(x: &Tensor, w: &Tensor, b: &Tensor, stride: usize, padding: usize) -> Result<Tensor> {
+    conv2d_act(x, w, b, stride, padding, false)
+}
+
+/// [`conv2d`] followed by a ReLU, as one graph node.
+pub fn conv2d_relu(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    stride: usize,
+    padding: usize,
+) -> Result<Tensor> {
+    conv2d_act(x, w, b, stride, padding, true)
+}
+
+fn conv2d_act(
+    x: &Tensor,
+    w: &Tensor,
+    b: &Tensor,
+    stride: usize,
+    padding: usize,
+    relu: bool,
+) -> Result<Tensor> {
     if !(usable(x) && usable(w) && usable(b)) {
         let y = x.conv2d(w, padding, stride.max(1), 1, 1)?;
-        return y.broadcast_add(&b.reshape((1, b.elem_count(), 1, 1))?);
+        let y = y.broadcast_add(&b.reshape((1, b.elem_count(), 1, 1))?)?;
+        return if relu { y.relu() } else { Ok(y) };
     }
     let op = Conv2dOp {
         stride,
         pad: padding,
         dx: x.track_op(),
+        relu,
+        saved: std::sync::Mutex::new(None),
     };
     x.contiguous()?
         .apply_op3(&w.contiguous()?, &b.contiguous()?, op)

@@ -67,10 +67,9 @@ impl SmallCnn {
             // One fused node (im2col + matmul with its own backward): candle's conv2d backward
             // was most of the train step.
             x = match c.bias() {
-                Some(b) => hire_isr::fused::conv2d(&x, c.weight(), b, 2, 1)?,
-                None => c.forward(&x)?,
-            }
-            .relu()?;
+                Some(b) => hire_isr::fused::conv2d_relu(&x, c.weight(), b, 2, 1)?,
+                None => c.forward(&x)?.relu()?,
+            };
         }
         // Global average pool over H, W.
         let x = x.mean(D::Minus1)?.mean(D::Minus1)?;
@@ -481,35 +480,38 @@ mod tests {
         let x = Var::randn(0f32, 1.0, (2, 3, 10, 8), &d).unwrap();
         let w = Var::randn(0f32, 1.0, (4, 3, 3, 3), &d).unwrap();
         let b = Var::randn(0f32, 1.0, 4, &d).unwrap();
-        let ya =
-            hire_isr::fused::conv2d(x.as_tensor(), w.as_tensor(), b.as_tensor(), 2, 1).unwrap();
-        let yb = x
-            .as_tensor()
-            .conv2d(w.as_tensor(), 1, 2, 1, 1)
-            .unwrap()
-            .broadcast_add(&b.as_tensor().reshape((1, 4, 1, 1)).unwrap())
-            .unwrap();
-        assert_eq!(ya.dims(), yb.dims());
-        assert!(max_diff(&ya, &yb) < 1e-4);
-        let probe = Tensor::randn(0f32, 1.0, ya.dims(), &d).unwrap();
-        let ga = (&ya * &probe)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let gb = (&yb * &probe)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        for v in [&x, &w, &b] {
-            let e = max_diff(
-                ga.get(v.as_tensor()).unwrap(),
-                gb.get(v.as_tensor()).unwrap(),
-            );
-            assert!(e < 1e-3, "conv gradient differs by {e}");
+        let (xt, wt, bt) = (x.as_tensor(), w.as_tensor(), b.as_tensor());
+        for relu in [false, true] {
+            let ya = if relu {
+                hire_isr::fused::conv2d_relu(xt, wt, bt, 2, 1).unwrap()
+            } else {
+                hire_isr::fused::conv2d(xt, wt, bt, 2, 1).unwrap()
+            };
+            let yb = xt
+                .conv2d(wt, 1, 2, 1, 1)
+                .unwrap()
+                .broadcast_add(&bt.reshape((1, 4, 1, 1)).unwrap())
+                .unwrap();
+            let yb = if relu { yb.relu().unwrap() } else { yb };
+            assert_eq!(ya.dims(), yb.dims());
+            assert!(max_diff(&ya, &yb) < 1e-4, "relu {relu}");
+            let probe = Tensor::randn(0f32, 1.0, ya.dims(), &d).unwrap();
+            let ga = (&ya * &probe)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            let gb = (&yb * &probe)
+                .unwrap()
+                .sum_all()
+                .unwrap()
+                .backward()
+                .unwrap();
+            for v in [xt, wt, bt] {
+                let e = max_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+                assert!(e < 1e-3, "conv (relu {relu}) gradient differs by {e}");
+            }
         }
     }
 
