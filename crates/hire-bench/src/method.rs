@@ -88,15 +88,20 @@ pub fn load_policy(
         dir: checkpoint,
     })?;
     let controller = ControllerPlugin::build(required(method, "controller")?, limits)?;
-    let arbiter = match method.parts.get("arbiter") {
-        Some(p) => ArbiterPlugin::build(p)?,
-        None => ArbiterPlugin::build(&PartConfig::inline("always-reasoner", toml::Table::new()))?,
-    };
     Ok(Policy {
         name: method.meta.name.clone(),
         reasoner: loaded.reasoner,
         executor: loaded.executor,
         controller,
-        arbiter,
+        arbiter: arbiter(method)?,
+    })
+}
+
+/// A fresh instance of `method`'s authority arbiter (`[policy.arbiter]`; `always-reasoner`
+/// when it names none): the policy's own, and the replica the DAgger labeller follows.
+pub fn arbiter(method: &MethodConfig) -> Result<Box<dyn hire_core::AuthorityArbiter>> {
+    Ok(match method.parts.get("arbiter") {
+        Some(p) => ArbiterPlugin::build(p)?,
+        None => ArbiterPlugin::build(&PartConfig::inline("always-reasoner", toml::Table::new()))?,
     })
 }

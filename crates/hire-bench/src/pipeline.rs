@@ -29,6 +29,14 @@ use std::sync::{Arc, Mutex};
 pub trait DemoSource: Sync {
     /// Write `count` demonstrations of `task` randomized from `seed` into `dir` (created).
     fn demos(&self, task: &str, seed: u64, count: usize, dir: &Path) -> Result<()>;
+
+    /// Whether finished demos in `dir` were made the way [`DemoSource::demos`] would make
+    /// them now (checked each time a cached dir is reused; e.g. hire-sim compares the
+    /// manifest's expert settings with today's). The default accepts every dir.
+    fn check(&self, dir: &Path) -> Result<()> {
+        let _ = dir;
+        Ok(())
+    }
 }
 
 /// Trains a method's policy.
@@ -334,6 +342,7 @@ impl PipelineRunner {
         self.cached(&dir, false, |d| {
             self.demos.demos(task, seed, self.profile.demos_per_task, d)
         })?;
+        self.demos.check(&dir)?;
         Ok(dir)
     }
 

@@ -8,7 +8,9 @@
 //!    ([`hire_sim::expert::Shadow`]) reads the same simulator and labels the state with what
 //!    it would command: the 5 Hz chunk from its plan, the 50 Hz hybrid command in contact, its
 //!    release requests (to its own `contact-hysteresis` arbiter, fed the same F/T samples the
-//!    runtime polls).
+//!    runtime polls). Contact intervals and the 50 Hz labels follow a replica of the *policy's*
+//!    arbiter ([`Shadow::following`]), so every state the policy's executor acts in gets an
+//!    executor label, also after the expert itself would have released.
 //! 2. [`shadow_rollout`] returns the labelled [`Episode`]: the states the *policy* visited,
 //!    the targets the *expert* gave, recorded by the same recorder as the demos.
 //! 3. [`SimLabeller`] runs a round's seeds (with probability β an expert episode instead) and
@@ -19,7 +21,7 @@ use crate::pipeline::Labeller;
 use crate::sim_pipeline::{expert_parts, load_policy};
 use crate::{Error, Result};
 use hire_core::dataset::Episode;
-use hire_core::{BackendCommand, Image, Policy, RobotState, WrenchSample};
+use hire_core::{AuthorityArbiter, BackendCommand, Image, Policy, RobotState, WrenchSample};
 use hire_robot::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
 use hire_robot::sim::SimBackend;
 use hire_sim::dataset::{self as simdata, DatasetConfig, Manifest, ManifestEntry};
@@ -39,18 +41,27 @@ fn err(e: impl std::fmt::Display) -> Error {
 pub struct ShadowBackend {
     inner: SimBackend<Sim>,
     rec: RecordConfig,
+    actor: Box<dyn Fn() -> Result<Box<dyn AuthorityArbiter>> + Send>,
     shadow: Option<Shadow>,
     pending: Vec<WrenchSample>,
 }
 
 impl ShadowBackend {
-    /// A backend over a `task` episode of `seed` under `sim`.
-    pub fn new(task: TaskKind, seed: u64, sim: SimConfig, rec: RecordConfig) -> Result<Self> {
+    /// A backend over a `task` episode of `seed` under `sim`; `actor` makes a fresh replica
+    /// of the acting policy's arbiter for every episode (the labels' authority).
+    pub fn new(
+        task: TaskKind,
+        seed: u64,
+        sim: SimConfig,
+        rec: RecordConfig,
+        actor: Box<dyn Fn() -> Result<Box<dyn AuthorityArbiter>> + Send>,
+    ) -> Result<Self> {
         let inner =
             hire_robot::sim::hire_sim_adapter::hire_sim_backend(task, seed, sim).map_err(err)?;
         let mut b = ShadowBackend {
             inner,
             rec,
+            actor,
             shadow: None,
             pending: Vec::new(),
         };
@@ -61,7 +72,7 @@ impl ShadowBackend {
     fn start_shadow(&mut self) -> Result<()> {
         let sim = self.inner.world();
         let (arbiter, _) = expert_parts(&sim.limits())?;
-        self.shadow = Some(Shadow::new(sim, &self.rec, arbiter));
+        self.shadow = Some(Shadow::new(sim, &self.rec, arbiter).following((self.actor)()?));
         self.pending.clear();
         Ok(())
     }
@@ -133,16 +144,24 @@ impl RobotBackend for ShadowBackend {
 }
 
 /// One episode of `policy` on a `task` scene of `seed` (training distribution), run by the
-/// evaluation's runtime settings: the runtime's record and the expert's labels.
+/// evaluation's runtime settings: the runtime's record and the expert's labels, whose
+/// contact intervals follow replicas of the policy's arbiter made by `actor`
+/// ([`crate::method::arbiter`] for a configured method).
 pub fn shadow_rollout(
     policy: &mut Policy,
+    actor: Box<dyn Fn() -> Result<Box<dyn AuthorityArbiter>> + Send>,
     task: TaskKind,
     seed: u64,
     profile: &Profile,
     limits: &hire_core::Limits,
 ) -> Result<(hire_robot::EpisodeRecord, Episode)> {
-    let mut backend =
-        ShadowBackend::new(task, seed, SimConfig::default(), RecordConfig::default())?;
+    let mut backend = ShadowBackend::new(
+        task,
+        seed,
+        SimConfig::default(),
+        RecordConfig::default(),
+        actor,
+    )?;
     let mut rt = hire_robot::RuntimeConfig {
         limits: limits.clone(),
         ..hire_robot::RuntimeConfig::default()
@@ -193,7 +212,9 @@ impl Labeller for SimLabeller {
                 )
                 .map_err(err)?
             } else {
-                shadow_rollout(&mut policy, kind, s, profile, &limits)?.1
+                let m = method.clone();
+                let actor = Box::new(move || crate::method::arbiter(&m));
+                shadow_rollout(&mut policy, actor, kind, s, profile, &limits)?.1
             };
             let file = simdata::episode_stem(i);
             simdata::write_episode(&dir.join(&file), &ep).map_err(err)?;

@@ -96,6 +96,24 @@ impl DemoSource for SimDemos {
             .map(|_| ())
             .map_err(|e| step_err("demos")(e.to_string()))
     }
+
+    /// Cached demos must have been recorded with today's expert settings: the cache is keyed
+    /// by task, seed and count only, so demos from a binary whose expert defaults differ
+    /// (e.g. before `approach_offset_prob`) would otherwise be trained on silently.
+    fn check(&self, dir: &Path) -> Result<()> {
+        let m = simdata::read_manifest(dir).map_err(|e| step_err("demos")(e.to_string()))?;
+        let now = DatasetConfig::default().expert;
+        if m.config.expert != now {
+            return Err(step_err("demos")(format!(
+                "{}: recorded with expert settings {:?}, this binary records {:?}; delete the \
+                 dir (or use another --out) to record the demos again",
+                dir.display(),
+                m.config.expert,
+                now
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The demos of `dir` that completed every stage: every method trains on the same successful

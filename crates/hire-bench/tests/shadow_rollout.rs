@@ -69,7 +69,15 @@ fn the_labels_of_a_descending_policy_are_the_latch_experts() {
         max_episode_s: 5.0,
         ..common::tiny_profile()
     };
-    let (rec, ep) = shadow_rollout(&mut policy, task, seed, &profile, &limits).unwrap();
+    // The labels' authority follows a contact-hysteresis replica (HIRE's arbiter), although
+    // this policy's own never hands over: every contact it makes gets executor labels.
+    let actor = Box::new(|| {
+        Ok(ArbiterPlugin::build(&PartConfig::inline(
+            "contact-hysteresis",
+            toml::Table::new(),
+        ))?)
+    });
+    let (rec, ep) = shadow_rollout(&mut policy, actor, task, seed, &profile, &limits).unwrap();
     assert!(rec.holds.is_empty(), "{:?} {:?}", rec.end, rec.holds);
     assert_eq!(ep.meta.metrics["labels.shadow"], 1.0);
     assert!(
@@ -104,7 +112,7 @@ fn the_labels_of_a_descending_policy_are_the_latch_experts() {
         - first.obs.tcp_pose.translation.vector;
     assert!(d.xy().norm() > 0.005, "lateral {d:?}");
     // The policy touched down (its own arbiter never handed over: pure motion) and the expert
-    // labelled the contact with its own 3 N press.
+    // labelled the contact, under the replica's authority, with its own 3 N press.
     let last = ep.reasoner.last().unwrap();
     assert!(last.obs.tcp_pose.translation.vector.z < 0.01);
     let peak = ep

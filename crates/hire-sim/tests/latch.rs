@@ -142,3 +142,96 @@ fn outward_contact_loss_is_a_rapid_tangential_decay() {
         ep.meta.stages
     );
 }
+
+fn episode_with_detour(seed: u64, prob: f64) -> Episode {
+    let ecfg = ExpertConfig {
+        recovery_prob: 0.0,
+        approach_offset_prob: prob,
+        ..Default::default()
+    };
+    let rec = RecordConfig {
+        images: false,
+        ..Default::default()
+    };
+    run_episode(
+        TaskKind::Latch,
+        seed,
+        &SimConfig::default(),
+        &ecfg,
+        &rec,
+        &mut HysteresisArbiter::default(),
+        &mut PassThroughController::default(),
+    )
+    .unwrap()
+}
+
+#[test]
+fn an_approach_detour_is_corrected_at_hover_height_and_labelled_as_the_correction() {
+    for seed in [3, 4, 5] {
+        let ep = episode_with_detour(seed, 1.0);
+        assert!(
+            ep.meta.stages.iter().all(|s| s.success),
+            "seed {seed}: {:?}",
+            ep.meta.stages
+        );
+        // Where the expert touched down (the first contact interval's entry) and where it
+        // first waited at hover height before that.
+        let entry = ep.intervals[0].entry.tcp_pose.translation.vector;
+        let hover_samples: Vec<_> = ep
+            .reasoner
+            .iter()
+            .filter(|r| r.obs.t < ep.intervals[0].start)
+            .filter(|r| (r.obs.tcp_pose.translation.vector.z - 0.035).abs() < 0.002)
+            .filter(|r| r.obs.tcp_twist.v.fixed_rows::<3>(0).norm() < 0.005)
+            .collect();
+        let first = hover_samples.first().expect("a wait at hover height");
+        let off = (first.obs.tcp_pose.translation.vector - entry).xy().norm();
+        assert!(
+            (0.003..0.018).contains(&off),
+            "seed {seed}: first hover {off} m from the touch-down"
+        );
+        // The label there is the correction: its last waypoint is closer to the touch-down
+        // point than the robot is, by most of the offset.
+        let goal = first
+            .target
+            .actions
+            .last()
+            .unwrap()
+            .tcp_target
+            .translation
+            .vector;
+        let left = (goal - entry).xy().norm();
+        assert!(
+            left < 0.4 * off,
+            "seed {seed}: label leaves {left} m of {off} m"
+        );
+    }
+}
+
+#[test]
+fn an_episode_without_a_detour_is_the_episode_of_before_the_option() {
+    // With probability 0.5 some seeds draw no detour; those must equal the episode with the
+    // option off (the detour is drawn after every other draw).
+    let mut same = 0;
+    for seed in 20..26 {
+        let a = episode_with_detour(seed, 0.0);
+        let b = episode_with_detour(seed, 0.5);
+        if a.wrench == b.wrench {
+            assert!(a
+                .reasoner
+                .iter()
+                .zip(&b.reasoner)
+                .all(|(x, y)| x.target == y.target));
+            same += 1;
+        }
+    }
+    assert!((1..6).contains(&same), "{same} of 6 seeds without a detour");
+}
+
+#[test]
+fn expert_settings_written_before_the_detour_option_read_as_no_detour() {
+    let old: ExpertConfig =
+        serde_json::from_str(r#"{"noise": 1.0, "recovery_prob": 0.2, "fault": null}"#).unwrap();
+    assert_eq!(old.approach_offset_prob, 0.0);
+    assert_eq!(ExpertConfig::default().approach_offset_prob, 0.5);
+}

@@ -1,6 +1,7 @@
 //! The expert in the loop ([`hire_sim::expert::Shadow`]): the labels are the expert's, not
 //! the actor's; a shadow of the expert's own actions records the expert's own episode; at the
-//! latch end-stop a policy that keeps pressing is labelled "unload, then lift".
+//! latch end-stop a policy that keeps pressing is labelled "unload, then lift", under the
+//! policy's own executor authority when the shadow follows the policy's arbiter.
 
 use hire_core::dataset::Episode;
 use hire_core::{ActionChunk, Authority, HybridCommand, HybridController, Limits};
@@ -125,6 +126,7 @@ fn shadowing_the_nominal_expert_records_the_nominal_experts_own_episode() {
         noise: 0.0,
         recovery_prob: 0.0,
         fault: None,
+        approach_offset_prob: 0.0,
     };
     let task = TaskKind::Latch;
     let own = run_episode(
@@ -164,6 +166,52 @@ fn shadowing_the_nominal_expert_records_the_nominal_experts_own_episode() {
     assert_eq!(ep.executor.len(), own.executor.len());
     for (i, (a, b)) in ep.executor.iter().zip(&own.executor).enumerate() {
         assert!(a.expert == b.expert, "executor label {i} differs");
+    }
+}
+
+#[test]
+fn following_the_policys_arbiter_labels_its_executor_states_after_the_expert_released() {
+    let task = TaskKind::Latch;
+    for seed in [2, 5] {
+        let mut sim = Sim::new(task, seed, SimConfig::default()).unwrap();
+        let mut actor = shadow(&sim);
+        let mut watcher = shadow(&sim).following(Box::new(HysteresisArbiter::default()));
+        let at_stop = |s: &Sim| s.stage_outcomes()[1].success;
+        drive(&mut sim, &mut actor, &mut watcher, &at_stop, 12.0);
+        let ep = watcher.finish(&sim);
+        well_formed(&ep);
+        let t_stop = ep.meta.stages[1].t.expect("the actor reached the end-stop");
+        // The actor keeps pressing (> 2 N), so the policy-side arbiter never releases: one
+        // interval, open to the end, where the expert's own released after its unload.
+        assert!(sim.tcp_pose().translation.vector.z < 0.005);
+        assert_eq!(ep.intervals.len(), 1, "{:?}", ep.intervals.len());
+        assert_eq!(ep.intervals[0].end, sim.time());
+        // Executor labels run to the end: the 3 N press, the unload, then "lift straight up"
+        // (no force axes, zero wrench, the target above the tool).
+        let last = ep.executor.last().unwrap();
+        assert!(last.state.t.as_secs_f64() > sim.time().as_secs_f64() - 0.05);
+        let lifts = ep
+            .executor
+            .iter()
+            .filter(|s| s.state.t > t_stop)
+            .filter(|s| {
+                !s.expert.force_axes.iter().any(|a| *a)
+                    && s.expert.wrench_target.iter().all(|w| *w == 0.0)
+                    && s.expert.pose_target.translation.vector.z
+                        > s.state.tcp_pose.translation.vector.z + 0.01
+            })
+            .count();
+        let after = ep.executor.iter().filter(|s| s.state.t > t_stop).count();
+        assert!(
+            lifts > after / 2,
+            "seed {seed}: {lifts} lift labels of {after} after the end-stop"
+        );
+        // Under the policy's authority the 5 Hz samples of that time count as contact.
+        assert!(ep
+            .reasoner
+            .iter()
+            .filter(|r| r.obs.t > t_stop)
+            .all(|r| r.in_contact));
     }
 }
 

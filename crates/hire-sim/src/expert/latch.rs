@@ -40,6 +40,9 @@ pub struct LatchExpert {
     obstruct_since: Option<f64>,
     truth: LatchTruth,
     approach_noise: (f64, f64),
+    /// The first approach's detour: (arc, radial) offset of the first hover from the right one
+    /// (m), [`ExpertConfig::approach_offset_prob`].
+    approach_offset: Option<(f64, f64)>,
 }
 
 fn truth(sim: &Sim) -> LatchTruth {
@@ -74,6 +77,12 @@ impl LatchExpert {
             n * rng.random_range(-0.001..0.001),
             n * rng.random_range(-0.001..0.001),
         );
+        // Drawn last, so that every earlier draw (and so an episode without a detour) is as
+        // it was before the option existed.
+        let detour: f64 = rng.random();
+        let arc = rng.random_range(0.004..0.014) * if rng.random::<bool>() { 1.0 } else { -1.0 };
+        let radial = rng.random_range(-0.003..0.003);
+        let approach_offset = (detour < cfg.approach_offset_prob).then_some((arc, radial));
         let mut e = LatchExpert {
             ph: Ph::Approach,
             path: Path::start(0.0, sim.tcp_pose(), 0.0),
@@ -92,6 +101,7 @@ impl LatchExpert {
             obstruct_since: None,
             truth: t.clone(),
             approach_noise,
+            approach_offset,
         };
         e.path = e.approach_path(0.0, sim.tcp_pose(), t.start_phi, true);
         e
@@ -113,10 +123,22 @@ impl LatchExpert {
         above.translation.vector.z = from.translation.vector.z.max(HOVER_Z);
         let mut low = hover;
         low.translation.vector.z = -0.003;
-        Path::start(t0, from, 0.0)
-            .then_at(above, 0.0, 0.08, 0.05)
-            .then_at(hover, 0.0, 0.08, 0.3)
-            .wait(if first { 0.4 } else { 0.2 })
+        let path = Path::start(t0, from, 0.0).then_at(above, 0.0, 0.08, 0.05);
+        let path = match self.approach_offset.filter(|_| first) {
+            // Stop beside the right hover, then correct at hover height (slowly, as one
+            // would under the wrist view).
+            Some((arc, radial)) => {
+                let r = self.truth.polar_radius();
+                let mut off = polar_pose(&self.truth, phi + arc / r, r + radial, HOVER_Z);
+                off.translation.vector.x += self.approach_noise.0;
+                off.translation.vector.y += self.approach_noise.1;
+                path.then_at(off, 0.0, 0.08, 0.3)
+                    .wait(0.3)
+                    .then_at(hover, 0.0, 0.02, 0.3)
+            }
+            None => path.then_at(hover, 0.0, 0.08, 0.3),
+        };
+        path.wait(if first { 0.4 } else { 0.2 })
             .then_at(low, 0.0, 0.02, 0.2)
             .wait(10.0)
     }

@@ -56,6 +56,15 @@ pub struct ExpertConfig {
     pub recovery_prob: f64,
     /// A forced perturbation (overrides the random one).
     pub fault: Option<Fault>,
+    /// Latch: probability that the first approach stops at a hover beside the right one
+    /// (4–14 mm of arc before or after it, ±3 mm radially), waits there and then corrects to
+    /// the right hover before descending. Demonstrations then show the correction a policy
+    /// needs when its own hover is off: a trained reasoner that reads the handle's angle only
+    /// roughly lands on the arm instead of beside it otherwise (DART-style noise injection,
+    /// labelled with the expert's corrective motion). 0 = straight to the hover; files written
+    /// before the option existed read as 0.
+    #[serde(default)]
+    pub approach_offset_prob: f64,
 }
 
 impl Default for ExpertConfig {
@@ -64,6 +73,7 @@ impl Default for ExpertConfig {
             noise: 1.0,
             recovery_prob: 0.2,
             fault: None,
+            approach_offset_prob: 0.5,
         }
     }
 }

@@ -4,13 +4,16 @@
 //!
 //! # What one 1 ms tick records ([`Recorder::tick`])
 //! 1. The tick's fresh 100 Hz F/T samples go to the wrench stream and to the expert's
-//!    arbiter; an authority switch opens a contact interval (entry pose, the last 20 samples,
-//!    the script's privileged manifold parameters) or closes it.
-//! 2. The script advances ([`super::Script::tick`]); a release request goes to the arbiter.
+//!    arbiter (and, in a shadow episode, to the actor's arbiter: [`Recorder::tick_with`]); a
+//!    switch of the *recorded* authority (the actor's if given, else the expert's) opens a
+//!    contact interval (entry pose, the last 20 samples, the script's privileged manifold
+//!    parameters) or closes it.
+//! 2. The script advances ([`super::Script::tick`]) on its own arbiter's authority; a release
+//!    request goes to that arbiter.
 //! 3. Every 200 ms (5 Hz): a [`ReasonerSample`] with the observation, the expert's target chunk
 //!    (its plan, [`RecordConfig::chunk_len`] waypoints [`RecordConfig::chunk_dt`] apart), stage,
-//!    decision point and whether the expert's arbiter is in contact.
-//! 4. Under executor authority every 20 ms (50 Hz) and at the switch: an [`ExecutorSample`]
+//!    decision point and whether the recorded authority is the executor's.
+//! 4. Under recorded executor authority every 20 ms (50 Hz) and at the switch: an [`ExecutorSample`]
 //!    with the robot state, the wrist view on every `executor_image_stride`-th sample and the
 //!    expert's [`HybridCommand`].
 //!
@@ -26,7 +29,8 @@ use hire_core::{Instant, WrenchSample};
 /// What the expert labelled at one tick.
 #[derive(Debug, Clone)]
 pub struct Labels {
-    /// The expert arbiter's authority after this tick's samples.
+    /// The recorded authority after this tick's samples (the actor's arbiter's if the
+    /// recording follows one, else the expert's).
     pub auth: Authority,
     /// Whether the authority switched at this tick.
     pub switched: bool,
@@ -46,7 +50,10 @@ pub struct Recorder {
     executor: Vec<ExecutorSample>,
     intervals: Vec<ContactInterval>,
     open_interval: Option<ContactInterval>,
+    /// The recorded authority.
     auth: Authority,
+    /// The expert arbiter's authority (what the script's phases run on).
+    script_auth: Authority,
     exec_count: usize,
 }
 
@@ -62,6 +69,7 @@ impl Recorder {
             intervals: Vec::new(),
             open_interval: None,
             auth: Authority::Reasoner,
+            script_auth: Authority::Reasoner,
             exec_count: 0,
         }
     }
@@ -71,13 +79,14 @@ impl Recorder {
         &self.rec
     }
 
-    /// The expert arbiter's authority.
+    /// The recorded authority (the expert arbiter's when the recording follows no actor).
     pub fn authority(&self) -> Authority {
         self.auth
     }
 
     /// Record one tick at `sim`'s current time, before the physics step: `samples` are the F/T
-    /// samples that arrived at this tick (normally none or one).
+    /// samples that arrived at this tick (normally none or one). Authority, contact intervals
+    /// and the script's phases all follow the expert's `arbiter` (the expert's own episodes).
     pub fn tick(
         &mut self,
         sim: &Sim,
@@ -85,19 +94,42 @@ impl Recorder {
         script: &mut dyn Script,
         arbiter: &mut dyn AuthorityArbiter,
     ) -> Labels {
+        self.tick_with(sim, samples, script, arbiter, None)
+    }
+
+    /// [`Recorder::tick`] for an episode that someone else acts in: the script's phases follow
+    /// the expert's `arbiter` (which gets the script's release requests), while the recorded
+    /// authority — contact intervals, the 50 Hz contact labels, `in_contact` — follows
+    /// `actor`, a replica of the acting policy's arbiter fed the same samples. So while the
+    /// policy's executor still has authority after the expert would have released (a policy
+    /// that keeps pressing at the latch end-stop), its states get the expert's contact command
+    /// for that phase (there: lift out of contact) instead of 5 Hz free-space labels that the
+    /// policy's executor never trains on. With `actor = None` this is [`Recorder::tick`].
+    pub fn tick_with(
+        &mut self,
+        sim: &Sim,
+        samples: &[WrenchSample],
+        script: &mut dyn Script,
+        arbiter: &mut dyn AuthorityArbiter,
+        mut actor: Option<&mut dyn AuthorityArbiter>,
+    ) -> Labels {
         let t = sim.time();
         let tus = t.as_micros();
         let mut switched = false;
         for s in samples {
             self.wrench.push(*s);
-            let a = arbiter.update(s);
+            self.script_auth = arbiter.update(s);
+            let a = match actor.as_deref_mut() {
+                Some(p) => p.update(s),
+                None => self.script_auth,
+            };
             if a != self.auth {
                 switched = true;
                 self.auth = a;
                 self.on_switch(sim, t, script);
             }
         }
-        let tick = script.tick(sim, self.auth);
+        let tick = script.tick(sim, self.script_auth);
         if tick.request_release {
             arbiter.request_release();
         }

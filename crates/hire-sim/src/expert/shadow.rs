@@ -48,8 +48,14 @@
 //!   labelled with a wrong grasp height or a carry of nothing.
 //! - The experts label with their nominal script: no approach noise (`noise = 0`) and no
 //!   injected perturbation.
-//! - Release requests go to the expert's own arbiter (they end the labelled contact
-//!   interval); the policy's arbiter never sees them.
+//! - Release requests go to the expert's own arbiter, which runs the script's phases; the
+//!   policy's arbiter never sees them. With [`Shadow::following`] (what hire-bench's DAgger
+//!   labeller uses) the recorded contact intervals and 50 Hz labels follow a replica of the
+//!   *policy's* arbiter instead, so a policy whose executor still presses after the expert
+//!   released is labelled, under its own executor authority, with the expert's contact command
+//!   for that phase (latch: lift straight up, no force axes, zero wrench). Without it the
+//!   intervals are the expert's and those states get only 5 Hz free-space labels, which an
+//!   executor never trains on.
 
 use super::{script_for, ExpertConfig, Labels, RecordConfig, Recorder, Script};
 use crate::Sim;
@@ -60,6 +66,7 @@ use hire_core::{AuthorityArbiter, WrenchSample};
 pub struct Shadow {
     script: Box<dyn Script>,
     arbiter: Box<dyn AuthorityArbiter>,
+    actor: Option<Box<dyn AuthorityArbiter>>,
     recorder: Recorder,
 }
 
@@ -72,20 +79,40 @@ impl Shadow {
             noise: 0.0,
             recovery_prob: 0.0,
             fault: None,
+            approach_offset_prob: 0.0,
         };
         arbiter.reset();
         Shadow {
             script: script_for(sim, &cfg),
             arbiter,
+            actor: None,
             recorder: Recorder::new(sim.task(), rec),
         }
+    }
+
+    /// Record contact intervals and contact labels under `actor`'s authority: a replica of
+    /// the acting policy's arbiter (same type and parameters, reset here), fed the same F/T
+    /// samples ([`Recorder::tick_with`]). It does not see the policy executor's own release
+    /// requests, so for a policy that asks for release the recorded interval can end later
+    /// than the policy's.
+    pub fn following(mut self, mut actor: Box<dyn AuthorityArbiter>) -> Self {
+        actor.reset();
+        self.actor = Some(actor);
+        self
     }
 
     /// Label one tick of `sim`, before its physics step; `samples` are the F/T samples that
     /// arrived at this tick.
     pub fn tick(&mut self, sim: &Sim, samples: &[WrenchSample]) -> Labels {
-        self.recorder
-            .tick(sim, samples, self.script.as_mut(), self.arbiter.as_mut())
+        self.recorder.tick_with(
+            sim,
+            samples,
+            self.script.as_mut(),
+            self.arbiter.as_mut(),
+            self.actor
+                .as_mut()
+                .map(|a| a.as_mut() as &mut dyn AuthorityArbiter),
+        )
     }
 
     /// The expert's chunk for time `t` from its current plan (what it would command in free
