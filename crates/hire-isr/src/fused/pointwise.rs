@@ -1,0 +1,106 @@
+//! GELU (elementwise) and softmax (over the last dim), each one graph node with its backward.
+
+use super::storage::{f32_slice, last_dim, usable};
+use super::GELU_A;
+use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, D};
+
+pub(super) fn sigmoid(v: f32) -> f32 {
+    1.0 / (1.0 + (-v).exp())
+}
+
+/// `(σ(A v), gelu'(v))` for `gelu(v) = v · σ(A v)`.
+pub(super) fn gelu_parts(v: f32) -> (f32, f32) {
+    let s = sigmoid(GELU_A * v);
+    (s, s + GELU_A * v * s * (1.0 - s))
+}
+
+struct Gelu;
+
+impl CustomOp1 for Gelu {
+    fn name(&self) -> &'static str {
+        "hire-gelu"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s, l)?;
+        let out: Vec<f32> = x.iter().map(|v| v * sigmoid(GELU_A * v)).collect();
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+    fn bwd(&self, arg: &Tensor, _res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        Ok(Some(
+            arg.contiguous()?
+                .apply_op2_no_bwd(&g.contiguous()?, &GeluBwd)?,
+        ))
+    }
+}
+
+struct GeluBwd;
+
+impl CustomOp2 for GeluBwd {
+    fn name(&self) -> &'static str {
+        "hire-gelu-bwd"
+    }
+    fn cpu_fwd(
+        &self,
+        s1: &CpuStorage,
+        l1: &Layout,
+        s2: &CpuStorage,
+        l2: &Layout,
+    ) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s1, l1)?;
+        let g = f32_slice(s2, l2)?;
+        if x.len() != g.len() {
+            candle_core::bail!("gelu backward: {} values vs {} gradients", x.len(), g.len());
+        }
+        let out: Vec<f32> = x
+            .iter()
+            .zip(g)
+            .map(|(v, gv)| gv * gelu_parts(*v).1)
+            .collect();
+        Ok((CpuStorage::F32(out), l1.shape().clone()))
+    }
+}
+
+/// `x · σ(1.702 x)`.
+pub fn gelu(x: &Tensor) -> Result<Tensor> {
+    if !usable(x) {
+        return x * candle_nn::ops::sigmoid(&(x * GELU_A as f64)?)?;
+    }
+    x.contiguous()?.apply_op1(Gelu)
+}
+
+struct Softmax;
+
+impl CustomOp1 for Softmax {
+    fn name(&self) -> &'static str {
+        "hire-softmax"
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let x = f32_slice(s, l)?;
+        let d = last_dim(l);
+        let mut out = vec![0f32; x.len()];
+        for (xi, yi) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
+            let m = xi.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let mut sum = 0.0;
+            for (y, v) in yi.iter_mut().zip(xi) {
+                *y = (v - m).exp();
+                sum += *y;
+            }
+            let inv = 1.0 / sum;
+            yi.iter_mut().for_each(|y| *y *= inv);
+        }
+        Ok((CpuStorage::F32(out), l.shape().clone()))
+    }
+    fn bwd(&self, _arg: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        // dx = y (g − Σ g y)
+        let s = (g * res)?.sum_keepdim(D::Minus1)?;
+        Ok(Some((g.broadcast_sub(&s)? * res)?))
+    }
+}
+
+/// Softmax over the last dim.
+pub fn softmax(x: &Tensor) -> Result<Tensor> {
+    if !usable(x) {
+        return candle_nn::ops::softmax(x, D::Minus1);
+    }
+    x.contiguous()?.apply_op1(Softmax)
+}
