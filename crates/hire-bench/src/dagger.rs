@@ -72,21 +72,11 @@ pub fn rounds_dir(work: &Path, cell: &Cell, protocol: &Protocol) -> PathBuf {
         ))
 }
 
+/// Copy a round's checkpoint dir without its cache markers.
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {
-    std::fs::create_dir_all(to).map_err(|e| Error::io("cannot create", to, e))?;
-    for entry in std::fs::read_dir(from).map_err(|e| Error::io("cannot list", from, e))? {
-        let entry = entry.map_err(|e| Error::io("cannot list", from, e))?;
-        let (src, name) = (entry.path(), entry.file_name());
-        if name == ".done" || name == SEEDED {
-            continue;
-        }
-        let dst = to.join(&name);
-        if src.is_dir() {
-            copy_dir(&src, &dst)?;
-        } else {
-            std::fs::copy(&src, &dst).map_err(|e| Error::io("cannot copy to", &dst, e))?;
-        }
-    }
+    crate::matrix::copy_tree(from, to, |rel| {
+        !rel.file_name().is_some_and(|n| n == ".done" || n == SEEDED)
+    })?;
     Ok(())
 }
 

@@ -112,20 +112,6 @@ fn shipped_file(name: &str) -> bool {
     !name.contains("optimizer") && !name.starts_with('.')
 }
 
-fn files_under(dir: &Path, rel: &Path, out: &mut Vec<PathBuf>) -> Result<()> {
-    let read = std::fs::read_dir(dir).map_err(|e| Error::io("cannot list", dir, e))?;
-    for entry in read.flatten() {
-        let name = entry.file_name().to_string_lossy().to_string();
-        let path = entry.path();
-        if path.is_dir() {
-            files_under(&path, &rel.join(&name), out)?;
-        } else if shipped_file(&name) {
-            out.push(rel.join(&name));
-        }
-    }
-    Ok(())
-}
-
 /// Copy the finished cell `cell` of the matrix output dir `results` (its result under
 /// `cells/`, its checkpoint under `work/checkpoints/`) into `root` with its manifest; returns
 /// the shipped dir. The dir is built beside its final place and renamed over it, so an
@@ -148,9 +134,6 @@ pub fn pack(results: &Path, cell: &Cell, root: &Path, command: &str) -> Result<P
             ckpt.display()
         )));
     }
-    let mut rel = Vec::new();
-    files_under(&ckpt, Path::new(""), &mut rel)?;
-    rel.sort();
     let dest = entry_dir(root, cell);
     let parent = dest.parent().unwrap_or(root);
     std::fs::create_dir_all(parent).map_err(|e| Error::io("cannot create", parent, e))?;
@@ -158,16 +141,14 @@ pub fn pack(results: &Path, cell: &Cell, root: &Path, command: &str) -> Result<P
         .prefix(".tmp-")
         .tempdir_in(parent)
         .map_err(|e| Error::io("cannot create a temporary dir in", parent, e))?;
-    let mut files = BTreeMap::new();
-    for f in &rel {
-        let to = tmp.path().join(f);
-        if let Some(d) = to.parent() {
-            std::fs::create_dir_all(d).map_err(|e| Error::io("cannot create", d, e))?;
-        }
-        let bytes = std::fs::copy(ckpt.join(f), &to)
-            .map_err(|e| Error::io("cannot copy", ckpt.join(f), e))?;
-        files.insert(f.to_string_lossy().replace('\\', "/"), bytes);
-    }
+    let shipped = |rel: &Path| {
+        rel.file_name()
+            .is_some_and(|n| shipped_file(&n.to_string_lossy()))
+    };
+    let files: BTreeMap<String, u64> = matrix::copy_tree(&ckpt, tmp.path(), shipped)?
+        .into_iter()
+        .map(|(f, bytes)| (f.to_string_lossy().replace('\\', "/"), bytes))
+        .collect();
     let manifest = Manifest {
         format: FORMAT.into(),
         method: cell.method.clone(),

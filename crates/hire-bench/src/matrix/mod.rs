@@ -26,7 +26,7 @@ mod store;
 pub use merge::{merge, MergeSummary};
 pub use plan::{Plan, ShardSpec};
 pub use run::{run_matrix, MatrixOptions, MatrixSummary};
-pub use store::{cell_path, load_results, read_plan, read_result, write_atomic};
+pub use store::{cell_path, copy_tree, load_results, read_plan, read_result, write_atomic};
 
 /// Sub-directory of an output dir holding one JSON file per finished cell.
 pub const CELLS_DIR: &str = "cells";

@@ -10,6 +10,46 @@ use serde::Serialize;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
+/// Copy every file under `from` for which `keep(its path relative to from)` holds into the
+/// same place under `to`, recursively (dirs made as needed, empty ones too); returns the
+/// copied files' relative paths and sizes in bytes, sorted by path.
+pub fn copy_tree(
+    from: &Path,
+    to: &Path,
+    keep: impl Fn(&Path) -> bool,
+) -> Result<Vec<(PathBuf, u64)>> {
+    let mut copied = Vec::new();
+    copy_under(from, to, Path::new(""), &keep, &mut copied)?;
+    copied.sort();
+    Ok(copied)
+}
+
+fn copy_under(
+    from: &Path,
+    to: &Path,
+    rel: &Path,
+    keep: &dyn Fn(&Path) -> bool,
+    copied: &mut Vec<(PathBuf, u64)>,
+) -> Result<()> {
+    std::fs::create_dir_all(to).map_err(|e| Error::io("cannot create", to, e))?;
+    for entry in std::fs::read_dir(from).map_err(|e| Error::io("cannot list", from, e))? {
+        let entry = entry.map_err(|e| Error::io("cannot list", from, e))?;
+        let (src, dst, rel) = (
+            entry.path(),
+            to.join(entry.file_name()),
+            rel.join(entry.file_name()),
+        );
+        if src.is_dir() {
+            copy_under(&src, &dst, &rel, keep, copied)?;
+        } else if keep(&rel) {
+            let bytes =
+                std::fs::copy(&src, &dst).map_err(|e| Error::io("cannot copy to", &dst, e))?;
+            copied.push((rel, bytes));
+        }
+    }
+    Ok(())
+}
+
 /// Write `bytes` to `path` atomically: a temporary file in the same directory, flushed and
 /// synced, then renamed over `path`. Readers never see a partial file.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
