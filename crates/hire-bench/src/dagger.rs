@@ -20,7 +20,7 @@
 
 use crate::cell::Cell;
 use crate::config::{MethodConfig, Profile};
-use crate::pipeline::PipelineRunner;
+use crate::pipeline::{LabelRequest, PipelineRunner};
 use crate::protocol::Protocol;
 use crate::sim_pipeline::EVAL_SEED_OFFSET;
 use crate::{Error, Result};
@@ -106,17 +106,17 @@ pub(crate) fn run_rounds(
             format!("dagger-beta/{}/{}/{r}", cell.task, cell.seed).as_bytes(),
         );
         runner.cached(&labels, false, |d| {
-            labeller.label(
+            labeller.label(&LabelRequest {
                 method,
-                &cell.task,
-                cell.seed,
-                &prev,
-                &runner.profile,
-                &seeds,
-                p.beta(),
+                task: &cell.task,
+                seed: cell.seed,
+                checkpoint: &prev,
+                profile: &runner.profile,
+                seeds: &seeds,
+                beta: p.beta(),
                 mix_seed,
-                d,
-            )
+                dir: d,
+            })
         })?;
         labelled.push(labels);
         let ckpt = root.join(format!("round-{r}"));

@@ -86,23 +86,34 @@ pub trait Trainer: Sync {
 /// Labels the states a trained policy visits with the task's expert (the expert-in-the-loop
 /// protocol, [`crate::protocol`]).
 pub trait Labeller: Sync {
-    /// Roll the policy of `method` in `checkpoint` out on each of `seeds` (training-
-    /// distribution seeds, never evaluation ones) while the expert labels every state; with
-    /// probability `beta` (drawn per episode from `mix_seed`) the expert drives the episode
-    /// instead. Write the labelled episodes as a dataset into `dir` (created).
-    #[allow(clippy::too_many_arguments)]
-    fn label(
-        &self,
-        method: &MethodConfig,
-        task: &str,
-        seed: u64,
-        checkpoint: &Path,
-        profile: &Profile,
-        seeds: &[u64],
-        beta: f64,
-        mix_seed: u64,
-        dir: &Path,
-    ) -> Result<()>;
+    /// Roll the policy of `req.method` in `req.checkpoint` out on each of `req.seeds` while the
+    /// expert labels every state, and write the labelled episodes as a dataset into `req.dir`
+    /// (created); see [`LabelRequest`].
+    fn label(&self, req: &LabelRequest<'_>) -> Result<()>;
+}
+
+/// What a [`Labeller`] labels.
+#[derive(Debug, Clone, Copy)]
+pub struct LabelRequest<'a> {
+    /// The method whose policy rolls out.
+    pub method: &'a MethodConfig,
+    /// Task name.
+    pub task: &'a str,
+    /// The cell's seed.
+    pub seed: u64,
+    /// The trained policy's checkpoint dir.
+    pub checkpoint: &'a Path,
+    /// The profile (episode length and the like).
+    pub profile: &'a Profile,
+    /// One episode per seed: training-distribution seeds, never evaluation ones.
+    pub seeds: &'a [u64],
+    /// The probability that the expert drives an episode instead of the policy, drawn per
+    /// episode from `mix_seed`.
+    pub beta: f64,
+    /// Seed of the per-episode draw of who drives.
+    pub mix_seed: u64,
+    /// The dataset dir the labelled episodes go to (created).
+    pub dir: &'a Path,
 }
 
 /// Evaluates a trained policy.

@@ -14,8 +14,8 @@
 //! 3. [`SimLabeller`] runs a round's seeds (with probability β an expert episode instead) and
 //!    writes them as a dataset dir.
 
-use crate::config::{MethodConfig, Profile};
-use crate::pipeline::Labeller;
+use crate::config::Profile;
+use crate::pipeline::{LabelRequest, Labeller};
 use crate::sim_pipeline::{expert_parts, load_policy};
 use crate::{Error, Result};
 use hire_core::dataset::Episode;
@@ -26,7 +26,6 @@ use hire_sim::dataset::{self as simdata, DatasetConfig, Manifest, ManifestEntry}
 use hire_sim::expert::{ExpertConfig, RecordConfig, Shadow};
 use hire_sim::{Sim, SimConfig, TaskKind};
 use rand::{Rng, SeedableRng};
-use std::path::Path;
 
 fn err(e: impl std::fmt::Display) -> Error {
     Error::Step {
@@ -157,18 +156,18 @@ pub fn shadow_rollout(
 pub struct SimLabeller;
 
 impl Labeller for SimLabeller {
-    fn label(
-        &self,
-        method: &MethodConfig,
-        task: &str,
-        seed: u64,
-        checkpoint: &Path,
-        profile: &Profile,
-        seeds: &[u64],
-        beta: f64,
-        mix_seed: u64,
-        dir: &Path,
-    ) -> Result<()> {
+    fn label(&self, req: &LabelRequest<'_>) -> Result<()> {
+        let LabelRequest {
+            method,
+            task,
+            seed,
+            checkpoint,
+            profile,
+            seeds,
+            beta,
+            mix_seed,
+            dir,
+        } = *req;
         let kind: TaskKind = task.parse().map_err(err)?;
         let mut policy = load_policy(method, task, seed, checkpoint)?;
         let limits = method.limits_for(task).clone();

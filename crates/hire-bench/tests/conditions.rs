@@ -9,7 +9,9 @@ use hire_bench::cell::{Cell, CellResult};
 use hire_bench::config::{Experiment, MethodConfig, Profile};
 use hire_bench::matrix::{load_results, run_matrix, Plan};
 use hire_bench::overlay::SimOverlay;
-use hire_bench::pipeline::{DemoSource, Evaluator, Labeller, PipelineRunner, Trainer};
+use hire_bench::pipeline::{
+    DemoSource, Evaluator, LabelRequest, Labeller, PipelineRunner, Trainer,
+};
 use hire_bench::protocol::Protocol;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex};
@@ -74,18 +76,16 @@ impl Trainer for Fake {
 }
 
 impl Labeller for Fake {
-    fn label(
-        &self,
-        _: &MethodConfig,
-        task: &str,
-        seed: u64,
-        ckpt: &Path,
-        _: &Profile,
-        seeds: &[u64],
-        beta: f64,
-        _: u64,
-        dir: &Path,
-    ) -> hire_bench::Result<()> {
+    fn label(&self, req: &LabelRequest<'_>) -> hire_bench::Result<()> {
+        let LabelRequest {
+            task,
+            seed,
+            checkpoint: ckpt,
+            seeds,
+            beta,
+            dir,
+            ..
+        } = *req;
         let c = std::fs::read_to_string(ckpt.join("ckpt.txt")).unwrap();
         for s in seeds {
             assert!(
