@@ -54,14 +54,7 @@ fn wait_for(child: &mut Child, path: &Path) -> bool {
 #[test]
 fn sigkill_mid_training_then_rerun_equals_an_uninterrupted_run() {
     let tmp = tempfile::tempdir().unwrap();
-    let profile = tmp.path().join("tiny.toml");
-    std::fs::write(
-        &profile,
-        "[profile]\nname = \"tiny\"\ndemos_per_task = 2\nrollouts_per_task = 1\nunseen_objects = 0\n\
-         unseen_rollouts_per_object = 0\ntrain_steps = 40\nmax_episode_s = 4.0\nseeds = [0]\n\
-         [matrix]\nmethods = [\"hire\"]\ntasks = [\"latch\"]\nablations = []\n",
-    )
-    .unwrap();
+    let profile = common::write_tiny_profile(tmp.path(), 40, 4.0);
     let (whole, killed) = (tmp.path().join("whole"), tmp.path().join("killed"));
     finish(matrix(&profile, &whole));
 

@@ -18,14 +18,7 @@ fn bench(args: &[&str]) -> std::process::Output {
 #[test]
 fn tiny_hire_cell_trains_rolls_out_and_reports() {
     let tmp = tempfile::tempdir().unwrap();
-    let profile = tmp.path().join("tiny.toml");
-    std::fs::write(
-        &profile,
-        "[profile]\nname = \"tiny\"\ndemos_per_task = 2\nrollouts_per_task = 1\nunseen_objects = 0\n\
-         unseen_rollouts_per_object = 0\ntrain_steps = 4\nmax_episode_s = 6.0\nseeds = [0]\n\
-         [matrix]\nmethods = [\"hire\"]\ntasks = [\"latch\"]\nablations = []\n",
-    )
-    .unwrap();
+    let profile = common::write_tiny_profile(tmp.path(), 4, 6.0);
     let out = tmp.path().join("out");
     let (p, o) = (profile.to_string_lossy(), out.to_string_lossy());
     let args = [

@@ -25,6 +25,20 @@ pub fn tiny_profile() -> Profile {
     }
 }
 
+/// Write `<dir>/tiny.toml`, a profile file of one `hire` cell on `latch` (seed 0, two demos, one
+/// rollout) trained for `train_steps` steps with episodes of at most `max_episode_s` seconds;
+/// returns its path.
+pub fn write_tiny_profile(dir: &Path, train_steps: u64, max_episode_s: f64) -> PathBuf {
+    let path = dir.join("tiny.toml");
+    let text = format!(
+        "[profile]\nname = \"tiny\"\ndemos_per_task = 2\nrollouts_per_task = 1\nunseen_objects = 0\n\
+         unseen_rollouts_per_object = 0\ntrain_steps = {train_steps}\nmax_episode_s = {max_episode_s:?}\n\
+         seeds = [0]\n[matrix]\nmethods = [\"hire\"]\ntasks = [\"latch\"]\nablations = []\n"
+    );
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
 /// 2 methods + 1 ablation, 2 tasks, 2 seeds = 12 cells.
 pub fn tiny_plan() -> Plan {
     Plan::new(
