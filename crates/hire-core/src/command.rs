@@ -207,6 +207,23 @@ impl Limits {
         }
     }
 
+    /// `cmd` as a backend command under these limits' speed and acceleration caps: its pose,
+    /// wrench, force axes, frame and gripper, zero twist feed-forward, not a hold. Not clamped
+    /// yet ([`Limits::clamp`] does that); a controller replaces the fields it computes.
+    pub fn command(&self, cmd: &HybridCommand) -> BackendCommand {
+        BackendCommand {
+            pose_target: cmd.pose_target,
+            twist_target: Vector6::zeros(),
+            wrench_target: cmd.wrench_target,
+            force_axes: cmd.force_axes,
+            force_frame: cmd.frame,
+            max_vel: [self.linear_speed_cap(), self.angular_speed_cap()],
+            max_acc: self.max_acc,
+            gripper: cmd.gripper,
+            hold: false,
+        }
+    }
+
     /// A safe hold at `pose`: zero twist, zero wrench, no force axes, velocity caps kept.
     pub fn hold(&self, pose: &Pose, gripper: f64) -> BackendCommand {
         BackendCommand {

@@ -271,13 +271,7 @@ impl HybridController for Impedance {
             wrench_target: Vector6::zeros(),
             force_axes: [false; 6],
             force_frame: Isometry3::identity(),
-            max_vel: [
-                self.limits.linear_speed_cap(),
-                self.limits.angular_speed_cap(),
-            ],
-            max_acc: self.limits.max_acc,
-            gripper: cmd.gripper,
-            hold: false,
+            ..self.limits.command(cmd)
         };
         finish(&self.limits, out, &mut self.last, state)
     }
@@ -517,15 +511,7 @@ impl HybridController for SelectionHybrid {
             pose_target: pose,
             twist_target: twist,
             wrench_target: wrench,
-            force_axes: cmd.force_axes,
-            force_frame: cmd.frame,
-            max_vel: [
-                self.limits.linear_speed_cap(),
-                self.limits.angular_speed_cap(),
-            ],
-            max_acc: self.limits.max_acc,
-            gripper: cmd.gripper,
-            hold: false,
+            ..self.limits.command(cmd)
         };
         finish(&self.limits, out, &mut self.last, state)
     }

@@ -111,20 +111,7 @@ pub struct PassThroughController {
 
 impl HybridController for PassThroughController {
     fn step(&mut self, cmd: &HybridCommand, state: &RobotState, _dt: f64) -> BackendCommand {
-        let bc = BackendCommand {
-            pose_target: cmd.pose_target,
-            twist_target: nalgebra::Vector6::zeros(),
-            wrench_target: cmd.wrench_target,
-            force_axes: cmd.force_axes,
-            force_frame: cmd.frame,
-            max_vel: [
-                self.limits.linear_speed_cap(),
-                self.limits.angular_speed_cap(),
-            ],
-            max_acc: self.limits.max_acc,
-            gripper: cmd.gripper,
-            hold: false,
-        };
+        let bc = self.limits.command(cmd);
         self.limits
             .clamp(&bc)
             .unwrap_or_else(|_| self.limits.hold(&state.tcp_pose, state.gripper))

@@ -179,17 +179,7 @@ impl HybridController for PassController {
         }
         BackendCommand {
             pose_target: pose,
-            twist_target: Vector6::zeros(),
-            wrench_target: cmd.wrench_target,
-            force_axes: cmd.force_axes,
-            force_frame: cmd.frame,
-            max_vel: [
-                self.limits.linear_speed_cap(),
-                self.limits.angular_speed_cap(),
-            ],
-            max_acc: self.limits.max_acc,
-            gripper: cmd.gripper,
-            hold: false,
+            ..self.limits.command(cmd)
         }
     }
     fn reset(&mut self) {}
