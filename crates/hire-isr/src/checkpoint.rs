@@ -78,13 +78,9 @@ pub fn save(
 /// Read `config.toml` of a checkpoint directory.
 pub fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
     let path = dir.join(CONFIG_FILE);
-    let meta: CheckpointMeta =
-        LAYOUT
-            .read_meta(dir, "ISR checkpoint config")?
-            .ok_or_else(|| Error::Io {
-                path: path.clone(),
-                source: std::io::ErrorKind::NotFound.into(),
-            })?;
+    let meta: CheckpointMeta = LAYOUT
+        .read_meta(dir, "ISR checkpoint config")?
+        .ok_or_else(|| Error::from(hire_core::train::Error::not_found(&path)))?;
     if meta.format != FORMAT {
         return Err(Error::checkpoint(
             &path,

@@ -1,5 +1,6 @@
 //! The one error type of `hire-isr`.
 
+use hire_core::train::Error as Kit;
 use std::path::PathBuf;
 
 /// Errors raised while building, training, saving, loading or running the ISR.
@@ -8,66 +9,30 @@ pub enum Error {
     /// An error from `hire-core` (config, registry, invalid value).
     #[error(transparent)]
     Core(#[from] hire_core::Error),
-    /// A tensor operation failed.
-    #[error("tensor error in {context}: {source}")]
-    Tensor {
-        /// What was being computed.
-        context: String,
-        /// The candle error.
-        #[source]
-        source: candle_core::Error,
-    },
-    /// A file could not be read or written.
-    #[error("cannot access {path}: {source}")]
-    Io {
-        /// The file.
-        path: PathBuf,
-        /// The I/O error.
-        #[source]
-        source: std::io::Error,
-    },
-    /// A checkpoint is missing a part, is malformed, or does not match the expected config.
-    #[error("checkpoint {path}: {message}")]
-    Checkpoint {
-        /// The checkpoint file or directory.
-        path: PathBuf,
-        /// What failed.
-        message: String,
-    },
-    /// A config value or an input is invalid.
-    #[error("invalid {what}: {message}")]
-    Invalid {
-        /// What is invalid.
-        what: String,
-        /// Why, and how to fix it.
-        message: String,
-    },
+    /// A tensor operation, a file, a checkpoint or a value failed: the variants every learned
+    /// part shares with the training kit ([`hire_core::train::Error`]).
+    #[error(transparent)]
+    Kit(#[from] Kit),
 }
 
 impl Error {
-    /// Shorthand for [`Error::Invalid`].
+    /// An invalid config value or input ([`Kit::Invalid`]): `message` says why and the fix.
     pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
-        Error::Invalid {
-            what: what.into(),
-            message: message.into(),
-        }
+        Error::Kit(Kit::invalid(what, message))
     }
 
-    /// Shorthand for [`Error::Checkpoint`].
+    /// A checkpoint that is missing a part, malformed, or does not match ([`Kit::Checkpoint`]).
     pub fn checkpoint(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
-        Error::Checkpoint {
-            path: path.into(),
-            message: message.into(),
-        }
+        Error::Kit(Kit::checkpoint(path, message))
     }
 }
 
 impl From<candle_core::Error> for Error {
     fn from(source: candle_core::Error) -> Self {
-        Error::Tensor {
+        Error::Kit(Kit::Tensor {
             context: "isr".into(),
             source,
-        }
+        })
     }
 }
 
@@ -81,10 +46,7 @@ pub(crate) trait TensorContext<T> {
 
 impl<T> TensorContext<T> for candle_core::Result<T> {
     fn ctx(self, context: &str) -> Result<T> {
-        self.map_err(|source| Error::Tensor {
-            context: context.into(),
-            source,
-        })
+        self.map_err(|source| Error::Kit(Kit::tensor(context)(source)))
     }
 }
 
@@ -92,20 +54,10 @@ impl From<Error> for hire_core::Error {
     fn from(e: Error) -> Self {
         match e {
             Error::Core(c) => c,
-            Error::Tensor { context, source } => hire_core::Error::Tensor { context, source },
+            Error::Kit(Kit::Tensor { context, source }) => {
+                hire_core::Error::Tensor { context, source }
+            }
             other => hire_core::Error::invalid("isr", other.to_string()),
-        }
-    }
-}
-
-impl From<hire_core::train::Error> for Error {
-    fn from(e: hire_core::train::Error) -> Self {
-        use hire_core::train::Error as K;
-        match e {
-            K::Tensor { context, source } => Error::Tensor { context, source },
-            K::Io { path, source } => Error::Io { path, source },
-            K::Checkpoint { path, message } => Error::Checkpoint { path, message },
-            K::Invalid { what, message } => Error::Invalid { what, message },
         }
     }
 }

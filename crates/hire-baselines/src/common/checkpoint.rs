@@ -74,10 +74,7 @@ pub fn read_checkpoint<C: Serialize + DeserializeOwned + PartialEq>(
     let path = dir.join(CONFIG_FILE);
     let meta: CheckpointMeta<C> = LAYOUT
         .read_meta(dir, &format!("`{format}` checkpoint config"))?
-        .ok_or_else(|| Error::Io {
-            path: path.clone(),
-            source: std::io::ErrorKind::NotFound.into(),
-        })?;
+        .ok_or_else(|| Error::from(hire_core::train::Error::not_found(&path)))?;
     if meta.format != format {
         return Err(Error::checkpoint(
             &path,

@@ -29,7 +29,8 @@ use rand_chacha::rand_core::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::PathBuf;
 
-/// Errors of the kit; each crate maps them onto its own error type.
+/// Errors of the kit, and the tensor / file / checkpoint / value failures every crate that
+/// trains shares: `hire-isr` and `hire-baselines` wrap them whole (their `Kit` variant).
 #[derive(Debug, thiserror::Error)]
 pub enum Error {
     /// A tensor operation failed.
@@ -69,6 +70,20 @@ pub enum Error {
 }
 
 impl Error {
+    /// Shorthand for [`Error::Invalid`].
+    pub fn invalid(what: impl Into<String>, message: impl Into<String>) -> Self {
+        Error::Invalid {
+            what: what.into(),
+            message: message.into(),
+        }
+    }
+    /// A file that is not there.
+    pub fn not_found(path: impl Into<PathBuf>) -> Self {
+        Error::Io {
+            path: path.into(),
+            source: std::io::ErrorKind::NotFound.into(),
+        }
+    }
     /// Shorthand for [`Error::Checkpoint`].
     pub fn checkpoint(path: impl Into<PathBuf>, message: impl Into<String>) -> Self {
         Error::Checkpoint {
