@@ -271,6 +271,21 @@ hire_core::declare_registry! {
         build fn(ctx: &BackboneCtx<'_>) -> Box<dyn Backbone>;
 }
 
+/// The backbone of `part` (`[backbone]`), its parameters under `vb`'s `backbone.` prefix.
+pub fn build_backbone(
+    part: &PartConfig,
+    obs: &ObsConfig,
+    vb: &VarBuilder<'_>,
+) -> hire_core::Result<Box<dyn Backbone>> {
+    BackbonePlugin::build(
+        part,
+        &BackboneCtx {
+            vb: vb.pp("backbone"),
+            obs,
+        },
+    )
+}
+
 /// Register a [`Backbone`]: `register_backbone!("name", "summary", |part, ctx| Ok(Box::new(..)))`.
 #[macro_export]
 macro_rules! register_backbone {

@@ -7,7 +7,7 @@
 //! wrench samples ([`forecast_loss`]). With `λ_F = 0` (the `no-forecast` ablation) the head
 //! is not built.
 
-use crate::backbone::{Backbone, BackboneCtx, BackbonePlugin, ObsConfig, Prefix, PrefixInputs};
+use crate::backbone::{build_backbone, Backbone, ObsConfig, Prefix, PrefixInputs};
 use crate::error::TensorContext;
 use crate::expert::{ActionExpert, ExpertConfig, PrefixKv, ACTION_DIM};
 use crate::nn::{masked_mean, Mlp};
@@ -356,13 +356,7 @@ impl IsrModel {
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
         let bpart = cfg.part("backbone", file)?;
-        let backbone = BackbonePlugin::build(
-            &bpart,
-            &BackboneCtx {
-                vb: vb.pp("backbone"),
-                obs: &cfg.obs,
-            },
-        )?;
+        let backbone = build_backbone(&bpart, &cfg.obs, &vb)?;
         let width = backbone.width();
         let epart = cfg.part("encoder", file)?;
         let encoder = HistoryEncoderPlugin::build(

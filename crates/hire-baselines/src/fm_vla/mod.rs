@@ -40,9 +40,7 @@ use hire_core::dataset::Episode;
 use hire_core::{
     Cce, HistoryTensors, Observation, Pose, Reasoner, ReasonerOutput, Resampler, Twist, WrenchLog,
 };
-use hire_isr::backbone::{
-    Backbone, BackboneCtx, BackbonePlugin, ObsEncoding, Prefix, PrefixInputs,
-};
+use hire_isr::backbone::{build_backbone, Backbone, ObsEncoding, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, LayerNorm, Linear};

@@ -140,13 +140,8 @@ impl FmVlaModel {
         norm.validate()?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-        let backbone = BackbonePlugin::build(
-            &cfg.isr.part("backbone", "<fm-vla config>")?,
-            &BackboneCtx {
-                vb: vb.pp("backbone"),
-                obs: &cfg.isr.obs,
-            },
-        )?;
+        let bpart = cfg.isr.part("backbone", "<fm-vla config>")?;
+        let backbone = build_backbone(&bpart, &cfg.isr.obs, &vb)?;
         let d = backbone.width();
         let init = candle_nn::Init::Randn {
             mean: 0.0,

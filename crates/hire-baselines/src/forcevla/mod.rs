@@ -33,9 +33,7 @@ use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{VarBuilder, VarMap};
 use hire_core::config::PartConfig;
 use hire_core::{Cce, HistoryTensors, Observation, Reasoner, ReasonerOutput, Resampler, WrenchLog};
-use hire_isr::backbone::{
-    Backbone, BackboneCtx, BackbonePlugin, ObsEncoding, Prefix, PrefixInputs,
-};
+use hire_isr::backbone::{build_backbone, Backbone, ObsEncoding, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, softmax, KeyMask, LayerNorm, Linear, Mlp, SelfAttention};

@@ -157,13 +157,8 @@ impl ForceVlaModel {
         norm.validate()?;
         let varmap = VarMap::new();
         let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-        let backbone = BackbonePlugin::build(
-            &cfg.isr.part("backbone", "<forcevla config>")?,
-            &BackboneCtx {
-                vb: vb.pp("backbone"),
-                obs: &cfg.isr.obs,
-            },
-        )?;
+        let bpart = cfg.isr.part("backbone", "<forcevla config>")?;
+        let backbone = build_backbone(&bpart, &cfg.isr.obs, &vb)?;
         let d = backbone.width();
         let heads = cfg.isr.expert.heads;
         Ok(ForceVlaModel {

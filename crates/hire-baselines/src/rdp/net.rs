@@ -12,7 +12,7 @@
 use crate::common::nets::GruCell;
 use candle_core::{DType, Module, Result, Tensor};
 use candle_nn::VarBuilder;
-use hire_isr::backbone::{Backbone, BackboneCtx, BackbonePlugin, ObsConfig, PrefixInputs};
+use hire_isr::backbone::{build_backbone, Backbone, ObsConfig, PrefixInputs};
 use hire_isr::expert::ExpertConfig;
 use hire_isr::nn::{
     linear, sinusoidal, KeyMask, LayerNorm, Linear, Mlp, MultiHeadAttention, SelfAttention,
@@ -239,14 +239,8 @@ impl LatentPolicy {
             t.insert(k.into(), toml::Value::Integer(v as i64));
         }
         let bpart = hire_core::config::PartConfig::inline("small-transformer", t);
-        let backbone = BackbonePlugin::build(
-            &bpart,
-            &BackboneCtx {
-                vb: vb.pp("backbone"),
-                obs: &cfg.obs,
-            },
-        )
-        .map_err(|e| candle_core::Error::msg(e.to_string()))?;
+        let backbone = build_backbone(&bpart, &cfg.obs, &vb)
+            .map_err(|e| candle_core::Error::msg(e.to_string()))?;
         let vb = vb.pp("expert");
         let layers = (0..e.layers)
             .map(|i| {

@@ -5,9 +5,9 @@
 
 use super::gemm::{over_batches, sgemm_seq, Mat, Out};
 use super::pointwise::softmax;
-use super::storage::{apply3, cpu_tensor, f32_slice, grad_for, mask_values, read, read3, usable};
-use super::storage::{Arg, Grads3, Kernel3, Saved};
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
+use super::storage::{apply1, apply3, cpu_tensor, grad_for, mask_values, read, read3, usable};
+use super::storage::{Arg, Grads3, Kernel1, Kernel3, Saved};
+use candle_core::{Result, Shape, Tensor, D};
 
 /// Sizes of one attention call: batch, queries, keys, heads, head width.
 #[derive(Clone, Copy, Debug)]
@@ -353,15 +353,13 @@ impl QkvAttn {
     }
 }
 
-impl CustomOp1 for QkvAttn {
-    fn name(&self) -> &'static str {
-        "hire-self-attention"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = self.geom(l.shape().dims())?;
-        let (y, w) = self.inputs(g, f32_slice(s, l)?)?.fwd()?;
+impl Kernel1 for QkvAttn {
+    const NAME: &'static str = "hire-self-attention";
+    fn fwd(&self, qkv: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let g = self.geom(qkv.dims())?;
+        let (y, w) = self.inputs(g, qkv.data)?.fwd()?;
         self.saved.put(w);
-        Ok((CpuStorage::F32(y), Shape::from((g.b, g.n, g.h * g.dh))))
+        Ok((y, Shape::from((g.b, g.n, g.h * g.dh))))
     }
     fn bwd(&self, qkv: &Tensor, _res: &Tensor, dy: &Tensor) -> Result<Option<Tensor>> {
         let g = self.geom(qkv.dims())?;
@@ -399,5 +397,5 @@ pub fn self_attention(qkv: &Tensor, mask: Option<&Tensor>, heads: usize) -> Resu
         mask: mask_values(mask)?,
         saved: Saved::empty(),
     };
-    qkv.contiguous()?.apply_op1(op)
+    apply1(qkv, op)
 }

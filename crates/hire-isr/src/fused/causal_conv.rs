@@ -5,9 +5,9 @@
 use super::gemm::{affine, mul_rows, par_rows, par_rows2};
 use super::linear::{affine_grads, linear, AffineGrads};
 use super::pointwise::{gelu, gelu_parts};
-use super::storage::{apply3, cpu_tensor, f32_slice, read, read3, usable};
-use super::storage::{Arg, Grads3, Kernel3, Saved};
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
+use super::storage::{apply1, apply1_no_bwd, apply3, cpu_tensor, read, read3, usable};
+use super::storage::{Arg, Grads3, Kernel1, Kernel3, Saved};
+use candle_core::{Result, Shape, Tensor, D};
 
 fn dims3(dims: &[usize]) -> Result<(usize, usize, usize)> {
     match dims {
@@ -62,20 +62,15 @@ struct CausalTaps {
     k: usize,
 }
 
-impl CustomOp1 for CausalTaps {
-    fn name(&self) -> &'static str {
-        "hire-causal-taps"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (b, t, c) = dims3(l.shape().dims())?;
-        let out = taps_of(f32_slice(s, l)?, b, t, c, self.k);
-        Ok((CpuStorage::F32(out), Shape::from((b, t, self.k * c))))
+impl Kernel1 for CausalTaps {
+    const NAME: &'static str = "hire-causal-taps";
+    fn fwd(&self, x: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let (b, t, c) = dims3(x.dims())?;
+        let out = taps_of(x.data, b, t, c, self.k);
+        Ok((out, Shape::from((b, t, self.k * c))))
     }
     fn bwd(&self, _arg: &Tensor, _res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
-        Ok(Some(
-            g.contiguous()?
-                .apply_op1_no_bwd(&CausalTapsBwd { k: self.k })?,
-        ))
+        Ok(Some(apply1_no_bwd(g, CausalTapsBwd { k: self.k })?))
     }
 }
 
@@ -86,13 +81,11 @@ struct CausalTapsBwd {
     k: usize,
 }
 
-impl CustomOp1 for CausalTapsBwd {
-    fn name(&self) -> &'static str {
-        "hire-causal-taps-bwd"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let g = f32_slice(s, l)?;
-        let (b, t, kc) = dims3(l.shape().dims())?;
+impl Kernel1 for CausalTapsBwd {
+    const NAME: &'static str = "hire-causal-taps-bwd";
+    fn fwd(&self, g: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let (b, t, kc) = dims3(g.dims())?;
+        let g = g.data;
         let k = self.k;
         let c = kc / k;
         let mut dx = vec![0f32; b * t * c];
@@ -109,7 +102,7 @@ impl CustomOp1 for CausalTapsBwd {
                 }
             }
         }
-        Ok((CpuStorage::F32(dx), Shape::from((b, t, c))))
+        Ok((dx, Shape::from((b, t, c))))
     }
 }
 
@@ -123,7 +116,7 @@ pub fn causal_taps(x: &Tensor, k: usize) -> Result<Tensor> {
         let taps: Vec<Tensor> = (0..k).map(|j| xp.narrow(1, j, t)).collect::<Result<_>>()?;
         return Tensor::cat(&taps, D::Minus1);
     }
-    x.contiguous()?.apply_op1(CausalTaps { k })
+    apply1(x, CausalTaps { k })
 }
 
 struct ConvGelu {

@@ -1,9 +1,9 @@
 //! Layer normalization over the last dim: the core `(x − mean)/√(var + ε)` and the affine
 //! layer `γ ⊙ core + β`, each one graph node with its backward.
 
-use super::storage::{apply3, f32_slice, grad_for, last_dim, read, usable};
+use super::storage::{apply1, apply3, grad_for, last_dim, read, usable, Kernel1};
 use super::storage::{cpu_tensor, Arg, Grads3, Kernel3, Saved};
-use candle_core::{CpuStorage, CustomOp1, Layout, Result, Shape, Tensor, D};
+use candle_core::{Result, Shape, Tensor, D};
 
 /// `x̂ = (x − mean)/√(var + ε)` of each `d`-wide row, and `1/√(var + ε)` per row.
 fn normalize(x: &[f32], d: usize, eps: f32) -> (Vec<f32>, Vec<f32>) {
@@ -25,13 +25,11 @@ struct LnCore {
     eps: f32,
 }
 
-impl CustomOp1 for LnCore {
-    fn name(&self) -> &'static str {
-        "hire-ln-core"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let (xh, _) = normalize(f32_slice(s, l)?, last_dim(l), self.eps);
-        Ok((CpuStorage::F32(xh), l.shape().clone()))
+impl Kernel1 for LnCore {
+    const NAME: &'static str = "hire-ln-core";
+    fn fwd(&self, x: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let (xh, _) = normalize(x.data, last_dim(x.layout), self.eps);
+        Ok((xh, x.layout.shape().clone()))
     }
     fn bwd(&self, arg: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
         // x̂ = res; dx = r (g − mean(g) − x̂ · mean(g x̂)), r = 1/√(var + ε)
@@ -53,7 +51,7 @@ pub fn layer_norm_core(x: &Tensor, eps: f64) -> Result<Tensor> {
         let var = xc.sqr()?.mean_keepdim(D::Minus1)?;
         return xc.broadcast_div(&(var + eps)?.sqrt()?);
     }
-    x.contiguous()?.apply_op1(LnCore { eps: eps as f32 })
+    apply1(x, LnCore { eps: eps as f32 })
 }
 
 struct LayerNormOp {

@@ -1,8 +1,8 @@
 //! GELU (elementwise) and softmax (over the last dim), each one graph node with its backward.
 
-use super::storage::{f32_slice, last_dim, usable};
+use super::storage::{apply1, f32_slice, last_dim, usable, Arg, Kernel1};
 use super::GELU_A;
-use candle_core::{CpuStorage, CustomOp1, CustomOp2, Layout, Result, Shape, Tensor, D};
+use candle_core::{CpuStorage, CustomOp2, Layout, Result, Shape, Tensor, D};
 
 pub(super) fn sigmoid(v: f32) -> f32 {
     1.0 / (1.0 + (-v).exp())
@@ -16,14 +16,11 @@ pub(super) fn gelu_parts(v: f32) -> (f32, f32) {
 
 struct Gelu;
 
-impl CustomOp1 for Gelu {
-    fn name(&self) -> &'static str {
-        "hire-gelu"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s, l)?;
-        let out: Vec<f32> = x.iter().map(|v| v * sigmoid(GELU_A * v)).collect();
-        Ok((CpuStorage::F32(out), l.shape().clone()))
+impl Kernel1 for Gelu {
+    const NAME: &'static str = "hire-gelu";
+    fn fwd(&self, x: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let out: Vec<f32> = x.data.iter().map(|v| v * sigmoid(GELU_A * v)).collect();
+        Ok((out, x.layout.shape().clone()))
     }
     fn bwd(&self, arg: &Tensor, _res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
         Ok(Some(
@@ -65,17 +62,15 @@ pub fn gelu(x: &Tensor) -> Result<Tensor> {
     if !usable(x) {
         return x * candle_nn::ops::sigmoid(&(x * GELU_A as f64)?)?;
     }
-    x.contiguous()?.apply_op1(Gelu)
+    apply1(x, Gelu)
 }
 
 struct Softmax;
 
-impl CustomOp1 for Softmax {
-    fn name(&self) -> &'static str {
-        "hire-softmax"
-    }
-    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
-        let x = f32_slice(s, l)?;
+impl Kernel1 for Softmax {
+    const NAME: &'static str = "hire-softmax";
+    fn fwd(&self, x: Arg<'_>) -> Result<(Vec<f32>, Shape)> {
+        let (x, l) = (x.data, x.layout);
         let d = last_dim(l);
         let mut out = vec![0f32; x.len()];
         for (xi, yi) in x.chunks_exact(d).zip(out.chunks_exact_mut(d)) {
@@ -88,7 +83,7 @@ impl CustomOp1 for Softmax {
             let inv = 1.0 / sum;
             yi.iter_mut().for_each(|y| *y *= inv);
         }
-        Ok((CpuStorage::F32(out), l.shape().clone()))
+        Ok((out, l.shape().clone()))
     }
     fn bwd(&self, _arg: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
         // dx = y (g − Σ g y)
@@ -102,5 +97,5 @@ pub fn softmax(x: &Tensor) -> Result<Tensor> {
     if !usable(x) {
         return candle_nn::ops::softmax(x, D::Minus1);
     }
-    x.contiguous()?.apply_op1(Softmax)
+    apply1(x, Softmax)
 }

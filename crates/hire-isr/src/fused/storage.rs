@@ -2,7 +2,7 @@
 //! adapter that turns a slice-level three-input kernel into a candle [`CustomOp3`], and the
 //! slot in which a forward leaves its intermediates for the backward.
 
-use candle_core::{CpuStorage, CustomOp3, Layout, Result, Shape, Tensor};
+use candle_core::{CpuStorage, CustomOp1, CustomOp3, Layout, Result, Shape, Tensor};
 use std::sync::Mutex;
 
 /// The contiguous f32 data of `s` under `l`.
@@ -96,6 +96,45 @@ impl<'a> Arg<'a> {
     pub(super) fn dims(&self) -> &'a [usize] {
         self.layout.shape().dims()
     }
+}
+
+/// A one-input fused kernel at slice level; [`apply1`] runs it as a candle [`CustomOp1`].
+pub(super) trait Kernel1: Send + Sync + Sized + 'static {
+    /// The op's name in candle's graph.
+    const NAME: &'static str;
+    /// The output values and shape.
+    fn fwd(&self, x: Arg<'_>) -> Result<(Vec<f32>, Shape)>;
+    /// The input gradient from the output `res` and its gradient `g`; by default none (a
+    /// kernel that only runs inside another's backward, through [`apply1_no_bwd`]).
+    fn bwd(&self, x: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        let _ = (x, res, g);
+        Err(candle_core::Error::BackwardNotSupported { op: Self::NAME })
+    }
+}
+
+struct Op1<K>(K);
+
+impl<K: Kernel1> CustomOp1 for Op1<K> {
+    fn name(&self) -> &'static str {
+        K::NAME
+    }
+    fn cpu_fwd(&self, s: &CpuStorage, l: &Layout) -> Result<(CpuStorage, Shape)> {
+        let (y, shape) = self.0.fwd(Arg::new(s, l)?)?;
+        Ok((CpuStorage::F32(y), shape))
+    }
+    fn bwd(&self, x: &Tensor, res: &Tensor, g: &Tensor) -> Result<Option<Tensor>> {
+        self.0.bwd(x, res, g)
+    }
+}
+
+/// `kernel(x)` as one graph node (`x` made contiguous first).
+pub(super) fn apply1<K: Kernel1>(x: &Tensor, kernel: K) -> Result<Tensor> {
+    x.contiguous()?.apply_op1(Op1(kernel))
+}
+
+/// `kernel(x)` outside the graph (no backward recorded), for use inside a backward.
+pub(super) fn apply1_no_bwd<K: Kernel1>(x: &Tensor, kernel: K) -> Result<Tensor> {
+    x.contiguous()?.apply_op1_no_bwd(&Op1(kernel))
 }
 
 /// The gradients of the three inputs of a [`Kernel3`].
