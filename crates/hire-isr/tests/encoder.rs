@@ -316,8 +316,8 @@ fn fused_kernels_match_primitive_ops_with_gradients() {
             .to_scalar::<f32>()
             .unwrap();
         assert!(e < 1e-5, "{name} forward differs by {e}");
-        let ga = (a * &w).unwrap().sum_all().unwrap().backward().unwrap();
-        let gb = (b * &w).unwrap().sum_all().unwrap().backward().unwrap();
+        let ga = probed_grads(&a, &w);
+        let gb = probed_grads(&b, &w);
         let (ga, gb) = (
             ga.get(x.as_tensor()).unwrap(),
             gb.get(x.as_tensor()).unwrap(),
@@ -357,8 +357,8 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
         0.0
     );
     let w = hire_isr::synthetic::randn(104, 0f32, 1.0, (2, 7, 12), &d).unwrap();
-    let ga = (fused * &w).unwrap().sum_all().unwrap().backward().unwrap();
-    let gb = (prim * &w).unwrap().sum_all().unwrap().backward().unwrap();
+    let ga = probed_grads(&fused, &w);
+    let gb = probed_grads(&prim, &w);
     let e = (ga.get(x.as_tensor()).unwrap() - gb.get(x.as_tensor()).unwrap())
         .unwrap()
         .abs()
@@ -371,6 +371,20 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
 }
 
 /// Max |a − b| over all elements.
+/// The gradients of `Σ y ⊙ probe` (a random projection of `y`'s gradient).
+fn probed_grads(y: &Tensor, probe: &Tensor) -> candle_core::backprop::GradStore {
+    (y * probe).unwrap().sum_all().unwrap().backward().unwrap()
+}
+
+/// The largest difference between two gradient stores' gradients of `x`.
+fn grad_diff(
+    ga: &candle_core::backprop::GradStore,
+    gb: &candle_core::backprop::GradStore,
+    x: &Tensor,
+) -> f32 {
+    max_diff(ga.get(x).unwrap(), gb.get(x).unwrap())
+}
+
 fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
     (a - b)
         .unwrap()
@@ -483,18 +497,8 @@ fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
         assert_eq!(ya.dims(), yb.dims(), "{name}");
         let e = max_diff(&ya, &yb);
         assert!(e < 1e-5, "{name} forward differs by {e}");
-        let ga = (ya * &probe)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
-        let gb = (yb * &probe)
-            .unwrap()
-            .sum_all()
-            .unwrap()
-            .backward()
-            .unwrap();
+        let ga = probed_grads(&ya, &probe);
+        let gb = probed_grads(&yb, &probe);
         for (what, v) in [("input", &x), ("weight", w), ("bias", bias)] {
             let (a, b) = (
                 ga.get(v.as_tensor()).unwrap(),
@@ -572,23 +576,10 @@ fn fused_attention_matches_primitive_ops_with_gradients() {
         0.0,
         "a query with no valid key attends to nothing"
     );
-    let ga = (&fused * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let gb = (&prim * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
+    let ga = probed_grads(&fused, &probe);
+    let gb = probed_grads(&prim, &probe);
     for (what, x) in [("q", &q), ("k", &k), ("v", &v)] {
-        let e = max_diff(
-            ga.get(x.as_tensor()).unwrap(),
-            gb.get(x.as_tensor()).unwrap(),
-        );
+        let e = grad_diff(&ga, &gb, x.as_tensor());
         assert!(e < 1e-4, "{what} gradient differs by {e}");
     }
     // Self-attention from one qkv projection equals attention on its three parts.
@@ -598,22 +589,9 @@ fn fused_attention_matches_primitive_ops_with_gradients() {
     let ca = hire_isr::fused::attention(&part(0), &part(1), &part(2), Some(&mask), heads).unwrap();
     assert!(max_diff(&sa, &ca) < 1e-6);
     let probe = hire_isr::synthetic::randn(125, 0f32, 1.0, (b, m, dim), &d).unwrap();
-    let ga = (&sa * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let gb = (&ca * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let e = max_diff(
-        ga.get(qkv.as_tensor()).unwrap(),
-        gb.get(qkv.as_tensor()).unwrap(),
-    );
+    let ga = probed_grads(&sa, &probe);
+    let gb = probed_grads(&ca, &probe);
+    let e = grad_diff(&ga, &gb, qkv.as_tensor());
     assert!(e < 1e-5, "qkv gradient differs by {e}");
 }
 
@@ -674,23 +652,10 @@ fn fused_layer_norm_matches_primitive_ops_with_gradients() {
         .broadcast_add(b.as_tensor())
         .unwrap();
     assert!(max_diff(&fused, &prim) < 1e-5);
-    let ga = (&fused * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
-    let gb = (&prim * &probe)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .unwrap();
+    let ga = probed_grads(&fused, &probe);
+    let gb = probed_grads(&prim, &probe);
     for (what, v) in [("x", &x), ("gamma", &g), ("beta", &b)] {
-        let e = max_diff(
-            ga.get(v.as_tensor()).unwrap(),
-            gb.get(v.as_tensor()).unwrap(),
-        );
+        let e = grad_diff(&ga, &gb, v.as_tensor());
         assert!(e < 1e-4, "{what} gradient differs by {e}");
     }
 }
