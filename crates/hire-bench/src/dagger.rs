@@ -20,7 +20,7 @@
 
 use crate::cell::Cell;
 use crate::config::{MethodConfig, Profile};
-use crate::pipeline::PipelineRunner;
+use crate::pipeline::{LabelRequest, PipelineRunner};
 use crate::protocol::Protocol;
 use crate::sim_pipeline::EVAL_SEED_OFFSET;
 use crate::{Error, Result};
@@ -72,21 +72,11 @@ pub fn rounds_dir(work: &Path, cell: &Cell, protocol: &Protocol) -> PathBuf {
         ))
 }
 
+/// Copy a round's checkpoint dir without its cache markers.
 fn copy_dir(from: &Path, to: &Path) -> Result<()> {
-    std::fs::create_dir_all(to).map_err(|e| Error::io("cannot create", to, e))?;
-    for entry in std::fs::read_dir(from).map_err(|e| Error::io("cannot list", from, e))? {
-        let entry = entry.map_err(|e| Error::io("cannot list", from, e))?;
-        let (src, name) = (entry.path(), entry.file_name());
-        if name == ".done" || name == SEEDED {
-            continue;
-        }
-        let dst = to.join(&name);
-        if src.is_dir() {
-            copy_dir(&src, &dst)?;
-        } else {
-            std::fs::copy(&src, &dst).map_err(|e| Error::io("cannot copy to", &dst, e))?;
-        }
-    }
+    crate::matrix::copy_tree(from, to, |rel| {
+        !rel.file_name().is_some_and(|n| n == ".done" || n == SEEDED)
+    })?;
     Ok(())
 }
 
@@ -116,17 +106,17 @@ pub(crate) fn run_rounds(
             format!("dagger-beta/{}/{}/{r}", cell.task, cell.seed).as_bytes(),
         );
         runner.cached(&labels, false, |d| {
-            labeller.label(
+            labeller.label(&LabelRequest {
                 method,
-                &cell.task,
-                cell.seed,
-                &prev,
-                &runner.profile,
-                &seeds,
-                p.beta(),
+                task: &cell.task,
+                seed: cell.seed,
+                checkpoint: &prev,
+                profile: &runner.profile,
+                seeds: &seeds,
+                beta: p.beta(),
                 mix_seed,
-                d,
-            )
+                dir: d,
+            })
         })?;
         labelled.push(labels);
         let ckpt = root.join(format!("round-{r}"));
