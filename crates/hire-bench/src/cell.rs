@@ -165,15 +165,35 @@ impl EpisodeResult {
 
 /// One prediction at an aliased decision state (Fig. 3): the chunk decoded to a class by
 /// [`hire_core::dataset::DecisionPoint::decode`].
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct DecisionPrediction {
-    /// Decision name, e.g. `latch.start-vs-end-stop`.
+    /// Decision name, e.g. `latch.start-vs-end-stop` (the situation: the connector names its
+    /// `insert` states `pre-insertion` or `failed-acquisition`).
     pub decision: String,
+    /// The decision family the classes belong to ([`decision_family`]): one two-way choice is
+    /// one family with two classes, whatever situations its states are named by. Empty in
+    /// results written before families existed (then the decision name is the family).
+    #[serde(default, skip_serializing_if = "String::is_empty")]
+    pub family: String,
+    /// The held-out episode the state comes from (its simulation seed): the unit the report's
+    /// bootstrap resamples. `None` in results written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub episode: Option<u64>,
     /// Ground-truth class index.
     pub label: usize,
     /// Predicted class index; `None` when the chunk could not be decoded (counts as wrong).
     pub predicted: Option<usize>,
+}
+
+/// The decision family of a point: its task prefix and its class list,
+/// `<task>.<class 0>-vs-<class 1>…` (e.g. `connector.insert-vs-return-home` for the
+/// connector's `pre-insertion`, `failed-acquisition` and `cycle-complete` states). Balanced
+/// accuracy weighs each (family, class) once, so naming the states of one class by situation
+/// cannot turn a two-way decision into three classes.
+pub fn decision_family(point: &hire_core::dataset::DecisionPoint) -> String {
+    let task = point.name.split('.').next().unwrap_or("");
+    format!("{task}.{}", point.classes.join("-vs-"))
 }
 
 impl DecisionPrediction {
@@ -202,8 +222,20 @@ impl DecisionPrediction {
     ) -> DecisionPrediction {
         DecisionPrediction {
             decision: point.name.clone(),
+            family: decision_family(point),
+            episode: None,
             label: point.label,
             predicted: point.decode(from, chunk),
+        }
+    }
+
+    /// The family this prediction's classes belong to (the decision name for results written
+    /// before families were recorded).
+    pub fn family(&self) -> &str {
+        if self.family.is_empty() {
+            &self.decision
+        } else {
+            &self.family
         }
     }
 }

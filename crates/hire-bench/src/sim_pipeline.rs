@@ -25,7 +25,7 @@ use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
 use hire_core::registry::{ArbiterPlugin, ControllerPlugin};
 use hire_core::{AuthorityArbiter, HybridController, Policy};
-use hire_isr::{IsrConfig, IsrDataset};
+use hire_isr::IsrConfig;
 use hire_sim::dataset::{self as simdata, DatasetConfig};
 use hire_sim::{SimConfig, TaskKind, Variation};
 use std::collections::BTreeMap;
@@ -306,35 +306,31 @@ impl Evaluator for SimEvaluator {
             },
         )
         .map_err(|e| step_err("eval")(e.to_string()))?;
-        let data = IsrDataset::new(held);
         let window = history_window(method);
-        for i in 0..data.len() {
-            let Some((s, log)) = data.sample(i) else {
-                continue;
-            };
-            let Some(dp) = &s.decision else { continue };
-            policy.reasoner.reset();
-            let out = policy
-                .reasoner
-                .reason(&s.obs, log)
-                .map_err(|e| step_err("eval")(e.to_string()))?;
-            result.decisions.push(DecisionPrediction {
-                decision: dp.name.clone(),
-                label: dp.label,
-                predicted: dp.decode(&s.obs.tcp_pose, &out.chunk),
-            });
-            // The same state with the window's samples permuted (Fig. 3, shuffled at test).
-            let shuffled = crate::perturb::shuffle_window(log, s.obs.t, window, TEST_SHUFFLE_SEED);
-            policy.reasoner.reset();
-            let out = policy
-                .reasoner
-                .reason(&s.obs, &shuffled)
-                .map_err(|e| step_err("eval")(e.to_string()))?;
-            result.decisions_shuffled_at_test.push(DecisionPrediction {
-                decision: dp.name.clone(),
-                label: dp.label,
-                predicted: dp.decode(&s.obs.tcp_pose, &out.chunk),
-            });
+        for ep in &held {
+            let log = ep.wrench_log();
+            for s in ep.reasoner.iter().filter(|s| !s.target.actions.is_empty()) {
+                let Some(dp) = &s.decision else { continue };
+                policy.reasoner.reset();
+                let out = policy
+                    .reasoner
+                    .reason(&s.obs, &log)
+                    .map_err(|e| step_err("eval")(e.to_string()))?;
+                let mut p = DecisionPrediction::decode(dp, &s.obs.tcp_pose, &out.chunk);
+                p.episode = Some(ep.meta.seed);
+                result.decisions.push(p);
+                // The same state with the window's samples permuted (Fig. 3, shuffled at test).
+                let shuffled =
+                    crate::perturb::shuffle_window(&log, s.obs.t, window, TEST_SHUFFLE_SEED);
+                policy.reasoner.reset();
+                let out = policy
+                    .reasoner
+                    .reason(&s.obs, &shuffled)
+                    .map_err(|e| step_err("eval")(e.to_string()))?;
+                let mut p = DecisionPrediction::decode(dp, &s.obs.tcp_pose, &out.chunk);
+                p.episode = Some(ep.meta.seed);
+                result.decisions_shuffled_at_test.push(p);
+            }
         }
         Ok(result)
     }

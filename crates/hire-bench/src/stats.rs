@@ -1,5 +1,5 @@
-//! Small statistics the report needs: Wilson score intervals, balanced accuracy, means and
-//! percentiles.
+//! Small statistics the report needs: Wilson score intervals, balanced accuracy (with a
+//! bootstrap interval over clusters such as episodes), means and percentiles.
 //!
 //! ```
 //! use hire_bench::stats::wilson;
@@ -71,6 +71,60 @@ pub fn balanced_accuracy<C: Ord + Clone>(pairs: &[(C, Option<C>)]) -> Option<f64
     }
     let sum: f64 = per.values().map(|(k, n)| *k as f64 / *n as f64).sum();
     Some(sum / per.len() as f64)
+}
+
+/// `(true class, predicted class)` pairs of one cluster (see [`balanced_accuracy`]).
+pub type Pairs<C> = Vec<(C, Option<C>)>;
+
+/// A percentile bootstrap interval of [`balanced_accuracy`] that resamples whole **clusters**
+/// (e.g. the held-out episodes a model was scored on), not the pairs inside them: the states of
+/// one episode are correlated, so resampling states would give intervals that are too narrow.
+///
+/// `clusters` are `(stratum, pairs)`: each replicate draws, within every stratum (e.g. a
+/// training seed), as many clusters as the stratum has, with replacement, and computes the
+/// balanced accuracy of their pooled pairs. Returns `(lo, hi)`, the `(1 − level)/2` and
+/// `(1 + level)/2` quantiles over `reps` replicates, seeded by `seed` (the same inputs always
+/// give the same interval); `None` without pairs.
+///
+/// ```
+/// use hire_bench::stats::bootstrap_balanced_accuracy;
+/// // Ten episodes, each with two states of each class; a constant predictor.
+/// let ep: Vec<(u64, Vec<(u8, Option<u8>)>)> =
+///     (0..10).map(|_| (0, vec![(0, Some(0)), (0, Some(0)), (1, Some(0)), (1, Some(0))])).collect();
+/// let (lo, hi) = bootstrap_balanced_accuracy(&ep, 0.95, 500, 1).unwrap();
+/// assert_eq!((lo, hi), (0.5, 0.5));
+/// ```
+pub fn bootstrap_balanced_accuracy<S: Ord + Clone, C: Ord + Clone>(
+    clusters: &[(S, Pairs<C>)],
+    level: f64,
+    reps: usize,
+    seed: u64,
+) -> Option<(f64, f64)> {
+    use rand::{Rng, SeedableRng};
+    let all: Vec<(C, Option<C>)> = clusters.iter().flat_map(|(_, p)| p.clone()).collect();
+    balanced_accuracy(&all)?;
+    let mut strata: BTreeMap<S, Vec<usize>> = BTreeMap::new();
+    for (i, (s, _)) in clusters.iter().enumerate() {
+        strata.entry(s.clone()).or_default().push(i);
+    }
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let mut values = Vec::with_capacity(reps);
+    let mut pairs = Vec::new();
+    for _ in 0..reps.max(1) {
+        pairs.clear();
+        for members in strata.values() {
+            for _ in 0..members.len() {
+                let c = members[rng.random_range(0..members.len())];
+                pairs.extend(clusters[c].1.iter().cloned());
+            }
+        }
+        if let Some(b) = balanced_accuracy(&pairs) {
+            values.push(b);
+        }
+    }
+    let lo = quantile(&values, (1.0 - level) / 2.0)?;
+    let hi = quantile(&values, (1.0 + level) / 2.0)?;
+    Some((lo, hi))
 }
 
 /// Arithmetic mean of the finite values; `None` when there are none.

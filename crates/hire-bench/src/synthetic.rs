@@ -161,7 +161,7 @@ impl CellRunner for SyntheticRunner {
             }
         }
         for (name, classes) in decisions(&cell.task) {
-            for _ in 0..self.profile.rollouts_per_task {
+            for ep in 0..self.profile.rollouts_per_task {
                 for label in 0..classes.len() {
                     let predicted = if rng.unit() < skill {
                         Some(label)
@@ -172,6 +172,8 @@ impl CellRunner for SyntheticRunner {
                     };
                     r.decisions.push(DecisionPrediction {
                         decision: (*name).into(),
+                        family: (*name).into(),
+                        episode: Some(cell.seed * 1_000_003 + ep as u64),
                         label,
                         predicted,
                     });

@@ -158,6 +158,20 @@ fn ablations_change_what_they_say() {
         .ends_with("hire.toml"));
     let sh = exp.method("hire", Some("shuffled-history")).unwrap();
     assert_eq!(sh.part("resampler").unwrap().type_name, "shuffled");
+    // No clock: HIRE and every Fig. 3 history condition fill the window before the start.
+    let free = Some(toml::Value::String("free-space".into()));
+    let hire = exp.method("hire", None).unwrap();
+    assert_eq!(
+        hire.part("resampler").unwrap().params.get("pre_start"),
+        free.as_ref()
+    );
+    let co = exp.method("hire", Some("clock-only")).unwrap();
+    assert_eq!(co.part("resampler").unwrap().type_name, "clock-only");
+    for m in [&sh, &co] {
+        let inner = m.part("resampler").unwrap().params.get("inner").cloned();
+        let pre = inner.as_ref().and_then(|t| t.get("pre_start")).cloned();
+        assert_eq!(pre, free, "{:?}", m.part("resampler"));
+    }
     let cw = exp.method("hire", Some("current-wrench")).unwrap();
     assert_eq!(cw.part("encoder").unwrap().type_name, "current-wrench");
     let lr = exp.method("hire", Some("learned-release")).unwrap();

@@ -55,6 +55,7 @@ fn result(
             decision: format!("{}.d", cell.task),
             label,
             predicted,
+            ..Default::default()
         })
         .collect();
     r.wall_time_s = 2.5;
@@ -246,6 +247,7 @@ fn fig_three_reports_the_ordered_model_shuffled_at_test() {
             decision: "latch.d".into(),
             label,
             predicted,
+            ..Default::default()
         })
         .collect();
     let rep = Report::build(&cells, None, Default::default(), &order(), "c", "m");

@@ -8,9 +8,11 @@
 //!    sorted cells to one file per table or figure, each of which computes its rows:
 //! 2. [`table1`]: per variant, task and stage, `k/n` seen rollouts that completed the stage,
 //!    pooled over seeds, with a Wilson 95 % interval ([`crate::stats::wilson`]).
-//! 3. [`fig3`]: balanced accuracy over the aliased-decision predictions per task for the
-//!    four inputs (vision = `vision-only`, current wrench = `hire+current-wrench`, shuffled
-//!    history = `hire+shuffled-history`, ordered history = `hire`); every class of every
+//! 3. [`fig3`]: balanced accuracy over the aliased-decision predictions per task (and per
+//!    decision family, with a 95 % bootstrap interval over held-out episodes) for the
+//!    inputs (vision = `vision-only`, current wrench = `hire+current-wrench`, clock only =
+//!    `hire+clock-only`, shuffled history = `hire+shuffled-history`, ordered history =
+//!    `hire`); every class of every
 //!    decision of the task weighs the same.
 //! 4. [`table2`]: means over seen latch rollouts of the [`crate::metrics::LATCH_PRECISION`]
 //!    metrics (rollouts without a metric are left out and counted in `n`).
@@ -64,8 +66,11 @@ pub struct Report {
     pub tasks: Vec<(String, Vec<String>)>,
     /// Table I.
     pub table1: Vec<StageRow>,
-    /// Fig. 3 (the four inputs first, then every other variant with predictions).
+    /// Fig. 3 (the figure's inputs first, then every other variant with predictions).
     pub fig3: Vec<AliasRow>,
+    /// Fig. 3 per decision family (the same inputs and order as [`Report::fig3`]).
+    #[serde(default)]
+    pub fig3_decisions: Vec<AliasRow>,
     /// Table II.
     pub table2: Vec<PrecisionRow>,
     /// Table III.
@@ -155,11 +160,13 @@ impl Report {
         });
         let meta = ReportMeta::of(&results, plan, report_commit, report_machine);
         let (variants, tasks) = variants_and_tasks(&results);
+        let fig3_rows = fig3::rows(&results, &variants, &tasks);
         Report {
             meta,
             labels,
             table1: table1::rows(&results, &variants, &tasks),
-            fig3: fig3::rows(&results, &variants, &tasks),
+            fig3_decisions: fig3::per_decision_rows(&results, &fig3_rows),
+            fig3: fig3_rows,
             table2: table2::rows(&results, &variants),
             table3: table3::rows(&results, &variants),
             fig5: fig5::rows(&results),

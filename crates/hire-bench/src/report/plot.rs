@@ -21,13 +21,14 @@ pub static FONT_TTF: &[u8] = include_bytes!("../../assets/DejaVuSans-subset.ttf"
 /// The family name the embedded font is registered under.
 pub const FONT_FAMILY: &str = "sans-serif";
 
-const COLORS: [RGBColor; 6] = [
+const COLORS: [RGBColor; 7] = [
     RGBColor(120, 120, 120),
     RGBColor(230, 159, 0),
     RGBColor(86, 180, 233),
     RGBColor(0, 114, 178),
     RGBColor(213, 94, 0),
     RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
 ];
 
 /// Register the embedded font (once per process). Errors if the font cannot be parsed.
@@ -69,7 +70,7 @@ where
         .draw()
 }
 
-/// Fig. 3: grouped bars of balanced accuracy per task for the four inputs and the
+/// Fig. 3: grouped bars of balanced accuracy per task for the five inputs and the
 /// shuffled-at-test input.
 pub fn fig3(report: &Report, path: &Path) -> Result<()> {
     let err = perr(path);
