@@ -465,6 +465,13 @@ pub fn read_episode(stem: &Path) -> Result<Episode> {
     // Image stacks.
     let mut cursors: BTreeMap<String, usize> = BTreeMap::new();
     let mut take = |key: &str, name: &str| -> Result<Image> {
+        // The view name comes from the JSON: a missing tensor may be either file's fault.
+        if st.tensor(key).is_err() {
+            return Err(corrupt(format!(
+                "{key}: no such tensor (the view `{name}` is named by {})",
+                json_path.display()
+            )));
+        }
         let t = get(key, Dtype::F32)?;
         let shape = t.shape().to_vec();
         if shape.len() != 4 {

@@ -1,6 +1,9 @@
 //! Aliased decision pairs render (near-)identically: their pixel difference is within a small
-//! tolerance and far below that of a state one second later.
+//! tolerance and far below that of a state one second later; per pixel, in both channels of
+//! every view, hardly any pixel changes; and the robot state the policies see (position,
+//! orientation, linear and angular twist, gripper) is the same within the hover tolerance.
 
+use hire_core::dataset::{DecisionPoint, Episode, ReasonerSample};
 use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::aliasing::aliasing_report;
 use hire_sim::dataset::{generate, DatasetConfig};
@@ -74,6 +77,12 @@ fn decision_states_are_settled_and_both_labels_are_marked() {
                     d.name,
                     v.norm() * 1e3
                 );
+                let w = r.obs.tcp_twist.angular().norm();
+                assert!(
+                    w <= hire_sim::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9,
+                    "{task} {}: marked while turning at {w:.4} rad/s",
+                    d.name
+                );
                 labels.insert((d.name.clone(), d.label));
             }
         }
@@ -94,4 +103,172 @@ fn decision_states_are_settled_and_both_labels_are_marked() {
 fn sim_is_send_for_the_runtime() {
     fn is_send<T: Send>() {}
     is_send::<hire_sim::Sim>();
+}
+
+/// A decision family: the task and the class list (the connector names its label-0 states by
+/// situation; they are one class).
+fn family(d: &DecisionPoint) -> String {
+    let task = d.name.split('.').next().unwrap_or("");
+    format!("{task}.{}", d.classes.join("-vs-"))
+}
+
+/// Per view and channel, the number of pixels whose value differs by more than `tol`
+/// (intensity 0..1, depth m); the largest count over the views.
+fn changed_pixels(a: &ReasonerSample, b: &ReasonerSample, c: usize, tol: f64) -> usize {
+    a.obs
+        .views
+        .iter()
+        .map(|va| {
+            let vb = b.obs.view(&va.name).expect("same views");
+            assert_eq!(
+                (va.width, va.height, va.channels),
+                (vb.width, vb.height, vb.channels)
+            );
+            va.data
+                .iter()
+                .zip(&vb.data)
+                .skip(c)
+                .step_by(va.channels)
+                .filter(|(x, y)| (**x as f64 - **y as f64).abs() > tol)
+                .count()
+        })
+        .max()
+        .unwrap_or(0)
+}
+
+/// What the robot state says about a pair: |Δposition| (m), |Δorientation| (rad), the larger
+/// angular and linear speed of the two (rad/s, m/s), |Δgripper|.
+fn state_gap(a: &ReasonerSample, b: &ReasonerSample) -> [f64; 5] {
+    let dp = (a.obs.tcp_pose.translation.vector - b.obs.tcp_pose.translation.vector).norm();
+    let dr = a.obs.tcp_pose.rotation.angle_to(&b.obs.tcp_pose.rotation);
+    let w = a
+        .obs
+        .tcp_twist
+        .angular()
+        .norm()
+        .max(b.obs.tcp_twist.angular().norm());
+    let v = a
+        .obs
+        .tcp_twist
+        .linear()
+        .norm()
+        .max(b.obs.tcp_twist.linear().norm());
+    [dp, dr, w, v, (a.obs.gripper - b.obs.gripper).abs()]
+}
+
+/// The hardest pair of every family of an episode: the last label-0 state and the first
+/// label-1 state (the same hover before and after what decides), and the label-0 state's
+/// successor 1 s later for scale.
+fn pairs(ep: &Episode) -> Vec<(String, usize, usize)> {
+    let mut fams: Vec<String> = ep
+        .reasoner
+        .iter()
+        .filter_map(|r| r.decision.as_ref().map(family))
+        .collect();
+    fams.sort();
+    fams.dedup();
+    let mut out = Vec::new();
+    for f in fams {
+        let of = |label: usize| {
+            ep.reasoner
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| {
+                    r.decision
+                        .as_ref()
+                        .is_some_and(|d| family(d) == f && d.label == label)
+                })
+                .map(|(i, _)| i)
+                .collect::<Vec<_>>()
+        };
+        if let (Some(&a), Some(&b)) = (of(0).last(), of(1).first()) {
+            out.push((f, a, b));
+        }
+    }
+    out
+}
+
+/// Per-pixel aliasing and the proprioceptive state, over six episodes per task.
+#[test]
+fn aliased_pairs_match_per_pixel_and_in_the_robot_state() {
+    for task in TaskKind::ALL {
+        let cfg = DatasetConfig {
+            episodes: 6,
+            seed: 91,
+            progress: false,
+            threads: Some(1),
+            ..Default::default()
+        };
+        let eps = generate(task, &cfg, &parts).unwrap();
+        let mut n = 0;
+        let mut episodes_with_pairs = 0;
+        for ep in &eps {
+            let ps = pairs(ep);
+            episodes_with_pairs += usize::from(!ps.is_empty());
+            for (f, a, b) in ps {
+                let (ra, rb) = (&ep.reasoner[a], &ep.reasoner[b]);
+                let npx = ra.obs.views.first().map_or(0, |v| v.width * v.height);
+                let di = changed_pixels(ra, rb, 1, 0.1);
+                let dd = changed_pixels(ra, rb, 0, 0.01);
+                let [dp, dr, w, v, dg] = state_gap(ra, rb);
+                eprintln!(
+                    "{task} {f} ep {}: {di}/{npx} px Δintensity > 0.1, {dd} px Δdepth > 1 cm, \
+                     Δp {:.2} mm, Δrot {:.3}°, ω {:.4} rad/s, v {:.2} mm/s, Δgripper {dg:.4}",
+                    ep.meta.seed,
+                    dp * 1e3,
+                    dr.to_degrees(),
+                    w,
+                    v * 1e3
+                );
+                // Per pixel: at most 1 % of the pixels of any view change visibly, in either
+                // channel (a whole-image mean would let dozens of fully changed pixels through).
+                assert!(
+                    di * 100 <= npx,
+                    "{task} {f}: {di} of {npx} pixels changed in intensity"
+                );
+                assert!(
+                    dd * 100 <= npx,
+                    "{task} {f}: {dd} of {npx} pixels changed in depth"
+                );
+                // The state token: both at the hover (4 mm each), settled, same orientation
+                // and gripper.
+                assert!(
+                    dp <= 0.008,
+                    "{task} {f}: positions {:.2} mm apart",
+                    dp * 1e3
+                );
+                assert!(
+                    dr <= 1f64.to_radians(),
+                    "{task} {f}: orientations {:.2}° apart",
+                    dr.to_degrees()
+                );
+                assert!(
+                    w <= hire_sim::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9,
+                    "{task} {f}: turning at {w:.4} rad/s"
+                );
+                assert!(
+                    v <= hire_sim::tasks::DECISION_MAX_SPEED + 1e-9,
+                    "{task} {f}: moving at {:.2} mm/s",
+                    v * 1e3
+                );
+                assert!(dg <= 0.01, "{task} {f}: gripper {dg:.3} apart");
+                // The measure has teeth: the state 1 s after the label-0 state has moved.
+                if let Some(later) = ep.reasoner.get(a + 5) {
+                    let li = changed_pixels(ra, later, 1, 0.1);
+                    let ld = changed_pixels(ra, later, 0, 0.01);
+                    eprintln!("{task} {f}: +1 s: {li} px intensity, {ld} px depth");
+                    assert!(
+                        li + ld > 2 * (di + dd).max(5),
+                        "{task} {f}: +1 s changes only {li}+{ld} px"
+                    );
+                }
+                n += 1;
+            }
+        }
+        assert!(n >= 3, "{task}: only {n} aliased pairs");
+        assert!(
+            episodes_with_pairs >= 3,
+            "{task}: pairs from {episodes_with_pairs} episodes only"
+        );
+    }
 }

@@ -361,7 +361,7 @@ impl TaskScene for ConnectorScene {
     fn decision_point(&self, ctx: &SceneCtx) -> Option<DecisionPoint> {
         let hover = self.hover_pose();
         let d = (ctx.tcp.translation.vector - hover.translation.vector).norm();
-        if d > 0.004 || ctx.v.norm() > super::DECISION_MAX_SPEED {
+        if d > 0.004 || !super::settled(ctx) {
             return None;
         }
         let cycle_done = self.stages.is_done(2);

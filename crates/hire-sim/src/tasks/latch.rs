@@ -443,7 +443,7 @@ impl TaskScene for LatchScene {
     fn decision_point(&self, ctx: &SceneCtx) -> Option<DecisionPoint> {
         let hover = self.hover_pose();
         let d = (ctx.tcp.translation.vector - hover.translation.vector).norm();
-        if d > 0.004 || ctx.v.norm() > super::DECISION_MAX_SPEED {
+        if d > 0.004 || !super::settled(ctx) {
             return None;
         }
         // Prototypes: mean TCP displacement over a 1 s chunk that starts in the hover dwell.

@@ -98,6 +98,19 @@ pub struct GripperGeom {
 /// Below 1 mm/s the two classes' mean twists differ by 0.2 mm/s or less.
 pub const DECISION_MAX_SPEED: f64 = 0.001;
 
+/// Largest TCP angular speed (rad/s) at which a state counts as an aliased decision state, for
+/// the same reason as [`DECISION_MAX_SPEED`]: the angular twist is part of the robot state
+/// too. The latch's tool yaw follows the polar angle and was still turning at 0.015–0.25 rad/s
+/// at most states marked after the turn (8 demos), against ≤ 0.0003 rad/s before it: the
+/// angular twist alone decoded the label. With this bound about half the latch episodes keep a
+/// settled state after the turn (the return dwell is 0.2 s).
+pub const DECISION_MAX_ANGULAR_SPEED: f64 = 0.005;
+
+/// Whether the tool is settled enough for a decision state (linear and angular speed).
+pub fn settled(ctx: &SceneCtx) -> bool {
+    ctx.v.norm() <= DECISION_MAX_SPEED && ctx.w.norm() <= DECISION_MAX_ANGULAR_SPEED
+}
+
 /// What a scene sees of the tool after each step.
 #[derive(Debug, Clone, Copy)]
 pub struct SceneCtx {

@@ -401,7 +401,7 @@ impl TaskScene for TransparentScene {
     }
 
     fn decision_point(&self, ctx: &SceneCtx) -> Option<DecisionPoint> {
-        if ctx.v.norm() > super::DECISION_MAX_SPEED {
+        if !super::settled(ctx) {
             return None;
         }
         let p = ctx.tcp.translation.vector;
