@@ -11,6 +11,7 @@ fn every_config_parses() {
     let files = exp.all_files();
     let mut checked = 0;
     let mut overlays = 0;
+    let mut profiles = 0;
     for f in &files {
         let rel = f.strip_prefix(&exp.dir).unwrap();
         let stem = f.file_stem().unwrap().to_string_lossy().to_string();
@@ -52,6 +53,7 @@ fn every_config_parses() {
                 for a in &p.matrix.ablations {
                     exp.method("hire", Some(a)).unwrap();
                 }
+                profiles += 1;
             }
             "base" => {
                 // Blocks other configs lay underneath: not a method, never loaded alone.
@@ -75,7 +77,7 @@ fn every_config_parses() {
     let (methods, ablations) = (exp.methods().unwrap(), exp.ablations().unwrap());
     assert_eq!(
         checked,
-        methods.len() + ablations.len() + 3 + 3 + overlays,
+        methods.len() + ablations.len() + 3 + profiles + overlays,
         "{files:?}"
     );
 }
