@@ -11,6 +11,7 @@ fn every_config_parses() {
     let files = exp.all_files();
     let mut checked = 0;
     let mut overlays = 0;
+    let mut profiles = 0;
     for f in &files {
         let rel = f.strip_prefix(&exp.dir).unwrap();
         let stem = f.file_stem().unwrap().to_string_lossy().to_string();
@@ -52,6 +53,7 @@ fn every_config_parses() {
                 for a in &p.matrix.ablations {
                     exp.method("hire", Some(a)).unwrap();
                 }
+                profiles += 1;
             }
             "base" => {
                 // Blocks other configs lay underneath: not a method, never loaded alone.
@@ -75,7 +77,7 @@ fn every_config_parses() {
     let (methods, ablations) = (exp.methods().unwrap(), exp.ablations().unwrap());
     assert_eq!(
         checked,
-        methods.len() + ablations.len() + 3 + 3 + overlays,
+        methods.len() + ablations.len() + 3 + profiles + overlays,
         "{files:?}"
     );
 }
@@ -158,6 +160,20 @@ fn ablations_change_what_they_say() {
         .ends_with("hire.toml"));
     let sh = exp.method("hire", Some("shuffled-history")).unwrap();
     assert_eq!(sh.part("resampler").unwrap().type_name, "shuffled");
+    // No clock: HIRE and every Fig. 3 history condition fill the window before the start.
+    let free = Some(toml::Value::String("free-space".into()));
+    let hire = exp.method("hire", None).unwrap();
+    assert_eq!(
+        hire.part("resampler").unwrap().params.get("pre_start"),
+        free.as_ref()
+    );
+    let co = exp.method("hire", Some("clock-only")).unwrap();
+    assert_eq!(co.part("resampler").unwrap().type_name, "clock-only");
+    for m in [&sh, &co] {
+        let inner = m.part("resampler").unwrap().params.get("inner").cloned();
+        let pre = inner.as_ref().and_then(|t| t.get("pre_start")).cloned();
+        assert_eq!(pre, free, "{:?}", m.part("resampler"));
+    }
     let cw = exp.method("hire", Some("current-wrench")).unwrap();
     assert_eq!(cw.part("encoder").unwrap().type_name, "current-wrench");
     let lr = exp.method("hire", Some("learned-release")).unwrap();
