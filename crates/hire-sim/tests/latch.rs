@@ -40,7 +40,6 @@ fn stage_t(ep: &Episode, name: &str) -> f64 {
 
 #[test]
 fn expert_passes_every_stage_with_sane_metrics() {
-    let mut after_turn = 0;
     for seed in [11, 12, 13] {
         let ep = episode(seed, None);
         assert!(
@@ -59,22 +58,17 @@ fn expert_passes_every_stage_with_sane_metrics() {
         assert_eq!(ep.intervals.len(), 1);
         assert_eq!(ep.intervals[0].manifold, "rotation");
         assert!(ep.intervals[0].manifold_params.contains_key("pivot_x"));
-        // Aliased decision points before (label 0) and after (label 1) the turn. The tool yaw
-        // follows the polar angle and often still turns (up to 0.25 rad/s) during the 0.2 s
-        // dwell at the return hover; such states are not marked (`DECISION_MAX_ANGULAR_SPEED`),
-        // so not every episode has a settled label-1 state.
+        // Aliased decision points before (label 0) and after (label 1) the turn, both settled
+        // (`DECISION_MAX_ANGULAR_SPEED`: the tool yaw, which turned with the handle, has 1 s
+        // at the return hover to stop).
         let labels: Vec<usize> = ep
             .reasoner
             .iter()
             .filter_map(|r| r.decision.as_ref().map(|d| d.label))
             .collect();
         assert!(labels.contains(&0), "seed {seed}: {labels:?}");
-        after_turn += usize::from(labels.contains(&1));
+        assert!(labels.contains(&1), "seed {seed}: {labels:?}");
     }
-    assert!(
-        after_turn >= 1,
-        "no settled state after the turn in three episodes"
-    );
 }
 
 fn window(p: &[PolarWrench], t0: f64, t1: f64) -> Vec<PolarWrench> {

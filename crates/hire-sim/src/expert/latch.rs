@@ -262,7 +262,11 @@ impl Script for LatchExpert {
                         self.path = Path::start(self.now, sim.tcp_pose(), 0.0)
                             .then_at(up, 0.0, 0.05, 0.2)
                             .then_at(hover, 0.0, 0.06, 0.3)
-                            .wait(0.4)
+                            // Long enough for the tool yaw, which turned with the handle, to
+                            // settle at the start hover: the aliased state after the turn
+                            // must be as still as the one before it (0.4 s left half the
+                            // episodes without a settled one).
+                            .wait(1.0)
                             .then_at(sim.home(), 0.0, 0.1, 0.5)
                             .wait(0.5);
                         self.set(Ph::Return);

@@ -1,0 +1,26 @@
+//! Print the latch scene's privileged truth for a range of seeds: pivot (world, m), the pushed
+//! arm's start angle θ0 (rad), the finger's start polar angle and the start hover position
+//! (world, m). For analysing where a policy landed against where the expert would have
+//! (`results/standard-sweep/landing.py`).
+//!
+//! `cargo run --release -p hire-sim --example latch_truth -- [first_seed] [count]`
+//! (default: the held-out evaluation seeds 1 000 000..1 000 020).
+
+use hire_sim::{Sim, SimConfig, TaskKind, Truth};
+
+fn main() -> Result<(), Box<dyn std::error::Error>> {
+    let mut args = std::env::args().skip(1);
+    let first: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(1_000_000);
+    let count: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(20);
+    for seed in first..first + count {
+        let sim = Sim::new(TaskKind::Latch, seed, SimConfig::default())?;
+        if let Truth::Latch(t) = sim.truth() {
+            let h = hire_sim::tasks::latch::hover_pose(&t).translation.vector;
+            println!(
+                "{seed} pivot=({:.4},{:.4}) theta0={:.3} start_phi={:.3} hover=({:.4},{:.4})",
+                t.pivot[0], t.pivot[1], t.theta0, t.start_phi, h.x, h.y
+            );
+        }
+    }
+    Ok(())
+}
