@@ -225,6 +225,7 @@ impl Labeller for SimLabeller {
             });
         }
         let manifest = Manifest {
+            expert_revision: hire_sim::expert::EXPERT_REVISION,
             format: simdata::FORMAT.into(),
             task: task.into(),
             stage_names: kind.stage_names().iter().map(|s| s.to_string()).collect(),

@@ -97,11 +97,22 @@ impl DemoSource for SimDemos {
             .map_err(|e| step_err("demos")(e.to_string()))
     }
 
-    /// Cached demos must have been recorded with today's expert settings: the cache is keyed
-    /// by task, seed and count only, so demos from a binary whose expert defaults differ
-    /// (e.g. before `approach_offset_prob`) would otherwise be trained on silently.
+    /// Cached demos must have been recorded by today's experts with today's settings
+    /// ([`hire_sim::expert::EXPERT_REVISION`] and the expert defaults): the cache is keyed by
+    /// task, seed and count only, so demos from a binary whose experts differ would otherwise
+    /// be trained on silently.
     fn check(&self, dir: &Path) -> Result<()> {
         let m = simdata::read_manifest(dir).map_err(|e| step_err("demos")(e.to_string()))?;
+        let rev = hire_sim::expert::EXPERT_REVISION;
+        if m.expert_revision != rev {
+            return Err(step_err("demos")(format!(
+                "{}: recorded by revision {} of hire-sim's experts, this binary's are revision \
+                 {rev} (their behaviour changed); delete the dir (or use another --out) to \
+                 record the demos again",
+                dir.display(),
+                m.expert_revision
+            )));
+        }
         let now = DatasetConfig::default().expert;
         if m.config.expert != now {
             return Err(step_err("demos")(format!(
@@ -351,5 +362,51 @@ impl Evaluator for SimEvaluator {
             }
         }
         Ok(result)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::pipeline::DemoSource;
+    use hire_sim::dataset::Manifest;
+
+    fn write_manifest(dir: &Path, revision: u32, expert: hire_sim::expert::ExpertConfig) {
+        let m = Manifest {
+            format: simdata::FORMAT.into(),
+            task: "latch".into(),
+            stage_names: vec![],
+            config: DatasetConfig {
+                expert,
+                ..DatasetConfig::default()
+            },
+            expert_revision: revision,
+            episodes: vec![],
+        };
+        std::fs::write(dir.join("manifest.json"), serde_json::to_vec(&m).unwrap()).unwrap();
+    }
+
+    #[test]
+    fn cached_demos_of_another_expert_revision_or_setting_are_refused_with_the_fix() {
+        let d = tempfile::tempdir().unwrap();
+        let now = DatasetConfig::default().expert;
+        write_manifest(d.path(), hire_sim::expert::EXPERT_REVISION, now.clone());
+        SimDemos::default().check(d.path()).unwrap();
+        write_manifest(d.path(), 0, now.clone());
+        let e = SimDemos::default().check(d.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("revision 0") && e.contains("delete the dir"),
+            "{e}"
+        );
+        let other = hire_sim::expert::ExpertConfig {
+            approach_offset_prob: 0.5,
+            ..now
+        };
+        write_manifest(d.path(), hire_sim::expert::EXPERT_REVISION, other);
+        let e = SimDemos::default().check(d.path()).unwrap_err().to_string();
+        assert!(
+            e.contains("expert settings") && e.contains("delete the dir"),
+            "{e}"
+        );
     }
 }

@@ -10,7 +10,11 @@ use hire_sim::{Sim, SimConfig, TaskKind, Truth};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
-    let first: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(1_000_000);
+    let first: u64 = args
+        .next()
+        .map(|a| a.parse())
+        .transpose()?
+        .unwrap_or(1_000_000);
     let count: u64 = args.next().map(|a| a.parse()).transpose()?.unwrap_or(20);
     for seed in first..first + count {
         let sim = Sim::new(TaskKind::Latch, seed, SimConfig::default())?;

@@ -100,6 +100,10 @@ pub struct Manifest {
     pub stage_names: Vec<String>,
     /// The generating configuration.
     pub config: DatasetConfig,
+    /// [`crate::expert::EXPERT_REVISION`] of the experts that recorded it (0: before the
+    /// revision was recorded, or not recorded by hire-sim's experts).
+    #[serde(default)]
+    pub expert_revision: u32,
     /// Episodes in index order.
     pub episodes: Vec<ManifestEntry>,
 }
@@ -239,6 +243,7 @@ pub fn write_dataset(
         task: task.name().into(),
         stage_names: task.stage_names().iter().map(|s| s.to_string()).collect(),
         config: cfg.clone(),
+        expert_revision: crate::expert::EXPERT_REVISION,
         episodes: entries,
     };
     let path = dir.join("manifest.json");

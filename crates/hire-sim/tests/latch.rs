@@ -236,5 +236,5 @@ fn expert_settings_written_before_the_detour_option_read_as_no_detour() {
     let old: ExpertConfig =
         serde_json::from_str(r#"{"noise": 1.0, "recovery_prob": 0.2, "fault": null}"#).unwrap();
     assert_eq!(old.approach_offset_prob, 0.0);
-    assert_eq!(ExpertConfig::default().approach_offset_prob, 0.5);
+    assert_eq!(ExpertConfig::default().approach_offset_prob, 0.0);
 }

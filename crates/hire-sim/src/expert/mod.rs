@@ -46,6 +46,12 @@ pub enum Fault {
     TransparentShallowProbe,
 }
 
+/// Revision of the scripted experts' behaviour, recorded in every dataset manifest: bump it
+/// whenever a change to an expert changes the episodes it records for the same settings, so
+/// that caches recorded before are recognised as stale (hire-bench refuses them).
+/// 1: the latch expert waits 1 s (was 0.4 s) at the start hover on the way back.
+pub const EXPERT_REVISION: u32 = 1;
+
 /// Expert behaviour settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
@@ -61,8 +67,11 @@ pub struct ExpertConfig {
     /// the right hover before descending. Demonstrations then show the correction a policy
     /// needs when its own hover is off: a trained reasoner that reads the handle's angle only
     /// roughly lands on the arm instead of beside it otherwise (DART-style noise injection,
-    /// labelled with the expert's corrective motion). 0 = straight to the hover; files written
-    /// before the option existed read as 0.
+    /// labelled with the expert's corrective motion). 0 (the default) = straight to the
+    /// hover; files written before the option existed read as 0. At 0.5, one training seed
+    /// at width 64 did not clearly help (`results/standard-sweep/`: the landing errors lost
+    /// their dependence on the handle angle but grew, and 5 of 20 rollouts wandered off), so
+    /// it stays an option until measured over three seeds.
     #[serde(default)]
     pub approach_offset_prob: f64,
 }
@@ -73,7 +82,7 @@ impl Default for ExpertConfig {
             noise: 1.0,
             recovery_prob: 0.2,
             fault: None,
-            approach_offset_prob: 0.5,
+            approach_offset_prob: 0.0,
         }
     }
 }

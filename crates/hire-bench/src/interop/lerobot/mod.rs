@@ -158,6 +158,7 @@ pub fn manifest_for(task: &str, stage_names: Vec<String>, episodes: &[Episode]) 
             progress: false,
             ..DatasetConfig::default()
         },
+        expert_revision: 0,
         episodes: episodes
             .iter()
             .enumerate()
