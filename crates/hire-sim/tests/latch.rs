@@ -7,11 +7,17 @@ use hire_sim::testing::{HysteresisArbiter, PassThroughController};
 use hire_sim::{SimConfig, TaskKind};
 
 fn episode(seed: u64, fault: Option<Fault>) -> Episode {
-    let ecfg = ExpertConfig {
-        fault,
-        recovery_prob: 0.0,
-        ..Default::default()
-    };
+    run(
+        seed,
+        &ExpertConfig {
+            fault,
+            recovery_prob: 0.0,
+            ..Default::default()
+        },
+    )
+}
+
+fn run(seed: u64, ecfg: &ExpertConfig) -> Episode {
     let rec = RecordConfig {
         images: false,
         ..Default::default()
@@ -20,7 +26,7 @@ fn episode(seed: u64, fault: Option<Fault>) -> Episode {
         TaskKind::Latch,
         seed,
         &SimConfig::default(),
-        &ecfg,
+        ecfg,
         &rec,
         &mut HysteresisArbiter::default(),
         &mut PassThroughController::default(),
@@ -147,25 +153,14 @@ fn outward_contact_loss_is_a_rapid_tangential_decay() {
 }
 
 fn episode_with_detour(seed: u64, prob: f64) -> Episode {
-    let ecfg = ExpertConfig {
-        recovery_prob: 0.0,
-        approach_offset_prob: prob,
-        ..Default::default()
-    };
-    let rec = RecordConfig {
-        images: false,
-        ..Default::default()
-    };
-    run_episode(
-        TaskKind::Latch,
+    run(
         seed,
-        &SimConfig::default(),
-        &ecfg,
-        &rec,
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
+        &ExpertConfig {
+            recovery_prob: 0.0,
+            approach_offset_prob: prob,
+            ..Default::default()
+        },
     )
-    .unwrap()
 }
 
 #[test]

@@ -169,18 +169,28 @@ fn shadowing_the_nominal_expert_records_the_nominal_experts_own_episode() {
     }
 }
 
+/// A latch episode of `seed` in which the actor (the expert) stops acting at the end-stop and
+/// keeps pressing: the simulator at 12 s, the watcher's labels and the end-stop time. The
+/// watcher follows the actor's arbiter when `follow`.
+fn pressing_past_the_end_stop(seed: u64, follow: bool) -> (Sim, Episode, hire_core::Instant) {
+    let mut sim = Sim::new(TaskKind::Latch, seed, SimConfig::default()).unwrap();
+    let mut actor = shadow(&sim);
+    let mut watcher = shadow(&sim);
+    if follow {
+        watcher = watcher.following(Box::new(HysteresisArbiter::default()));
+    }
+    let at_stop = |s: &Sim| s.stage_outcomes()[1].success;
+    drive(&mut sim, &mut actor, &mut watcher, &at_stop, 12.0);
+    let ep = watcher.finish(&sim);
+    well_formed(&ep);
+    let t_stop = ep.meta.stages[1].t.expect("the actor reached the end-stop");
+    (sim, ep, t_stop)
+}
+
 #[test]
 fn following_the_policys_arbiter_labels_its_executor_states_after_the_expert_released() {
-    let task = TaskKind::Latch;
     for seed in [2, 5] {
-        let mut sim = Sim::new(task, seed, SimConfig::default()).unwrap();
-        let mut actor = shadow(&sim);
-        let mut watcher = shadow(&sim).following(Box::new(HysteresisArbiter::default()));
-        let at_stop = |s: &Sim| s.stage_outcomes()[1].success;
-        drive(&mut sim, &mut actor, &mut watcher, &at_stop, 12.0);
-        let ep = watcher.finish(&sim);
-        well_formed(&ep);
-        let t_stop = ep.meta.stages[1].t.expect("the actor reached the end-stop");
+        let (sim, ep, t_stop) = pressing_past_the_end_stop(seed, true);
         // The actor keeps pressing (> 2 N), so the policy-side arbiter never releases: one
         // interval, open to the end, where the expert's own released after its unload.
         assert!(sim.tcp_pose().translation.vector.z < 0.005);
@@ -217,15 +227,8 @@ fn following_the_policys_arbiter_labels_its_executor_states_after_the_expert_rel
 
 #[test]
 fn at_the_latch_end_stop_a_policy_that_keeps_pressing_is_labelled_unload_then_lift() {
-    let task = TaskKind::Latch;
     for seed in [2, 5] {
-        let mut sim = Sim::new(task, seed, SimConfig::default()).unwrap();
-        let (mut actor, mut watcher) = (shadow(&sim), shadow(&sim));
-        let at_stop = |s: &Sim| s.stage_outcomes()[1].success;
-        drive(&mut sim, &mut actor, &mut watcher, &at_stop, 12.0);
-        let ep = watcher.finish(&sim);
-        well_formed(&ep);
-        let t_stop = ep.meta.stages[1].t.expect("the actor reached the end-stop");
+        let (sim, ep, t_stop) = pressing_past_the_end_stop(seed, false);
         // The policy kept pressing: the tool is still on the plate at the end.
         assert!(sim.tcp_pose().translation.vector.z < 0.005);
         // Contact labels after the end-stop: first the 3 N press, then unloaded to ~0 N.
