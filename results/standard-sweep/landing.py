@@ -5,8 +5,8 @@ usage: landing.py TRUTH TRACES
   TRACES: a dir of t<seed>.txt files, each the output of
           `trace_episode hire latch <checkpoint> <seed>` (examples/examples/trace_episode.rs)
 Prints per seed whether the first contact (|F| > 1.5 N) was on the plate or on top of the
-arm (z > 1 cm), its arc and radial offset from the start hover (mm; arc > 0 toward the arm),
-the handle's start angle, and the stage outcomes.
+arm (z > 1 cm), its arc (modulo the arms' 90°) and radial offset from the start hover
+(mm; arc > 0 toward the arm), the handle's start angle, and the stage outcomes.
 """
 import re, math, sys
 truth_file, d = sys.argv[1], sys.argv[2]
@@ -30,7 +30,8 @@ for s in range(1000000,1000020):
     if land is None: print(s,'no contact', st); continue
     t,x,y,z=land
     phi=math.atan2(y-py,x-px); r=math.hypot(x-px,y-py); r0=math.hypot(hx-px,hy-py)
-    dphi=(phi-sp+math.pi)%(2*math.pi)-math.pi
+    # modulo the arms' 90°: touching down behind the next arm of the cross works as well
+    dphi=(phi-sp+math.pi/4)%(math.pi/2)-math.pi/4
     arm = z>0.01; n_arm+=arm; errs.append(dphi*r0*1000)
     print(s, 'arm-top' if arm else 'plate  ', f't={t:.2f} arc={dphi*r0*1000:+.1f}mm radial={(r-r0)*1000:+.1f}mm theta0={th:+.2f}', ' '.join(f"{a}={b[0]}" for a,b in st))
 import statistics
