@@ -12,6 +12,11 @@ use hire_bench::pipeline::default_runner;
 fn main() -> Result<()> {
     hire_bench::link_plugins();
     let out = std::env::temp_dir().join("hire-ablation-matrix-example");
+    // Start afresh: a finished cell or demo cache left by a run of other code or configs is
+    // refused by the matrix (its config hash or expert revision differs), by design.
+    if out.exists() {
+        std::fs::remove_dir_all(&out)?;
+    }
     let profile = Profile {
         name: "example".into(),
         demos_per_task: 3,
