@@ -86,7 +86,7 @@ fn main() -> Result<()> {
             w_ref: Vector6::new(1e9, -40.0, 12.0, f64::INFINITY, 0.0, 0.0),
             s: [true, true, true, false, false, false],
         };
-        let p = proj.project(&raw, m.as_ref(), &limits, 0.02);
+        let p = proj.project(&raw, m.as_ref(), &limits, None, 0.02);
         let cmd = &p.command;
         let rate_ok =
             (cmd.rho - rho0).abs() <= c.max_rho_rate.min(limits.max_rho_rate) * 0.02 + 1e-6;

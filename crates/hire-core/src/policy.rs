@@ -9,7 +9,8 @@
 
 use crate::{
     ActionChunk, AuthorityArbiter, Cce, ContactEntry, HybridCommand, HybridController, Image,
-    ImeCommand, Instant, InteractionManifold, Limits, Observation, Result, RobotState, WrenchLog,
+    ImeCommand, Instant, InteractionManifold, Limits, Observation, Pose, Result, RobotState,
+    WrenchLog,
 };
 
 /// The output of one reasoner decision.
@@ -117,11 +118,17 @@ pub struct Projection {
 /// Makes a raw executor command feasible for a manifold and the limits.
 pub trait Projector: Send {
     /// Project `raw`; `dt` is the executor period (s).
+    ///
+    /// `measured` is the measured TCP pose (world ← tcp) at this tick, where the caller has
+    /// one. On a monotone manifold it lets the ρ target fall back toward the measured ρ (never
+    /// below it): without it the target may never decrease, so a lead built up before a hard
+    /// stop could never be taken back and the tool would keep pushing against the stop.
     fn project(
         &mut self,
         raw: &ImeCommand,
         manifold: &dyn InteractionManifold,
         limits: &Limits,
+        measured: Option<&Pose>,
         dt: f64,
     ) -> Projection;
     /// Start a new interval from the chart coordinates of the entry pose.
@@ -181,7 +188,7 @@ pub fn ime_to_hybrid(
 }
 
 /// The chart coordinates of a pose as a zero-wrench, all-motion command (interval start).
-pub fn chart_command(manifold: &dyn InteractionManifold, pose: &crate::Pose) -> ImeCommand {
+pub fn chart_command(manifold: &dyn InteractionManifold, pose: &Pose) -> ImeCommand {
     let (rho, delta_perp) = manifold.chart(pose);
     ImeCommand {
         rho,

@@ -108,7 +108,9 @@ fn tick(s: &mut Setup) -> hire_core::BackendCommand {
     let ExecutorCommand::Manifold(raw) = out.command else {
         unreachable!("the IME returns manifold commands")
     };
-    let p = s.proj.project(&raw, s.manifold.as_ref(), &s.limits, 0.02);
+    let p = s
+        .proj
+        .project(&raw, s.manifold.as_ref(), &s.limits, None, 0.02);
     let hybrid = ime_to_hybrid(&p.command, s.manifold.as_ref(), 0.0);
     s.ctrl.step(&hybrid, &state, 1e-3)
 }

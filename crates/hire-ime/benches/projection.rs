@@ -17,7 +17,7 @@ fn bench(c: &mut Criterion) {
         c.bench_function(&format!("projection/{}", m.name()), |b| {
             b.iter(|| {
                 i = (i + 1) % raws.len();
-                black_box(p.project(black_box(&raws[i]), m.as_ref(), &limits, 0.02))
+                black_box(p.project(black_box(&raws[i]), m.as_ref(), &limits, None, 0.02))
             })
         });
     }

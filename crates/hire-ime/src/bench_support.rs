@@ -208,7 +208,13 @@ pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
             let mut p = BoxProjector::new();
             p.begin(&start);
             let (med, p99) = percentiles(n, |i| {
-                black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
+                black_box(p.project(
+                    black_box(&raws[i % raws.len()]),
+                    m.as_ref(),
+                    &limits,
+                    None,
+                    0.02,
+                ));
             });
             format!(
                 "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, box clamp)",
@@ -218,7 +224,13 @@ pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
             let mut p = QpProjector::new(qp.clone());
             p.begin(&start);
             let (med, p99) = percentiles(n, |i| {
-                black_box(p.project(black_box(&raws[i % raws.len()]), m.as_ref(), &limits, 0.02));
+                black_box(p.project(
+                    black_box(&raws[i % raws.len()]),
+                    m.as_ref(),
+                    &limits,
+                    None,
+                    0.02,
+                ));
             });
             format!(
                 "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, failures {}, mean {:.1} IPM iterations)",

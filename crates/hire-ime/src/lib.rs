@@ -48,7 +48,7 @@
 //! let raw = ImeCommand { rho: 0.005, delta_perp: DVector::zeros(2),
 //!                        w_ref: Vector6::new(0.0, 0.0, 3.0, 0.0, 0.0, 0.0),
 //!                        s: [false, false, true, false, false, false] };
-//! let cmd = projector.project(&raw, manifold.as_ref(), &limits, 0.02).command;
+//! let cmd = projector.project(&raw, manifold.as_ref(), &limits, None, 0.02).command;
 //! assert!((cmd.rho - limits.max_rho_rate * 0.02).abs() < 1e-9);
 //!
 //! let hybrid = ime_to_hybrid(&cmd, manifold.as_ref(), 1.0);

@@ -617,7 +617,7 @@ mod limits_under_random_networks {
                 state.wrench_tcp = Wrench::from_vector(hire_core::Frame::Tcp, Vector6::from(*w));
                 let out = ex.step(&ExecutorInput { t: state.t, wrist: Some(&img), state: &state, log: &log, entry: &entry, cce: &Cce::default(), chunk: None }).unwrap();
                 let ExecutorCommand::Manifold(raw) = out.command else { panic!("manifold command expected") };
-                let p = proj.project(&raw, manifold.as_ref(), &limits, 0.02);
+                let p = proj.project(&raw, manifold.as_ref(), &limits, None, 0.02);
                 let hybrid = ime_to_hybrid(&p.command, manifold.as_ref(), 0.0);
                 for _ in 0..20 {
                     let cmd = ctrl.step(&hybrid, &state, 1e-3);

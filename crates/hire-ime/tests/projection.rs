@@ -129,9 +129,9 @@ proptest! {
         let mut prev = start(m);
         p.begin(&prev);
         for raw in &raws {
-            let out = p.project(raw, m, &limits, dt).command;
+            let out = p.project(raw, m, &limits, None, dt).command;
             // A fallback returns the previous command with its own selection.
-            let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &out.s, dt);
+            let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, None, &out.s, dt);
             if boxed {
                 b.r_max = m.constraints().max_delta_perp;
             }
@@ -161,13 +161,13 @@ proptest! {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let (mut p, boxed) = projector_for(m);
         let prev = start(m);
-        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &s, dt);
+        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, None, &s, dt);
         if boxed {
             b.r_max = m.constraints().max_delta_perp;
         }
         let x = feasible_sample(&mut rng, m, &b, s, boxed);
         p.begin(&prev);
-        let out = p.project(&x, m, &limits, dt);
+        let out = p.project(&x, m, &limits, None, dt);
         prop_assert!(!out.fell_back);
         let y = out.command;
         prop_assert!(q_dist(&y, &x) < SOLVER_TOL, "{}: {:?} -> {:?}", m.name(), x, y);
@@ -189,10 +189,10 @@ proptest! {
         p.begin(&prev);
         let mut raw = raw;
         raw.delta_perp = DVector::from_fn(m.transverse_dim(), |i, _| raw.delta_perp[i]);
-        let out = p.project(&raw, m, &limits, dt);
+        let out = p.project(&raw, m, &limits, None, dt);
         prop_assert!(!out.fell_back);
         let best = q_dist(&out.command, &raw);
-        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, &raw.s, dt);
+        let mut b = TickBounds::new(&m.constraints(), &limits, prev.rho, None, &raw.s, dt);
         if boxed {
             b.r_max = m.constraints().max_delta_perp;
         }
@@ -227,7 +227,7 @@ proptest! {
         p.begin(&start(&m));
         let mut prev = 0.0;
         for raw in &raws {
-            let out = p.project(raw, &m, &limits, 0.02).command;
+            let out = p.project(raw, &m, &limits, None, 0.02).command;
             prop_assert!(out.rho >= prev, "rho went back from {} to {}", prev, out.rho);
             prev = out.rho;
         }
@@ -254,7 +254,7 @@ proptest! {
         let (mut p, _) = projector_for(m);
         p.begin(&start(m));
         let raw = ImeCommand { rho: 0.0, delta_perp: DVector::zeros(m.transverse_dim()), w_ref, s };
-        let out = p.project(&raw, m, &limits, 0.02).command;
+        let out = p.project(&raw, m, &limits, None, 0.02).command;
         for i in 0..6 {
             let scale = if i < 3 { 1.0 } else { 0.1 };
             if s[i] {
@@ -284,7 +284,10 @@ fn solver_structures_are_reused() {
     for k in 0..50 {
         raw.rho = 0.001 * k as f64;
         raw.w_ref[2] = 3.0 + 0.01 * k as f64;
-        assert!(!p.project(&raw, &m, &Limits::default(), 0.02).fell_back);
+        assert!(
+            !p.project(&raw, &m, &Limits::default(), None, 0.02)
+                .fell_back
+        );
     }
     assert_eq!(
         p.cached_structures(),
@@ -292,7 +295,7 @@ fn solver_structures_are_reused() {
         "one selection pattern, one solver"
     );
     raw.s = [true, true, true, false, false, false];
-    p.project(&raw, &m, &Limits::default(), 0.02);
+    p.project(&raw, &m, &Limits::default(), None, 0.02);
     assert_eq!(p.cached_structures(), 2);
     assert_eq!(p.failures(), 0);
 }
@@ -322,11 +325,11 @@ fn failed_solve_returns_last_safe_command_and_counts() {
         w_ref: Vector6::new(4.0, 1.0, 5.0, 0.1, 0.0, 0.0),
         s: [true, true, true, true, false, false],
     };
-    let out = p.project(&raw, &m, &Limits::default(), 0.02);
+    let out = p.project(&raw, &m, &Limits::default(), None, 0.02);
     assert!(out.fell_back);
     assert_eq!(out.command, safe);
     assert_eq!(p.failures(), 1);
-    p.project(&raw, &m, &Limits::default(), 0.02);
+    p.project(&raw, &m, &Limits::default(), None, 0.02);
     assert_eq!(p.failures(), 2);
 }
 
@@ -351,7 +354,7 @@ fn box_projector_clamps_per_axis() {
         w_ref: Vector6::new(100.0, 1.0, 0.0, 0.0, 0.0, 0.0),
         s: [true, false, false, false, false, false],
     };
-    let out = p.project(&raw, &m, &limits, 0.02).command;
+    let out = p.project(&raw, &m, &limits, None, 0.02).command;
     assert!((out.rho - limits.max_rho_rate * 0.02).abs() < 1e-15);
     assert_eq!(
         out.delta_perp[0], 0.01,
@@ -360,4 +363,87 @@ fn box_projector_clamps_per_axis() {
     assert_eq!(out.delta_perp[1], 0.0, "NaN replaced by the previous value");
     assert_eq!(out.w_ref[0], limits.max_wrench[0]);
     assert_eq!(out.w_ref[1], 0.0);
+}
+
+/// The latch's failure mode before the measured floor: the handle stops (end-stop) while the ρ
+/// target leads it; the network asks for "no lead" (raw ρ = measured ρ). With the measured pose
+/// the target comes back to the handle at the rate bound and stops there (never behind it);
+/// without it the monotone bound keeps the lead, and the tool keeps pushing the stop.
+#[test]
+fn monotone_target_falls_back_to_the_measured_rho_never_below() {
+    use hire_ime::manifolds::{Rotation, RotationParams, Turn};
+    use nalgebra::{Isometry3, Vector3};
+    let entry = Isometry3::translation(0.03, 0.0, 0.0);
+    let m = Rotation::new(
+        Vector3::zeros(),
+        Vector3::z(),
+        Turn::Ccw,
+        &entry,
+        &RotationParams::default(),
+    )
+    .unwrap();
+    assert!(m.constraints().monotone);
+    let limits = Limits {
+        max_rho_rate: 0.5,
+        ..Limits::default()
+    };
+    let dt = 0.02;
+    let (held, lead) = (1.0, 0.08);
+    let measured = m.embed(held, &DVector::zeros(1));
+    let cmd = |rho: f64| ImeCommand {
+        rho,
+        delta_perp: DVector::zeros(1),
+        w_ref: Vector6::zeros(),
+        s: [false; 6],
+    };
+    for qp in [true, false] {
+        let mut p: Box<dyn Projector> = if qp {
+            Box::new(QpProjector::new(QpConfig::default()))
+        } else {
+            Box::new(BoxProjector::new())
+        };
+        p.begin(&cmd(held + lead));
+        // Without a measurement: the lead stays, whatever the network asks.
+        for _ in 0..10 {
+            let out = p.project(&cmd(held - 0.5), &m, &limits, None, dt).command;
+            assert!(
+                (out.rho - (held + lead)).abs() < 1e-9,
+                "qp={qp}: {}",
+                out.rho
+            );
+        }
+        // With it: back toward the handle at ≤ max_rho_rate, and never below the handle, even
+        // when the network asks for ρ behind it.
+        let mut prev = held + lead;
+        for tick in 0..40 {
+            let ask = if tick % 2 == 0 { held } else { held - 0.5 };
+            let out = p
+                .project(&cmd(ask), &m, &limits, Some(&measured), dt)
+                .command;
+            assert!(
+                out.rho >= held - 1e-6,
+                "qp={qp}, tick {tick}: {} behind the handle",
+                out.rho
+            );
+            assert!(
+                prev - out.rho <= limits.max_rho_rate * dt + 1e-9,
+                "rate bound"
+            );
+            prev = out.rho;
+        }
+        assert!(
+            (prev - held).abs() < 1e-6,
+            "qp={qp}: the lead was taken back ({prev})"
+        );
+        // The measurement ahead of the target: the floor is the previous target, as before.
+        let ahead = m.embed(held + 0.3, &DVector::zeros(1));
+        let out = p
+            .project(&cmd(held - 0.5), &m, &limits, Some(&ahead), dt)
+            .command;
+        assert!(
+            (out.rho - prev).abs() < 1e-6,
+            "qp={qp}: {} below the previous target",
+            out.rho
+        );
+    }
 }

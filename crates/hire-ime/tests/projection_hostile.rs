@@ -389,7 +389,7 @@ fn tick_bounds(
     dt: f64,
 ) -> TickBounds {
     let c = m.constraints();
-    let mut b = TickBounds::new(&c, limits, prev_rho, s, dt);
+    let mut b = TickBounds::new(&c, limits, prev_rho, None, s, dt);
     if m.name() == "cartesian" {
         b.r_max = c.max_delta_perp;
     }
@@ -431,7 +431,7 @@ fn run_sequence(
         let mut raw = raw.clone();
         raw.delta_perp =
             DVector::from_fn(dim, |i, _| raw.delta_perp.get(i).copied().unwrap_or(0.0));
-        let out = p.project(&raw, m, limits, dt);
+        let out = p.project(&raw, m, limits, None, dt);
         let x = sanitize(&raw, &prev, dim);
         let b = tick_bounds(m, limits, prev.rho, &x.s, dt);
         tally.ticks += 1;
@@ -594,7 +594,7 @@ proptest! {
         let x = ImeCommand { rho, delta_perp: d, w_ref: w, s };
         let mut p: Box<dyn Projector> = hire_ime::projector_for(m, &QpConfig::default());
         p.begin(&prev);
-        let out = p.project(&x, m, &limits, dt);
+        let out = p.project(&x, m, &limits, None, dt);
         prop_assert!(!out.fell_back, "{}: fell back on a feasible raw {:?} (limits {:?})", m.name(), x, limits);
         prop_assert_eq!(out.command, x);
     }
@@ -655,7 +655,7 @@ fn regression_surface_force_is_not_rotated() {
         w_ref: Vector6::new(-17338.77, 7958.14, -5.415, 0.00357, 1.2416, -4.5130),
         s: [true; 6],
     };
-    let out = p.project(&raw, &m, &limits, 1.0);
+    let out = p.project(&raw, &m, &limits, None, 1.0);
     assert!(!out.fell_back);
     let w = out.command.w_ref;
     for (got, want) in [(w[0], -14.870), (w[1], 6.825), (w[2], 15.000)] {
@@ -680,7 +680,7 @@ fn regression_surface_force_is_not_rotated() {
         w_ref: Vector6::new(100.0, 0.0, 4000.0, 0.0, 0.0, 0.0),
         ..raw
     };
-    let out2 = p.project(&raw2, &m, &big, 1.0);
+    let out2 = p.project(&raw2, &m, &big, None, 1.0);
     assert!(!out2.fell_back);
     assert_eq!(out2.command.w_ref, raw2.w_ref, "feasible: unchanged");
 }
@@ -709,7 +709,7 @@ fn regression_insertion_feasible_raw_is_kept() {
         w_ref: Vector6::new(-25.23, 1391.63, 0.640, 0.0, 0.0, 0.0),
         s: [true, true, true, false, false, false],
     };
-    let out = p.project(&raw, &m, &limits, 0.02);
+    let out = p.project(&raw, &m, &limits, None, 0.02);
     assert!(!out.fell_back);
     assert_eq!(out.command, raw);
     assert_eq!(p.fallbacks(), 0);
@@ -747,9 +747,9 @@ fn fallback_is_feasible_this_tick() {
         w_ref: Vector6::new(0.0, 0.0, 3.0, 0.0, 0.0, 0.0),
         s: [false, false, true, false, false, false],
     };
-    let out = p.project(&raw, &m, &limits, 0.02);
+    let out = p.project(&raw, &m, &limits, None, 0.02);
     assert!(out.fell_back);
-    let b = TickBounds::new(&m.constraints(), &limits, prev.rho, &raw.s, 0.02);
+    let b = TickBounds::new(&m.constraints(), &limits, prev.rho, None, &raw.s, 0.02);
     feasible_rel(&out.command, &b, &m.constraints(), false, 0.0).unwrap();
     assert_eq!(
         out.command.w_ref,

@@ -401,6 +401,49 @@ fn manifold_commands_are_projected_and_failures_counted() {
     assert!(b.sent().iter().all(|c| limits.admits(c)));
 }
 
+/// Each executor tick hands the projector the measured TCP pose (a monotone manifold's ρ
+/// floor is the measured ρ: without it a lead could never be taken back at a hard stop).
+#[test]
+fn the_projector_sees_the_measured_pose_of_each_tick() {
+    use hire_core::{ImeCommand, InteractionManifold, Pose, Projection, Projector};
+    use std::sync::{Arc, Mutex};
+    struct Seen(Arc<Mutex<Vec<Option<Pose>>>>);
+    impl Projector for Seen {
+        fn project(
+            &mut self,
+            raw: &ImeCommand,
+            _m: &dyn InteractionManifold,
+            _l: &Limits,
+            measured: Option<&Pose>,
+            _dt: f64,
+        ) -> Projection {
+            self.0.lock().unwrap().push(measured.copied());
+            Projection {
+                command: raw.clone(),
+                fell_back: false,
+            }
+        }
+        fn begin(&mut self, _start: &ImeCommand) {}
+        fn failures(&self) -> u64 {
+            0
+        }
+    }
+    let limits = Limits::default();
+    let seen = Arc::new(Mutex::new(Vec::new()));
+    let mut parts = executor_parts(ManifoldExecutor::new(0));
+    parts.projector = Box::new(Seen(seen.clone()));
+    let mut p = policy(ScriptReasoner::new(hover), Some(parts), &limits);
+    let mut b = scripted_backend(|t| if (0.5..1.5).contains(&t) { 4.0 } else { 0.0 });
+    let rec = run_episode(&mut p, &mut b, &cfg(2.0), 6).unwrap();
+    let seen = seen.lock().unwrap();
+    assert_eq!(seen.len() as u64, rec.telemetry.intervals[0].executor_steps);
+    assert!(seen.len() > 40);
+    for m in seen.iter() {
+        let m = m.expect("every tick has a measured pose");
+        assert!(m.translation.vector.iter().all(|x| x.is_finite()), "{m:?}");
+    }
+}
+
 #[test]
 fn an_always_active_executor_runs_from_the_start_with_the_latest_context() {
     let limits = Limits::default();

@@ -1,7 +1,7 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
-use super::{exact_projection, previous_or_initial, sanitize, TickBounds};
-use hire_core::{ImeCommand, InteractionManifold, Limits, Projection, Projector};
+use super::{exact_projection, measured_rho, previous_or_initial, sanitize, TickBounds};
+use hire_core::{ImeCommand, InteractionManifold, Limits, Pose, Projection, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
 /// into the manifold's `±max_delta_perp` (a displacement bound of the cartesian chart, so
@@ -28,13 +28,21 @@ impl Projector for BoxProjector {
         raw: &ImeCommand,
         manifold: &dyn InteractionManifold,
         limits: &Limits,
+        measured: Option<&Pose>,
         dt: f64,
     ) -> Projection {
         let c = manifold.constraints();
         let dim = manifold.transverse_dim();
         let prev = previous_or_initial(self.last.as_ref(), &c, dim);
         let x = sanitize(raw, &prev, dim);
-        let mut bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
+        let mut bounds = TickBounds::new(
+            &c,
+            limits,
+            prev.rho,
+            measured_rho(manifold, measured),
+            &x.s,
+            dt,
+        );
         // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:
         // only the manifold's own box applies (the twist caps bound how fast it is reached).
         bounds.r_max = if c.max_delta_perp.is_finite() {

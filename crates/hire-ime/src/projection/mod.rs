@@ -2,7 +2,9 @@
 //!
 //! Given the raw `U_nn = (ρ, δ⊥, W, S)` and the previous command, find the closest
 //! `x = (ρ, δ⊥, W)` in the weighted norm ‖x − x_nn‖_Q subject to
-//! - `ρ_min ≤ ρ ≤ ρ_max`, `|ρ − ρ_prev| ≤ ρ̇_max Δt`, and `ρ ≥ ρ_prev` on monotone manifolds;
+//! - `ρ_min ≤ ρ ≤ ρ_max`, `|ρ − ρ_prev| ≤ ρ̇_max Δt`, and on monotone manifolds
+//!   `ρ ≥ min(ρ_prev, ρ_meas)`, with `ρ_meas` the chart of the measured pose (`ρ ≥ ρ_prev`
+//!   without one): the target never moves back behind the tool, but a lead can be taken back;
 //! - `‖δ⊥‖₂ ≤ r_max` (second-order cone);
 //! - `|W_i| ≤ W_max,i` (box) and `W_i = 0` where `S_i = 0` (zero cone);
 //! - on surfaces `‖(W_t1, W_t2)‖ ≤ μ W_n` (second-order cone).
@@ -35,7 +37,7 @@
 //! let raw = ImeCommand { rho: -1.0, delta_perp: DVector::from_element(1, f64::NAN),
 //!                        w_ref: Vector6::new(0.0, 0.0, 3.0, 0.0, 0.0, 0.0),
 //!                        s: [false, false, true, false, false, false] };
-//! let out = qp.project(&raw, &m, &Limits::default(), 0.02);
+//! let out = qp.project(&raw, &m, &Limits::default(), None, 0.02);
 //! assert!(!out.fell_back);
 //! assert!(out.command.rho >= 0.0);               // monotone: never below the previous ρ
 //! assert!((out.command.w_ref[2] - 3.0).abs() < 1e-6 && out.command.w_ref[0] == 0.0);
@@ -52,7 +54,7 @@ pub use qp::{QpConfig, QpProjector, QpStats, MAX_DISAGREEMENT};
 // `ManifoldProjector` (below) dispatches per tick on the manifold's `projection()`.
 
 use hire_core::{
-    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, ProjectionKind, Projector,
+    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Pose, ProjectionKind, Projector,
 };
 use nalgebra::{DVector, Vector6};
 
@@ -77,10 +79,15 @@ impl TickBounds {
     /// Bounds for moving on from `prev` in `dt` seconds.
     ///
     /// The previous ρ is first clamped into `[ρ_min, ρ_max]`, so the interval is never empty.
+    /// On a monotone manifold ρ may not fall below `min(ρ_prev, ρ_measured)`: a target ahead
+    /// of the measured ρ may be taken back toward it (at the rate bound), never behind it, and
+    /// never below the previous target while the measurement is ahead of it. Without a finite
+    /// `measured_rho` the floor is `ρ_prev`.
     pub fn new(
         c: &ManifoldConstraints,
         limits: &Limits,
         prev_rho: f64,
+        measured_rho: Option<f64>,
         s: &[bool; 6],
         dt: f64,
     ) -> Self {
@@ -99,7 +106,11 @@ impl TickBounds {
         };
         let mut lo = (prev - rate * dt).max(lo_r);
         if c.monotone {
-            lo = lo.max(prev);
+            let floor = match measured_rho {
+                Some(m) if m.is_finite() => prev.min(m),
+                _ => prev,
+            };
+            lo = lo.max(floor);
         }
         let hi = (prev + rate * dt).min(hi_r);
         let mut w_max = Vector6::zeros();
@@ -260,12 +271,13 @@ impl Projector for ManifoldProjector {
         raw: &ImeCommand,
         manifold: &dyn InteractionManifold,
         limits: &Limits,
+        measured: Option<&Pose>,
         dt: f64,
     ) -> hire_core::Projection {
         if self.force_box || manifold.projection() == ProjectionKind::Box {
-            self.boxed.project(raw, manifold, limits, dt)
+            self.boxed.project(raw, manifold, limits, measured, dt)
         } else {
-            self.qp.project(raw, manifold, limits, dt)
+            self.qp.project(raw, manifold, limits, measured, dt)
         }
     }
 
@@ -277,6 +289,16 @@ impl Projector for ManifoldProjector {
     fn failures(&self) -> u64 {
         self.qp.failures() + self.boxed.failures()
     }
+}
+
+/// The chart ρ of a measured pose, where there is one and it is finite.
+pub(crate) fn measured_rho(
+    manifold: &dyn InteractionManifold,
+    measured: Option<&Pose>,
+) -> Option<f64> {
+    measured
+        .map(|p| manifold.chart(p).0)
+        .filter(|r| r.is_finite())
 }
 
 /// The previous command of a projector if it fits this manifold's transverse dimension, else

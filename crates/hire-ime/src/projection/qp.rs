@@ -1,11 +1,11 @@
 //! The Clarabel projection QP.
 
 use super::exact::{effective_mu, exact_projection, friction_axes, safe_norm};
-use super::{previous_or_initial, sanitize, TickBounds};
+use super::{measured_rho, previous_or_initial, sanitize, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use hire_core::{
-    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projection, Projector,
+    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Pose, Projection, Projector,
 };
 use serde::{Deserialize, Serialize};
 
@@ -469,13 +469,21 @@ impl Projector for QpProjector {
         raw: &ImeCommand,
         manifold: &dyn InteractionManifold,
         limits: &Limits,
+        measured: Option<&Pose>,
         dt: f64,
     ) -> Projection {
         let c = manifold.constraints();
         let dim = manifold.transverse_dim();
         let prev = previous_or_initial(self.last.as_ref(), &c, dim);
         let x = sanitize(raw, &prev, dim);
-        let bounds = TickBounds::new(&c, limits, prev.rho, &x.s, dt);
+        let bounds = TickBounds::new(
+            &c,
+            limits,
+            prev.rho,
+            measured_rho(manifold, measured),
+            &x.s,
+            dt,
+        );
         self.stats.solves += 1;
         let exact = exact_projection(&x, &bounds, &c, false);
         let (st, sig) = self.structure(&c, &bounds, dim);
@@ -546,6 +554,6 @@ pub(crate) fn fallback(
     dt: f64,
 ) -> ImeCommand {
     let both: [bool; 6] = std::array::from_fn(|i| prev.s[i] && s[i]);
-    let b = TickBounds::new(c, limits, prev.rho, &both, dt);
+    let b = TickBounds::new(c, limits, prev.rho, None, &both, dt);
     exact_projection(prev, &b, c, false)
 }

@@ -70,6 +70,7 @@ impl<'a> Runtime<'a> {
                             &raw,
                             ctx.manifold.as_ref(),
                             &self.cfg.limits,
+                            Some(&self.measured_pose),
                             exec_dt,
                         );
                         if p.fell_back {

@@ -296,6 +296,7 @@ impl Projector for BoxProjector {
         raw: &ImeCommand,
         _m: &dyn InteractionManifold,
         _l: &Limits,
+        _measured: Option<&Pose>,
         _dt: f64,
     ) -> Projection {
         let ok = raw.rho.is_finite() && raw.delta_perp.iter().all(|x| x.is_finite());
