@@ -136,6 +136,19 @@ pub fn metrics_dict<'py>(py: Python<'py>, m: &BTreeMap<String, f64>) -> PyResult
     Ok(d)
 }
 
+/// The metrics defined so far (hire-sim reports a metric that has no data yet, e.g. the
+/// latch's rotation RMSE before the handle moved, as NaN; those are left out).
+pub fn defined_metrics_dict<'py>(
+    py: Python<'py>,
+    m: &BTreeMap<String, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    for (k, v) in m.iter().filter(|(_, v)| !v.is_nan()) {
+        d.set_item(k, v)?;
+    }
+    Ok(d)
+}
+
 /// Stage outcomes as `{name: {"success": bool, "t": seconds or None}}` (task order kept).
 pub fn stages_dict<'py>(
     py: Python<'py>,

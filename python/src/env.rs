@@ -12,7 +12,7 @@
 //! the episode start: `configs/hire.toml`).
 
 use crate::convert::{
-    arr1, arr2, decision_dict, fixed, image_array, metrics_dict, pose_from_slice, pose_to_array,
+    arr1, arr2, decision_dict, defined_metrics_dict, fixed, image_array, pose_from_slice, pose_to_array,
     selection, stages_dict, toml_table, vec6,
 };
 use crate::err;
@@ -221,7 +221,7 @@ impl SimEnv {
         d.set_item("seed", sim.seed())?;
         d.set_item("stage", sim.current_stage())?;
         d.set_item("stages", stages_dict(py, &sim.stage_outcomes())?)?;
-        d.set_item("metrics", metrics_dict(py, &sim.metrics())?)?;
+        d.set_item("metrics", defined_metrics_dict(py, &sim.metrics())?)?;
         d.set_item("failure", sim.failure())?;
         d.set_item("decision", decision_dict(py, sim.decision_point().as_ref())?)?;
         d.set_item("instruction", sim.instruction())?;

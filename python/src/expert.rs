@@ -10,8 +10,14 @@
 //! last step go to hire-ime's `contact-hysteresis` arbiter (authority switches reset the
 //! controller), the script ticks once, the chunk is remade every 200 ms (and at a switch to
 //! the reasoner) and sampled at the end of the coming step, the contact command is taken
-//! every step, and hire-ime's `selection-hybrid` controller (the one hire-bench's experts use,
-//! default parameters) steps once over the control period. The result is the action.
+//! every step. The script ticks once per physics step of the coming period (its integrators
+//! advance by the 1 ms physics step, so one tick per 20 ms would run them 20× too slowly), on
+//! the state at the period's start. The hybrid command becomes the action through
+//! `Limits::command` (pose, wrench, force axes, frame, gripper, the limits' speed and
+//! acceleration caps): the arm's own 1 kHz interpolator and force loop shape it, as they
+//! shape any command a policy sends. Alternatively (`controller="selection-hybrid"`),
+//! hire-ime's `selection-hybrid` controller (hire-bench's) steps once per period; on 10 seeds
+//! per task that overloaded one latch episode the arm-shaped command completed.
 
 use crate::convert::{arr1, pose_to_array, toml_table};
 use crate::env::{command_to_dict, sim_config, SimEnv, CONTROL_DT};
@@ -62,31 +68,59 @@ struct State {
     hybrid: Option<HybridCommand>,
 }
 
+/// How the expert's hybrid command becomes the env's action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shaping {
+    /// `Limits::command`: the hybrid command's pose, wrench, axes, frame and gripper under the
+    /// limits' caps; the arm's own 1 kHz interpolator and force loop shape it.
+    Arm,
+    /// hire-ime's `selection-hybrid` controller stepped once per control period.
+    SelectionHybrid,
+}
+
 /// hire-sim's scripted expert for the task of a `SimEnv`, acting through the env's actions.
 #[pyclass(module = "hire._hire")]
 pub struct Expert {
     cfg: ExpertConfig,
+    controller: Shaping,
     record: RecordConfig,
     state: Mutex<State>,
 }
 
 #[pymethods]
 impl Expert {
-    /// `Expert(env, **settings)`: settings are hire-sim's `ExpertConfig` keys (`noise`,
-    /// `recovery_prob`, `fault`, `approach_offset_prob`; defaults as in hire-bench's demos).
+    /// `Expert(env, controller="arm", **settings)`: settings are hire-sim's `ExpertConfig`
+    /// keys (`noise`, `recovery_prob`, `fault`, `approach_offset_prob`; defaults as in
+    /// hire-bench's demos). `controller`: `"arm"` (the hybrid command as the arm's command,
+    /// shaped by the arm's own 1 kHz interpolator and force loop) or `"selection-hybrid"`
+    /// (hire-ime's controller stepped once per 20 ms).
     #[new]
-    #[pyo3(signature = (env, **settings))]
-    fn py_new(env: PyRef<'_, SimEnv>, settings: Option<Bound<'_, PyDict>>) -> PyResult<Self> {
+    #[pyo3(signature = (env, controller="arm", **settings))]
+    fn py_new(
+        env: PyRef<'_, SimEnv>,
+        controller: &str,
+        settings: Option<Bound<'_, PyDict>>,
+    ) -> PyResult<Self> {
+        let controller = match controller {
+            "arm" => Shaping::Arm,
+            "selection-hybrid" => Shaping::SelectionHybrid,
+            other => {
+                return Err(err(format!(
+                    "controller = {other:?}: expected \"arm\" or \"selection-hybrid\""
+                )))
+            }
+        };
         let cfg = expert_config(settings.as_ref())?;
-        let (arbiter, controller) = expert_parts(env.limits()).map_err(crate::err)?;
+        let (arbiter, hybrid_controller) = expert_parts(env.limits()).map_err(crate::err)?;
         Ok(Expert {
             cfg,
+            controller,
             record: RecordConfig::default(),
             state: Mutex::new(State {
                 episode: None,
                 script: None,
                 arbiter,
-                controller,
+                controller: hybrid_controller,
                 auth: Authority::Reasoner,
                 chunk: None,
                 hybrid: None,
@@ -153,10 +187,9 @@ impl Expert {
             st.hybrid = Some(hybrid.clone());
             let state = sim.robot_state();
             let limits = envr.limits();
-            let bc = if std::env::var_os("HIRE_EXPERT_DIRECT").is_some() {
-                limits.command(&hybrid)
-            } else {
-                st.controller.step(&hybrid, &state, CONTROL_DT)
+            let bc = match self.controller {
+                Shaping::Arm => limits.command(&hybrid),
+                Shaping::SelectionHybrid => st.controller.step(&hybrid, &state, CONTROL_DT),
             };
             limits
                 .clamp(&bc)
