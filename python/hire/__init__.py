@@ -176,6 +176,16 @@ class HireEnv(gym.Env):
         return n / self._core.bench_steps(n, seed)
 
 
+for _task in TASKS:
+    # gymnasium.make("hire/Latch-v0", ...) etc., with Gymnasium's wrappers.
+    gym.register(
+        id=f"hire/{_task.capitalize()}-v0",
+        entry_point="hire:HireEnv",
+        kwargs={"task": _task},
+        max_episode_steps=None,
+    )
+
+
 def make(task: str, **kwargs: Any) -> HireEnv:
     """``make(task, render_mode=None, images=True, overlay_file=None, **overlay)``.
 

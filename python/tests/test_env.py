@@ -20,6 +20,16 @@ def test_gymnasium_env_checker_passes(task):
     check_env(env, skip_render_check=False)
 
 
+def test_registered_with_gymnasium():
+    import gymnasium
+
+    env = gymnasium.make("hire/Connector-v0", images=False, socket_x=[0.002, 0.002])
+    obs, info = env.reset(seed=0)
+    assert env.unwrapped.task == "connector" and "wrist" not in obs
+    obs, r, te, tr, info = env.step(env.unwrapped.hold_action())
+    assert info["t"] == pytest.approx(hire.CONTROL_DT)
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_same_seed_same_episode_other_seed_another(task):
     def rollout(seed, n=40):
