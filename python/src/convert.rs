@@ -68,16 +68,27 @@ pub fn floats(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Vec<f64>> {
     let arr = np
         .call_method1("asarray", (obj, "float64"))
         .and_then(|a| a.call_method0("ravel"))
-        .map_err(|e| err(format!("{what}: expected numbers, got an object NumPy cannot convert ({e})")))?;
+        .map_err(|e| {
+            err(format!(
+                "{what}: expected numbers, got an object NumPy cannot convert ({e})"
+            ))
+        })?;
     let a = arr
         .cast_into::<PyArray1<f64>>()
         .map_err(|e| err(format!("{what}: expected numbers ({e})")))?;
     let ro = a.readonly();
-    Ok(ro.as_slice().map(|s| s.to_vec()).unwrap_or_else(|_| ro.to_vec().unwrap_or_default()))
+    Ok(ro
+        .as_slice()
+        .map(|s| s.to_vec())
+        .unwrap_or_else(|_| ro.to_vec().unwrap_or_default()))
 }
 
 /// Exactly `N` numbers, or an error naming `what` and the expected length and units.
-pub fn fixed<const N: usize>(obj: &Bound<'_, PyAny>, what: &str, units: &str) -> PyResult<[f64; N]> {
+pub fn fixed<const N: usize>(
+    obj: &Bound<'_, PyAny>,
+    what: &str,
+    units: &str,
+) -> PyResult<[f64; N]> {
     let v = floats(obj, what)?;
     v.as_slice().try_into().map_err(|_| {
         err(format!(
@@ -94,7 +105,11 @@ pub fn vec6(obj: &Bound<'_, PyAny>, what: &str, units: &str) -> PyResult<Vector6
 
 /// A selection of 6 axes (`True` / non-zero = wrench-regulated).
 pub fn selection(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<[bool; 6]> {
-    let v = fixed::<6>(obj, what, "one flag per axis [x, y, z, rx, ry, rz], 1 = force")?;
+    let v = fixed::<6>(
+        obj,
+        what,
+        "one flag per axis [x, y, z, rx, ry, rz], 1 = force",
+    )?;
     Ok(v.map(|x| x != 0.0))
 }
 
@@ -104,7 +119,10 @@ pub fn arr1<'py>(py: Python<'py>, v: &[f64]) -> Bound<'py, PyArray1<f64>> {
 }
 
 /// A 2-D float64 NumPy array from rows of `N` values.
-pub fn arr2<'py, const N: usize>(py: Python<'py>, rows: &[[f64; N]]) -> PyResult<Bound<'py, PyAny>> {
+pub fn arr2<'py, const N: usize>(
+    py: Python<'py>,
+    rows: &[[f64; N]],
+) -> PyResult<Bound<'py, PyAny>> {
     let flat: Vec<f64> = rows.iter().flat_map(|r| r.iter().copied()).collect();
     Ok(PyArray1::from_vec(py, flat)
         .reshape([rows.len(), N])?
@@ -128,7 +146,10 @@ pub fn image_array<'py>(
 }
 
 /// A `{name: value}` dict of metrics.
-pub fn metrics_dict<'py>(py: Python<'py>, m: &BTreeMap<String, f64>) -> PyResult<Bound<'py, PyDict>> {
+pub fn metrics_dict<'py>(
+    py: Python<'py>,
+    m: &BTreeMap<String, f64>,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (k, v) in m {
         d.set_item(k, v)?;

@@ -1,10 +1,12 @@
 //! Demonstration datasets: recording with hire-sim's generator (`write_dataset`, the format
 //! hire-bench trains on) and reading (`read_dataset`) into dicts of NumPy arrays.
 
-use crate::convert::{arr1, arr2, decision_dict, image_array, metrics_dict, pose_to_array, stages_dict};
+use crate::convert::{
+    arr1, arr2, decision_dict, image_array, metrics_dict, pose_to_array, stages_dict,
+};
 use crate::env::sim_config;
-use crate::expert::{expert_config, expert_parts};
 use crate::err;
+use crate::expert::{expert_config, expert_parts};
 use hire_core::dataset::Episode;
 use hire_core::{AuthorityArbiter, HybridController, Image};
 use hire_sim::dataset::{read_dataset, write_dataset, DatasetConfig};
@@ -84,7 +86,10 @@ fn stack<'py>(py: Python<'py>, imgs: &[&Image]) -> PyResult<Option<Bound<'py, Py
         return Ok(None);
     };
     let (h, w, c) = (first.height, first.width, first.channels);
-    if imgs.iter().any(|i| (i.height, i.width, i.channels) != (h, w, c)) {
+    if imgs
+        .iter()
+        .any(|i| (i.height, i.width, i.channels) != (h, w, c))
+    {
         return Err(err(format!(
             "images of view `{}` have different shapes in one episode",
             first.name
@@ -128,11 +133,44 @@ fn episode_dict<'py>(py: Python<'py>, ep: &Episode) -> PyResult<Bound<'py, PyDic
     // Reasoner samples (5 Hz).
     let r = PyDict::new(py);
     let rs = &ep.reasoner;
-    r.set_item("t", arr1(py, &rs.iter().map(|s| s.obs.t.as_secs_f64()).collect::<Vec<_>>()))?;
-    r.set_item("tcp_pose", arr2(py, &rs.iter().map(|s| pose_to_array(&s.obs.tcp_pose)).collect::<Vec<_>>())?)?;
-    r.set_item("tcp_twist", arr2(py, &rs.iter().map(|s| wrench6_twist(&s.obs.tcp_twist)).collect::<Vec<_>>())?)?;
-    r.set_item("gripper", arr1(py, &rs.iter().map(|s| s.obs.gripper).collect::<Vec<_>>()))?;
-    r.set_item("wrench", arr2(py, &rs.iter().map(|s| wrench6(&s.obs.wrench)).collect::<Vec<_>>())?)?;
+    r.set_item(
+        "t",
+        arr1(
+            py,
+            &rs.iter().map(|s| s.obs.t.as_secs_f64()).collect::<Vec<_>>(),
+        ),
+    )?;
+    r.set_item(
+        "tcp_pose",
+        arr2(
+            py,
+            &rs.iter()
+                .map(|s| pose_to_array(&s.obs.tcp_pose))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    r.set_item(
+        "tcp_twist",
+        arr2(
+            py,
+            &rs.iter()
+                .map(|s| wrench6_twist(&s.obs.tcp_twist))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    r.set_item(
+        "gripper",
+        arr1(py, &rs.iter().map(|s| s.obs.gripper).collect::<Vec<_>>()),
+    )?;
+    r.set_item(
+        "wrench",
+        arr2(
+            py,
+            &rs.iter()
+                .map(|s| wrench6(&s.obs.wrench))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
     let h = rs.iter().map(|s| s.target.actions.len()).max().unwrap_or(0);
     let mut tp: Vec<f64> = Vec::with_capacity(rs.len() * h * 7);
     let mut tg: Vec<f64> = Vec::with_capacity(rs.len() * h);
@@ -152,14 +190,31 @@ fn episode_dict<'py>(py: Python<'py>, ep: &Episode) -> PyResult<Bound<'py, PyDic
             }
         }
     }
-    r.set_item("target_pose", PyArray1::from_vec(py, tp).reshape([rs.len(), h, 7])?)?;
-    r.set_item("target_gripper", PyArray1::from_vec(py, tg).reshape([rs.len(), h])?)?;
+    r.set_item(
+        "target_pose",
+        PyArray1::from_vec(py, tp).reshape([rs.len(), h, 7])?,
+    )?;
+    r.set_item(
+        "target_gripper",
+        PyArray1::from_vec(py, tg).reshape([rs.len(), h])?,
+    )?;
     r.set_item("target_dt", rs.first().map(|s| s.target.dt).unwrap_or(0.1))?;
-    r.set_item("stage", rs.iter().map(|s| s.stage.clone()).collect::<Vec<_>>())?;
-    r.set_item("in_contact", bools(py, rs.iter().map(|s| s.in_contact).collect()))?;
+    r.set_item(
+        "stage",
+        rs.iter().map(|s| s.stage.clone()).collect::<Vec<_>>(),
+    )?;
+    r.set_item(
+        "in_contact",
+        bools(py, rs.iter().map(|s| s.in_contact).collect()),
+    )?;
     r.set_item(
         "decision_label",
-        i64s(py, rs.iter().map(|s| s.decision.as_ref().map(|d| d.label as i64).unwrap_or(-1)).collect()),
+        i64s(
+            py,
+            rs.iter()
+                .map(|s| s.decision.as_ref().map(|d| d.label as i64).unwrap_or(-1))
+                .collect(),
+        ),
     )?;
     let decisions = PyList::empty(py);
     for s in rs {
@@ -187,31 +242,96 @@ fn episode_dict<'py>(py: Python<'py>, ep: &Episode) -> PyResult<Bound<'py, PyDic
     // Executor samples (50 Hz, in contact).
     let x = PyDict::new(py);
     let es = &ep.executor;
-    x.set_item("t", arr1(py, &es.iter().map(|s| s.state.t.as_secs_f64()).collect::<Vec<_>>()))?;
-    x.set_item("tcp_pose", arr2(py, &es.iter().map(|s| pose_to_array(&s.state.tcp_pose)).collect::<Vec<_>>())?)?;
-    x.set_item("tcp_twist", arr2(py, &es.iter().map(|s| wrench6_twist(&s.state.tcp_twist)).collect::<Vec<_>>())?)?;
-    x.set_item("gripper", arr1(py, &es.iter().map(|s| s.state.gripper).collect::<Vec<_>>()))?;
-    x.set_item("wrench", arr2(py, &es.iter().map(|s| wrench6(&s.state.wrench_tcp)).collect::<Vec<_>>())?)?;
-    x.set_item("interval", i64s(py, es.iter().map(|s| s.interval as i64).collect()))?;
-    x.set_item("pose_target", arr2(py, &es.iter().map(|s| pose_to_array(&s.expert.pose_target)).collect::<Vec<_>>())?)?;
+    x.set_item(
+        "t",
+        arr1(
+            py,
+            &es.iter()
+                .map(|s| s.state.t.as_secs_f64())
+                .collect::<Vec<_>>(),
+        ),
+    )?;
+    x.set_item(
+        "tcp_pose",
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| pose_to_array(&s.state.tcp_pose))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    x.set_item(
+        "tcp_twist",
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| wrench6_twist(&s.state.tcp_twist))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    x.set_item(
+        "gripper",
+        arr1(py, &es.iter().map(|s| s.state.gripper).collect::<Vec<_>>()),
+    )?;
+    x.set_item(
+        "wrench",
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| wrench6(&s.state.wrench_tcp))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    x.set_item(
+        "interval",
+        i64s(py, es.iter().map(|s| s.interval as i64).collect()),
+    )?;
+    x.set_item(
+        "pose_target",
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| pose_to_array(&s.expert.pose_target))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
     x.set_item(
         "wrench_target",
-        arr2(py, &es.iter().map(|s| {
-            let v = &s.expert.wrench_target;
-            [v[0], v[1], v[2], v[3], v[4], v[5]]
-        }).collect::<Vec<_>>())?,
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| {
+                    let v = &s.expert.wrench_target;
+                    [v[0], v[1], v[2], v[3], v[4], v[5]]
+                })
+                .collect::<Vec<_>>(),
+        )?,
     )?;
     let fa: Vec<bool> = es.iter().flat_map(|s| s.expert.force_axes).collect();
     x.set_item("force_axes", bools(py, fa).reshape([es.len(), 6])?)?;
-    x.set_item("frame", arr2(py, &es.iter().map(|s| pose_to_array(&s.expert.frame)).collect::<Vec<_>>())?)?;
-    x.set_item("target_gripper", arr1(py, &es.iter().map(|s| s.expert.gripper).collect::<Vec<_>>()))?;
+    x.set_item(
+        "frame",
+        arr2(
+            py,
+            &es.iter()
+                .map(|s| pose_to_array(&s.expert.frame))
+                .collect::<Vec<_>>(),
+        )?,
+    )?;
+    x.set_item(
+        "target_gripper",
+        arr1(py, &es.iter().map(|s| s.expert.gripper).collect::<Vec<_>>()),
+    )?;
     let wrist: Vec<(i64, &Image)> = es
         .iter()
         .enumerate()
         .filter_map(|(i, s)| s.wrist.as_ref().map(|w| (i as i64, w)))
         .collect();
     x.set_item("wrist_index", i64s(py, wrist.iter().map(|w| w.0).collect()))?;
-    x.set_item("wrist", stack(py, &wrist.iter().map(|w| w.1).collect::<Vec<_>>())?)?;
+    x.set_item(
+        "wrist",
+        stack(py, &wrist.iter().map(|w| w.1).collect::<Vec<_>>())?,
+    )?;
     d.set_item("executor", x)?;
 
     // Contact intervals.

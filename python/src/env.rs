@@ -12,8 +12,8 @@
 //! the episode start: `configs/hire.toml`).
 
 use crate::convert::{
-    arr1, arr2, decision_dict, defined_metrics_dict, fixed, image_array, pose_from_slice, pose_to_array,
-    selection, stages_dict, toml_table, vec6,
+    arr1, arr2, decision_dict, defined_metrics_dict, fixed, image_array, pose_from_slice,
+    pose_to_array, selection, stages_dict, toml_table, vec6,
 };
 use crate::err;
 use hire_core::{BackendCommand, Image, Limits, PooledHistory, Resampler, WrenchLog, WrenchSample};
@@ -77,12 +77,13 @@ pub struct SimEnv {
 impl SimEnv {
     /// Build the environment (the Rust API behind `SimEnv(...)`).
     pub fn build(task: &str, cfg: SimConfig, images: bool) -> Result<SimEnv, String> {
-        let kind: TaskKind = task.parse().map_err(|e: hire_sim::SimError| e.to_string())?;
+        let kind: TaskKind = task
+            .parse()
+            .map_err(|e: hire_sim::SimError| e.to_string())?;
         let sim = Sim::new(kind, 0, cfg.clone()).map_err(|e| e.to_string())?;
         let dt = sim.dt();
         let substeps = ((CONTROL_DT / dt).round() as usize).max(1);
-        let samples_per_step =
-            ((substeps as f64 * dt * cfg.sensor.rate_hz).ceil() as usize).max(1);
+        let samples_per_step = ((substeps as f64 * dt * cfg.sensor.rate_hz).ceil() as usize).max(1);
         let limits = sim.limits();
         Ok(SimEnv {
             task: kind,
@@ -196,12 +197,10 @@ impl SimEnv {
 
     fn obs_to_py<'py>(&self, py: Python<'py>, o: Obs) -> PyResult<Bound<'py, PyDict>> {
         let d = PyDict::new(py);
-        let c = &self.cfg.camera;
         for img in o.views {
             let (h, w, ch) = (img.height, img.width, img.channels);
             d.set_item(img.name.clone(), image_array(py, img.data, None, h, w, ch)?)?;
         }
-        let _ = c;
         d.set_item("tcp_pose", arr1(py, &o.pose))?;
         d.set_item("tcp_twist", arr1(py, &o.twist))?;
         d.set_item("gripper", arr1(py, &[o.gripper]))?;
@@ -223,7 +222,10 @@ impl SimEnv {
         d.set_item("stages", stages_dict(py, &sim.stage_outcomes())?)?;
         d.set_item("metrics", defined_metrics_dict(py, &sim.metrics())?)?;
         d.set_item("failure", sim.failure())?;
-        d.set_item("decision", decision_dict(py, sim.decision_point().as_ref())?)?;
+        d.set_item(
+            "decision",
+            decision_dict(py, sim.decision_point().as_ref())?,
+        )?;
         d.set_item("instruction", sim.instruction())?;
         Ok(d)
     }
@@ -234,7 +236,7 @@ fn flags<'py>(py: Python<'py>, v: &[bool]) -> Bound<'py, PyArray1<i8>> {
 }
 
 /// A `BackendCommand` from the action dict (keys as in `SimEnv.action_keys`).
-pub(crate) fn command_from_dict(d: &Bound<'_, PyDict>, limits: &Limits) -> PyResult<BackendCommand> {
+pub(crate) fn command_from_dict(d: &Bound<'_, PyDict>) -> PyResult<BackendCommand> {
     let get = |k: &str| -> PyResult<Bound<'_, PyAny>> {
         d.get_item(k)?.ok_or_else(|| {
             err(format!(
@@ -253,16 +255,23 @@ pub(crate) fn command_from_dict(d: &Bound<'_, PyDict>, limits: &Limits) -> PyRes
         }
     }
     let pose = |k: &str| -> PyResult<hire_core::Pose> {
-        let v = fixed::<7>(&get(k)?, &format!("action `{k}`"), "x, y, z (m), qx, qy, qz, qw")?;
+        let v = fixed::<7>(
+            &get(k)?,
+            &format!("action `{k}`"),
+            "x, y, z (m), qx, qy, qz, qw",
+        )?;
         Ok(pose_from_slice(&v).unwrap_or_else(hire_core::Pose::identity))
     };
     let pair = |k: &str, units: &str| fixed::<2>(&get(k)?, &format!("action `{k}`"), units);
     let gripper = fixed::<1>(&get("gripper")?, "action `gripper`", "opening in [0, 1]")?[0];
     let hold = fixed::<1>(&get("hold")?, "action `hold`", "0 or 1")?[0] != 0.0;
-    let _ = limits;
     Ok(BackendCommand {
         pose_target: pose("pose_target")?,
-        twist_target: vec6(&get("twist_target")?, "action `twist_target`", "m/s, rad/s, world")?,
+        twist_target: vec6(
+            &get("twist_target")?,
+            "action `twist_target`",
+            "m/s, rad/s, world",
+        )?,
         wrench_target: vec6(&get("wrench_target")?, "action `wrench_target`", "N, N·m")?,
         force_axes: selection(&get("force_axes")?, "action `force_axes`")?,
         force_frame: pose("force_frame")?,
@@ -287,7 +296,10 @@ pub const ACTION_KEYS: [&str; 9] = [
 ];
 
 /// A `BackendCommand` as an action dict.
-pub(crate) fn command_to_dict<'py>(py: Python<'py>, c: &BackendCommand) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn command_to_dict<'py>(
+    py: Python<'py>,
+    c: &BackendCommand,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("pose_target", arr1(py, &pose_to_array(&c.pose_target)))?;
     d.set_item("twist_target", arr1(py, c.twist_target.as_slice()))?;
@@ -468,8 +480,12 @@ impl SimEnv {
 
     /// `step(action) -> (obs, reward, terminated, truncated, info)`. The reward is the number
     /// of task stages completed during the step.
-    fn step<'py>(&self, py: Python<'py>, action: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyTuple>> {
-        let cmd = command_from_dict(action, &self.limits)?;
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        action: &Bound<'py, PyDict>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let cmd = command_from_dict(action)?;
         let out = py.detach(|| {
             let mut ep = self.lock();
             if ep.over {
@@ -486,8 +502,12 @@ impl SimEnv {
             [
                 o.into_any(),
                 reward.into_pyobject(py)?.into_any(),
-                pyo3::types::PyBool::new(py, terminated).to_owned().into_any(),
-                pyo3::types::PyBool::new(py, truncated).to_owned().into_any(),
+                pyo3::types::PyBool::new(py, terminated)
+                    .to_owned()
+                    .into_any(),
+                pyo3::types::PyBool::new(py, truncated)
+                    .to_owned()
+                    .into_any(),
                 info.into_any(),
             ],
         )

@@ -174,9 +174,8 @@ impl Expert {
                     if st.chunk.is_none() || switched || t.as_micros() % 200_000 == 0 {
                         st.chunk = Some(chunk(script.as_ref(), t, &self.record));
                     }
-                    let next = Instant::from_micros(
-                        t.as_micros() + (CONTROL_DT * 1e6).round() as u64,
-                    );
+                    let next =
+                        Instant::from_micros(t.as_micros() + (CONTROL_DT * 1e6).round() as u64);
                     let a = st.chunk.as_ref().and_then(|c| c.sample(next));
                     a.map(|a| HybridCommand::motion(a.tcp_target, a.gripper))
                 }
@@ -222,8 +221,11 @@ impl Expert {
         match (&st.chunk, st.auth) {
             (Some(c), Authority::Reasoner) => {
                 let c_d = PyDict::new(py);
-                let poses: Vec<[f64; 7]> =
-                    c.actions.iter().map(|a| pose_to_array(&a.tcp_target)).collect();
+                let poses: Vec<[f64; 7]> = c
+                    .actions
+                    .iter()
+                    .map(|a| pose_to_array(&a.tcp_target))
+                    .collect();
                 let g: Vec<f64> = c.actions.iter().map(|a| a.gripper).collect();
                 c_d.set_item("poses", crate::convert::arr2(py, &poses)?)?;
                 c_d.set_item("gripper", arr1(py, &g))?;
@@ -280,12 +282,16 @@ pub fn run_expert_episode<'py>(
         .detach(|| {
             let limits = hire_core::Limits::default();
             let (mut arb, mut ctl) = expert_parts(&limits)?;
-            run_episode(kind, seed, &cfg, &ecfg, &rec, &mut arb, &mut ctl).map_err(|e| e.to_string())
+            run_episode(kind, seed, &cfg, &ecfg, &rec, &mut arb, &mut ctl)
+                .map_err(|e| e.to_string())
         })
         .map_err(crate::err)?;
     let d = PyDict::new(py);
     d.set_item("stages", crate::convert::stages_dict(py, &ep.meta.stages)?)?;
-    d.set_item("metrics", crate::convert::metrics_dict(py, &ep.meta.metrics)?)?;
+    d.set_item(
+        "metrics",
+        crate::convert::metrics_dict(py, &ep.meta.metrics)?,
+    )?;
     d.set_item("duration_s", ep.meta.duration_s)?;
     d.set_item("success", ep.meta.stages.iter().all(|s| s.success))?;
     Ok(d)

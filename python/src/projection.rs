@@ -8,8 +8,8 @@ use crate::err;
 use hire_core::config::PartConfig;
 use hire_core::registry::ManifoldPlugin;
 use hire_core::{
-    ContactEntry, Frame, HybridCommand, ImeCommand, Instant, InteractionManifold, Limits,
-    Wrench, WrenchSample,
+    ContactEntry, Frame, HybridCommand, ImeCommand, Instant, InteractionManifold, Limits, Wrench,
+    WrenchSample,
 };
 use hire_ime::{projector_for, QpConfig};
 use nalgebra::{DVector, Vector3};
@@ -84,7 +84,11 @@ impl Manifold {
     }
 
     /// `chart(pose) -> (rho, delta_perp)`: progress ρ (m or rad) and transverse offset δ⊥ (m).
-    fn chart<'py>(&self, py: Python<'py>, pose: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyTuple>> {
+    fn chart<'py>(
+        &self,
+        py: Python<'py>,
+        pose: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
         let p = pose_arg(pose, "pose")?;
         let (rho, d) = self.inner.chart(&p);
         PyTuple::new(
@@ -141,7 +145,11 @@ impl Manifold {
 
     /// `chart_command(pose)`: the command at `pose` (ρ, δ⊥ from the chart, no wrench): the
     /// `prev` of an interval's first projection.
-    fn chart_command<'py>(&self, py: Python<'py>, pose: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+    fn chart_command<'py>(
+        &self,
+        py: Python<'py>,
+        pose: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyDict>> {
         let p = pose_arg(pose, "pose")?;
         command_to_dict(py, &hire_core::chart_command(self.inner.as_ref(), &p))
     }
@@ -171,7 +179,10 @@ impl Manifold {
 }
 
 /// An `ImeCommand` as `{"rho", "delta_perp", "w_ref", "s"}`.
-pub(crate) fn command_to_dict<'py>(py: Python<'py>, c: &ImeCommand) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn command_to_dict<'py>(
+    py: Python<'py>,
+    c: &ImeCommand,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("rho", c.rho)?;
     d.set_item("delta_perp", arr1(py, c.delta_perp.as_slice()))?;
@@ -181,9 +192,11 @@ pub(crate) fn command_to_dict<'py>(py: Python<'py>, c: &ImeCommand) -> PyResult<
 }
 
 fn command_from_dict(d: &Bound<'_, PyAny>, what: &str) -> PyResult<ImeCommand> {
-    let d = d
-        .cast::<PyDict>()
-        .map_err(|_| err(format!("{what}: expected a dict with rho, delta_perp, w_ref, s")))?;
+    let d = d.cast::<PyDict>().map_err(|_| {
+        err(format!(
+            "{what}: expected a dict with rho, delta_perp, w_ref, s"
+        ))
+    })?;
     for k in d.keys() {
         let k: String = k.extract()?;
         if !["rho", "delta_perp", "w_ref", "s"].contains(&k.as_str()) {
@@ -193,15 +206,25 @@ fn command_from_dict(d: &Bound<'_, PyAny>, what: &str) -> PyResult<ImeCommand> {
         }
     }
     let get = |k: &str| {
-        d.get_item(k)?
-            .ok_or_else(|| err(format!("{what}: missing key `{k}` (rho, delta_perp, w_ref, s)")))
+        d.get_item(k)?.ok_or_else(|| {
+            err(format!(
+                "{what}: missing key `{k}` (rho, delta_perp, w_ref, s)"
+            ))
+        })
     };
     Ok(ImeCommand {
         rho: get("rho")?
             .extract::<f64>()
             .map_err(|_| err(format!("{what} `rho`: expected a number (m or rad)")))?,
-        delta_perp: DVector::from_vec(floats(&get("delta_perp")?, &format!("{what} `delta_perp`"))?),
-        w_ref: vec6(&get("w_ref")?, &format!("{what} `w_ref`"), "N, N·m, task frame")?,
+        delta_perp: DVector::from_vec(floats(
+            &get("delta_perp")?,
+            &format!("{what} `delta_perp`"),
+        )?),
+        w_ref: vec6(
+            &get("w_ref")?,
+            &format!("{what} `w_ref`"),
+            "N, N·m, task frame",
+        )?,
         s: selection(&get("s")?, &format!("{what} `s`"))?,
     })
 }
@@ -233,7 +256,10 @@ pub(crate) fn limits_to_dict<'py>(py: Python<'py>, l: &Limits) -> PyResult<Bound
 }
 
 /// A `HybridCommand` as a dict.
-pub(crate) fn hybrid_to_dict<'py>(py: Python<'py>, h: &HybridCommand) -> PyResult<Bound<'py, PyDict>> {
+pub(crate) fn hybrid_to_dict<'py>(
+    py: Python<'py>,
+    h: &HybridCommand,
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("pose_target", arr1(py, &pose_to_array(&h.pose_target)))?;
     d.set_item("wrench_target", arr1(py, h.wrench_target.as_slice()))?;
@@ -262,7 +288,9 @@ pub fn project<'py>(
     let raw = command_from_dict(command, "command")?;
     let limits = limits_from_dict(limits.as_ref())?;
     if !(dt.is_finite() && dt > 0.0) {
-        return Err(err(format!("dt = {dt}: must be a positive number of seconds")));
+        return Err(err(format!(
+            "dt = {dt}: must be a positive number of seconds"
+        )));
     }
     let m = manifold.inner.as_ref();
     let mut proj = projector_for(m, &QpConfig::default());

@@ -234,6 +234,18 @@ def test_steps_release_the_gil_and_threads_stay_deterministic():
     np.testing.assert_array_equal(out[0], out[1])
 
 
+def test_gymnasium_vector_env_batches_observations():
+    import gymnasium
+
+    envs = gymnasium.vector.SyncVectorEnv([lambda: hire.make("connector", images=False)] * 2)
+    obs, info = envs.reset(seed=[0, 1])
+    assert obs["history_wrench"].shape == (2, 500, 6) and obs["wrench"].shape == (2, 2, 6)
+    hold = envs.envs[0].unwrapped.hold_action()
+    actions = {k: np.stack([np.asarray(v)] * 2) for k, v in hold.items()}
+    obs, r, te, tr, info = envs.step(actions)
+    assert r.shape == (2,) and not te.any()
+
+
 def test_render_is_an_rgb_array():
     env = hire.make("connector", render_mode="rgb_array")
     env.reset(seed=0)
