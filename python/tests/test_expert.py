@@ -10,13 +10,15 @@ import hire
 SEEDS = range(6)
 
 
-def python_episode(task, seed, images=False):
+def python_episode(task, seed, images=False, **expert):
     env = hire.make(task, images=images)
     obs, info = env.reset(seed=seed)
-    pol = hire.expert(env)
+    pol = hire.expert(env, **expert)
     steps = 0
     while True:
-        obs, r, te, tr, info = env.step(pol.act(obs))
+        action = pol.act(obs)
+        assert env.action_space.contains(action)
+        obs, r, te, tr, info = env.step(action)
         steps += 1
         assert env.observation_space.contains(obs)
         if te or tr or pol.finished:
@@ -68,6 +70,13 @@ def test_expert_acts_on_full_observations_and_labels_its_chunks():
     assert saw_executor and all(s["success"] for s in info["stages"].values())
     with pytest.raises(hire.HireError, match="noise"):
         hire.expert(env, nois=1.0)
+
+
+def test_expert_through_the_selection_hybrid_controller():
+    ok, info, _ = python_episode("latch", 0, controller="selection-hybrid")
+    assert ok, info["stages"]
+    with pytest.raises(hire.HireError, match="selection-hybrid"):
+        hire.expert(hire.make("latch", images=False), controller="pid")
 
 
 def test_expert_notices_a_reset():
