@@ -236,12 +236,14 @@ def expert(env: HireEnv, **settings: Any) -> ExpertPolicy:
 
 
 def project(command: dict, manifold: Manifold, limits: dict | None = None,
-            prev: dict | None = None, dt: float = CONTROL_DT) -> dict:
+            prev: dict | None = None, dt: float = CONTROL_DT, measured=None) -> dict:
     """The IME's projection: the feasible command closest to ``command`` (``rho``,
     ``delta_perp``, ``w_ref``, ``s`` in ``manifold``'s chart and task frame) under the
     manifold's constraints and ``limits`` (hire_core::Limits fields; missing ones default),
-    moving on from ``prev`` over ``dt`` seconds. The result has ``fell_back`` too."""
-    return _hire.project(command, manifold, limits, prev, dt)
+    moving on from ``prev`` over ``dt`` seconds. ``measured`` is the measured TCP pose
+    ``[x, y, z, qx, qy, qz, qw]`` (world): on a monotone manifold ρ may fall back to its chart
+    ρ, never below it (without it, never below ``prev``). The result has ``fell_back`` too."""
+    return _hire.project(command, manifold, limits, prev, dt, measured)
 
 
 def load_dataset(path) -> list[dict]:

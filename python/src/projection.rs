@@ -269,14 +269,16 @@ pub(crate) fn hybrid_to_dict<'py>(
     Ok(d)
 }
 
-/// `project(command, manifold, limits=None, prev=None, dt=0.02)`: the feasible command closest
-/// to `command` (`{"rho", "delta_perp", "w_ref", "s"}`, chart and task frame of `manifold`)
-/// under the manifold's constraints and `limits` (a dict of hire_core::Limits fields; missing
-/// ones default), moving on from `prev` (the previous safe command; default: the interval's
-/// start, ρ = 0 clamped into the range) over `dt` seconds. Returns the command plus
-/// `fell_back` (the solve failed and `prev` projected onto this tick's bounds came back).
+/// `project(command, manifold, limits=None, prev=None, dt=0.02, measured=None)`: the feasible
+/// command closest to `command` (`{"rho", "delta_perp", "w_ref", "s"}`, chart and task frame of
+/// `manifold`) under the manifold's constraints and `limits` (a dict of hire_core::Limits
+/// fields; missing ones default), moving on from `prev` (the previous safe command; default:
+/// the interval's start, ρ = 0 clamped into the range) over `dt` seconds. `measured` is the
+/// measured TCP pose `[x, y, z, qx, qy, qz, qw]` (world): on a monotone manifold ρ may fall
+/// back to its chart ρ, never below. Returns the command plus `fell_back` (the solve failed
+/// and `prev` projected onto this tick's bounds came back).
 #[pyfunction]
-#[pyo3(signature = (command, manifold, limits=None, prev=None, dt=0.02))]
+#[pyo3(signature = (command, manifold, limits=None, prev=None, dt=0.02, measured=None))]
 pub fn project<'py>(
     py: Python<'py>,
     command: &Bound<'py, PyAny>,
@@ -284,8 +286,10 @@ pub fn project<'py>(
     limits: Option<Bound<'py, PyDict>>,
     prev: Option<&Bound<'py, PyAny>>,
     dt: f64,
+    measured: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let raw = command_from_dict(command, "command")?;
+    let measured = measured.map(|p| pose_arg(p, "measured")).transpose()?;
     let limits = limits_from_dict(limits.as_ref())?;
     if !(dt.is_finite() && dt > 0.0) {
         return Err(err(format!(
@@ -297,7 +301,7 @@ pub fn project<'py>(
     if let Some(p) = prev {
         proj.begin(&command_from_dict(p, "prev")?);
     }
-    let out = py.detach(|| proj.project(&raw, m, &limits, dt));
+    let out = py.detach(|| proj.project(&raw, m, &limits, measured.as_ref(), dt));
     let d = command_to_dict(py, &out.command)?;
     d.set_item("fell_back", out.fell_back)?;
     Ok(d)

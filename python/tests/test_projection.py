@@ -145,3 +145,19 @@ def test_manifold_and_projection_errors_carry_the_rust_message():
         hire.project(cmd, m, {"max_wrenh": [1] * 6})
     with pytest.raises(hire.HireError, match="missing key `s`"):
         hire.project({k: v for k, v in cmd.items() if k != "s"}, m)
+
+
+def test_monotone_rho_falls_back_to_the_measured_pose_never_below():
+    m = hire.Manifold("rotation", ENTRY, MANIFOLDS["rotation"])
+    held, lead = 1.0, 0.08
+    measured = m.embed(held, [0.0])
+    prev = {"rho": held + lead, "delta_perp": [0.0], "w_ref": np.zeros(6), "s": [0] * 6}
+    ask = dict(prev, rho=held - 0.5)  # behind the handle
+    # Without a measurement the monotone bound keeps the lead.
+    assert abs(hire.project(ask, m, LIMITS, prev)["rho"] - (held + lead)) < 1e-9
+    # With it the target comes back by one rate step, and never goes behind the handle.
+    out = hire.project(ask, m, LIMITS, prev, measured=measured)
+    assert abs(out["rho"] - (held + lead - LIMITS["max_rho_rate"] * DT)) < 1e-6
+    near = dict(prev, rho=held + 0.005)
+    out = hire.project(ask, m, LIMITS, near, measured=measured)
+    assert abs(out["rho"] - held) < 1e-6
