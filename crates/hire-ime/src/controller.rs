@@ -98,9 +98,72 @@ fn shape(
     }
 }
 
+/// `pose` with its components along the selected axes of `frame` (translations 0–2, rotations
+/// 3–5, small-angle composition) replaced by those of `measured`; `pose` itself when
+/// `measured` is not finite.
+fn on_measured(
+    pose: &Pose,
+    frame: &UnitQuaternion<f64>,
+    axes: &[bool; 6],
+    measured: &Pose,
+) -> Pose {
+    if !finite_pose(measured) {
+        return *pose;
+    }
+    let keep = |x: Vector3<f64>, off: usize| {
+        let mut t = frame.inverse() * x;
+        for i in 0..3 {
+            if axes[off + i] {
+                t[i] = 0.0;
+            }
+        }
+        frame * t
+    };
+    let mut out = *pose;
+    if axes[..3].iter().any(|&a| a) {
+        let e = keep(pose.translation.vector - measured.translation.vector, 0);
+        out.translation.vector = measured.translation.vector + e;
+    }
+    if axes[3..].iter().any(|&a| a) {
+        let e = keep(
+            (pose.rotation * measured.rotation.inverse()).scaled_axis(),
+            3,
+        );
+        out.rotation = UnitQuaternion::from_scaled_axis(e) * measured.rotation;
+    }
+    out
+}
+
 impl MotionShaper {
     fn reset(&mut self) {
         *self = MotionShaper::default();
+    }
+
+    /// Put the setpoint on the measured pose along the force-controlled axes of `frame` (the
+    /// motion axes keep theirs), and stop its motion there. The arm ignores the pose target
+    /// along a force axis, so a setpoint left to run toward the commanded pose there ends up
+    /// inside the surface the tool presses on; when the axis switches back to motion, that
+    /// offset would become an impedance force at once (2 000 N/m × 11.6 mm ≈ 23 N, seen on the
+    /// connector).
+    fn follow(&mut self, frame: &UnitQuaternion<f64>, axes: &[bool; 6], measured: &Pose) {
+        let Some(pos) = self.pos else {
+            return;
+        };
+        let here = Isometry3::from_parts(Translation3::from(pos), self.rot);
+        let p = on_measured(&here, frame, axes, measured);
+        self.pos = Some(p.translation.vector);
+        self.rot = p.rotation;
+        let zero = |x: Vector3<f64>, off: usize| {
+            let mut t = frame.inverse() * x;
+            for i in 0..3 {
+                if axes[off + i] {
+                    t[i] = 0.0;
+                }
+            }
+            frame * t
+        };
+        self.v = zero(self.v, 0);
+        self.w = zero(self.w, 3);
     }
 
     /// Advance the setpoint toward `target`; `None` if it cannot be initialized from `state`.
@@ -436,10 +499,17 @@ impl HybridController for SelectionHybrid {
             gain: self.params.approach_gain,
             speed_scale: self.params.speed_scale,
         };
-        let Some((pose, mut twist)) =
-            self.shaper
-                .step(&cmd.pose_target, state, &self.limits, g, dt)
-        else {
+        // Along the force axes the setpoint follows the measured pose and the motion target
+        // is the measured pose too, so the setpoint moves along the motion axes only and a
+        // switch back to motion starts where the tool is (bumpless).
+        let target = if any_force {
+            let (r, axes) = (&cmd.frame.rotation, &cmd.force_axes);
+            self.shaper.follow(r, axes, &state.tcp_pose);
+            on_measured(&cmd.pose_target, r, axes, &state.tcp_pose)
+        } else {
+            cmd.pose_target
+        };
+        let Some((pose, mut twist)) = self.shaper.step(&target, state, &self.limits, g, dt) else {
             return hold(&self.limits, &self.last, state, cmd.gripper);
         };
         let dt = if dt.is_finite() && dt > 0.0 { dt } else { 0.0 };

@@ -143,11 +143,12 @@ proptest! {
             let r = pose.rotation.slerp(&out.pose_target.rotation, a);
             pose = Isometry3::from_parts(Translation3::from(p), r);
         }
-        let target_xy = if hybrid { Vector3::new(d.x, d.y, 0.0) } else { d };
-        let _ = target_xy;
-        prop_assert!((last_sp.translation.vector - target.translation.vector).norm() < 1e-9);
+        // Along a force axis the setpoint stays on the measured pose (bumpless switch back to
+        // motion): with no contact the tool stays at its start height there.
+        let reached = if hybrid { start.translation.vector + Vector3::new(d.x, d.y, 0.0) } else { target.translation.vector };
+        prop_assert!((last_sp.translation.vector - reached).norm() < 1e-9);
         prop_assert!(last_sp.rotation.angle_to(&target.rotation) < 1e-9);
-        prop_assert!((pose.translation.vector - target.translation.vector).norm() < 1e-4);
+        prop_assert!((pose.translation.vector - reached).norm() < 1e-4);
         prop_assert!(pose.rotation.angle_to(&target.rotation) < 1e-3);
     }
 }
@@ -222,4 +223,56 @@ fn controllers_build_from_the_registry() {
         .unwrap()
         .to_string()
         .contains("ki"));
+}
+
+/// A force axis whose pose target lies inside the surface (the connector: a target 11.6 mm
+/// below the socket top while the axis pressed 5.5 N) switches back to motion: the setpoint
+/// starts at the measured pose and moves toward the target at the twist cap, so the impedance
+/// force grows at most by k·v_max·dt per tick instead of jumping by k·11.6 mm.
+#[test]
+fn force_to_motion_switch_is_bumpless() {
+    let limits = Limits::default();
+    let mut c = SelectionHybrid::new(SelectionHybridParams::default(), limits.clone()).unwrap();
+    let surface = 0.10;
+    let deep = Isometry3::translation(0.3, 0.0, surface - 0.0116);
+    let mut press = force_cmd(5.5);
+    press.pose_target = deep;
+    let dt = 1e-3;
+    // Pressing: the tool rests on the surface (the plant is rigid here), the sensed force is
+    // the commanded one.
+    let at_surface = |sensed: f64| {
+        let mut s = state_at(surface, sensed);
+        s.tcp_pose.translation.vector.x = 0.3;
+        s
+    };
+    for _ in 0..2000 {
+        let out = c.step(&press, &at_surface(5.5), dt);
+        assert!(limits.admits(&out) && !out.hold);
+        assert!(
+            (out.pose_target.translation.z - surface).abs() < 1e-12,
+            "the setpoint follows the measured pose along the force axis: {}",
+            out.pose_target.translation.z
+        );
+    }
+    // Every axis to motion, the same (deep) target.
+    let motion = HybridCommand::motion(deep, press.gripper);
+    let mut last_z = surface;
+    for k in 0..50 {
+        let out = c.step(&motion, &at_surface(5.5), dt);
+        let z = out.pose_target.translation.z;
+        assert!(
+            (last_z - z) <= limits.linear_speed_cap() * dt + 1e-12,
+            "tick {k}: the setpoint stepped {} m",
+            last_z - z
+        );
+        last_z = z;
+    }
+    // Accelerating from rest at the cap: ½·a·t² after 50 ms (2.5 mm at 2 m/s²), not 11.6 mm.
+    let t = 0.05;
+    let reach = 0.5 * limits.max_acc[0] * t * t + limits.linear_speed_cap() * dt;
+    assert!(
+        surface - last_z <= reach,
+        "50 ms after the switch: {} m below",
+        surface - last_z
+    );
 }
