@@ -50,7 +50,10 @@ pub enum Fault {
 /// whenever a change to an expert changes the episodes it records for the same settings, so
 /// that caches recorded before are recognised as stale (hire-bench refuses them).
 /// 1: the latch expert waits 1 s (was 0.4 s) at the start hover on the way back.
-pub const EXPERT_REVISION: u32 = 1;
+/// 2: hire-ime's `selection-hybrid` controller, which executes the experts' contact commands,
+///    keeps its motion setpoint on the measured pose along force axes (bumpless switch): the
+///    connector expert's backoff after a missed acquisition no longer overloads.
+pub const EXPERT_REVISION: u32 = 2;
 
 /// Expert behaviour settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
