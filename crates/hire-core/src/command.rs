@@ -153,6 +153,25 @@ pub struct Limits {
     pub max_rho_rate: f64,
     /// Acceleration caps `[m/s², rad/s²]` passed to the backend.
     pub max_acc: [f64; 2],
+    /// Tracking-error bound `[m, rad]`: how far a commanded pose target may be from the
+    /// measured TCP pose — the translation distance (m, world) and the rotation angle (rad).
+    /// The runtime applies it every control tick after the controller and before the backend
+    /// (`hire_robot::TrackingGuard`, also its bumpless force → motion transfer); it caps the
+    /// impedance force a stale or runaway target can press with to about stiffness × bound.
+    ///
+    /// Default `[0.005, 0.04]`: at the default twist caps (0.25 m/s, 1 rad/s) a first-order
+    /// tracker with the spring-wall double's τ = 20 ms lags by v·τ = 5 mm and 0.02 rad without
+    /// feed-forward, so the bound never slows free space there (the built-in controllers also
+    /// send their setpoint's velocity as feed-forward, which keeps hire-sim's arm within a
+    /// fraction of that); and hire-sim's arm stiffness (2000 N/m, 30 N·m/rad) turns it into
+    /// at most 10 N and 1.2 N·m, under the default wrench bound (15 N, 1.5 N·m). Missing in a
+    /// config or checkpoint → this default.
+    #[serde(default = "default_max_tracking_error")]
+    pub max_tracking_error: [f64; 2],
+}
+
+fn default_max_tracking_error() -> [f64; 2] {
+    [0.005, 0.04]
 }
 
 impl Default for Limits {
@@ -163,6 +182,7 @@ impl Default for Limits {
             max_delta_perp: 0.005,
             max_rho_rate: 0.05,
             max_acc: [2.0, 5.0],
+            max_tracking_error: default_max_tracking_error(),
         }
     }
 }
@@ -196,13 +216,14 @@ impl Limits {
             .iter()
             .chain(&self.max_twist)
             .chain(&self.max_acc)
+            .chain(&self.max_tracking_error)
             .chain([&self.max_delta_perp, &self.max_rho_rate]);
         if all.into_iter().all(|x| x.is_finite() && *x > 0.0) {
             Ok(())
         } else {
             Err(crate::Error::invalid(
                 "limits",
-                "every bound in [limits] must be a finite positive number (N, N·m, m/s, rad/s, m)",
+                "every bound in [limits] must be a finite positive number (N, N·m, m/s, rad/s, m, rad)",
             ))
         }
     }

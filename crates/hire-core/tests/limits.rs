@@ -119,6 +119,7 @@ fn any_limits() -> impl Strategy<Value = Limits> {
             max_delta_perp: dp,
             max_rho_rate: rho,
             max_acc: acc,
+            max_tracking_error: [0.005, 0.04],
         })
 }
 
@@ -190,6 +191,7 @@ fn admits_rejects_each_field_just_outside_the_limits() {
         max_delta_perp: 0.002,
         max_rho_rate: 0.02,
         max_acc: [0.5, 1.5],
+        max_tracking_error: [0.002, 0.02],
     };
     assert_eq!(limits.linear_speed_cap(), 0.03);
     assert_eq!(limits.angular_speed_cap(), 0.2);
@@ -273,5 +275,40 @@ fn a_hold_is_still_zero_effort_whatever_the_gripper() {
         assert_eq!(h.force_axes, [false; 6]);
         assert_eq!(h.max_vel, [0.03, 0.2]);
         assert_eq!(h.max_acc, [0.5, 1.5]);
+    }
+}
+
+#[test]
+fn the_tracking_error_bound_is_validated_and_defaults_when_missing() {
+    // A config or checkpoint written before the bound existed loads with the default.
+    let old: Limits = toml::from_str(
+        "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
+         max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
+         max_delta_perp = 0.005\nmax_rho_rate = 0.05\nmax_acc = [2.0, 5.0]\n",
+    )
+    .unwrap();
+    assert_eq!(old, Limits::default());
+    assert_eq!(old.max_tracking_error, [0.005, 0.04]);
+    let set: Limits = toml::from_str(
+        "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
+         max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
+         max_delta_perp = 0.005\nmax_rho_rate = 0.05\nmax_acc = [2.0, 5.0]\n\
+         max_tracking_error = [0.002, 0.01]\n",
+    )
+    .unwrap();
+    assert_eq!(set.max_tracking_error, [0.002, 0.01]);
+    assert!(set.validate().is_ok());
+    for bad in [
+        [0.0, 0.04],
+        [0.005, -1.0],
+        [f64::NAN, 0.04],
+        [0.005, f64::INFINITY],
+    ] {
+        let l = Limits {
+            max_tracking_error: bad,
+            ..Limits::default()
+        };
+        let e = l.validate().unwrap_err().to_string();
+        assert!(e.contains("limits") && e.contains("rad"), "{bad:?}: {e}");
     }
 }

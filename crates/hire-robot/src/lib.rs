@@ -2,7 +2,7 @@
 //!
 //! | loop | rate | what |
 //! |---|---|---|
-//! | controller | 1 kHz | `HybridController::step`, step limiter, `Limits::clamp`, send |
+//! | controller | 1 kHz | `HybridController::step`, step limiter, tracking guard, `Limits::clamp`, send |
 //! | wrench | 100 Hz | F/T sample → `WrenchLog`, `AuthorityArbiter::update`, sensor checks |
 //! | executor | 50 Hz | only while it has authority; CCE latched at onset |
 //! | reasoner | 5 Hz | only while it has authority; chunks blended at seams |
@@ -43,6 +43,7 @@ pub mod runtime;
 pub mod sim;
 pub mod spec;
 pub mod telemetry;
+pub mod tracking;
 
 #[cfg(all(feature = "flexiv", feature = "flexiv-test-double"))]
 compile_error!("features `flexiv` and `flexiv-test-double` are exclusive: pick one");
@@ -64,3 +65,4 @@ pub use telemetry::{
     write_json_atomic, AuthorityInterval, DecisionRecord, EndReason, EpisodeRecord, HoldRecord,
     LoopStats, Telemetry,
 };
+pub use tracking::TrackingGuard;

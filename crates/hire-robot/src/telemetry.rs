@@ -139,6 +139,15 @@ pub struct Telemetry {
     pub wrench_misses: u64,
     /// Largest commanded-pose step outside holds (m), for the seam guarantee.
     pub max_pose_step_m: f64,
+    /// Commands whose pose target the tracking-error bound (`Limits::max_tracking_error`,
+    /// [`crate::TrackingGuard`]) moved toward the measured pose, force → motion switches
+    /// included.
+    #[serde(default)]
+    pub tracking_clamps: u64,
+    /// Largest distance (m) between the pose target the step limiter passed on and the
+    /// measured TCP pose, before the tracking-error bound, outside holds.
+    #[serde(default)]
+    pub max_tracking_error_m: f64,
     /// How the wall-clock loop was scheduled (`SCHED_FIFO 80, cpu 3`, or why that failed).
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub scheduling: Vec<String>,

@@ -48,6 +48,14 @@ fn far_goals(k: usize, obs: &hire_core::Observation) -> hire_core::Pose {
     obs.tcp_pose * Isometry3::translation(s, -s, s)
 }
 
+/// Whether `target` lies within `limits.max_tracking_error` of `measured`.
+fn within_tracking(limits: &Limits, target: &hire_core::Pose, measured: &hire_core::Pose) -> bool {
+    let d = (target.translation.vector - measured.translation.vector).norm();
+    let a = (target.rotation * measured.rotation.inverse()).angle();
+    let [bl, br] = limits.max_tracking_error;
+    d <= bl * (1.0 + 1e-9) && a <= br * (1.0 + 1e-9)
+}
+
 fn pose_step_within(limits: &Limits, a: &hire_core::Pose, b: &hire_core::Pose) -> bool {
     let d = b.translation.vector - a.translation.vector;
     let rv = (b.rotation * a.rotation.inverse()).scaled_axis();
@@ -98,10 +106,25 @@ fn an_executor_far_outside_non_default_limits_is_clamped_tick_by_tick() {
         );
     }
     assert!(saturated.iter().all(|s| *s), "{saturated:?}");
-    // 1 m and 90° jumps every 20 ms: each 1 ms pose step stays within max_twist · dt.
+    // 1 m and 90° jumps every 20 ms: each 1 ms pose step stays within max_twist · dt, except
+    // where the tracking guard pulled the target toward the measured pose (an axis switching
+    // from force to motion control every 20 ms starts at the measured pose), which keeps it
+    // within the tracking bound.
     let init = b.init.as_ref().unwrap().tcp_pose;
     assert!(pose_step_within(&limits, &init, &sent[0].pose_target));
+    assert_eq!(checked.tracked.len() as u64, rec.telemetry.tracking_clamps);
+    assert!(!checked.tracked.is_empty(), "the axes switch every 20 ms");
+    for &k in &checked.tracked {
+        let m = b.last_finite_pose_before(k);
+        assert!(
+            within_tracking(&limits, &sent[k].pose_target, &m),
+            "tick {k}"
+        );
+    }
     for (k, w) in sent.windows(2).enumerate() {
+        if checked.tracked.contains(&(k + 1)) {
+            continue;
+        }
         assert!(
             pose_step_within(&limits, &w[0].pose_target, &w[1].pose_target),
             "tick {}: {:?} → {:?}",
@@ -110,15 +133,27 @@ fn an_executor_far_outside_non_default_limits_is_clamped_tick_by_tick() {
             w[1].pose_target
         );
     }
-    // ... and the limiter is active (the step is at its bound most of the time).
-    let at_bound = sent
+    // ... and the limiter is active (the step is at its bound most of the time the guard is
+    // not ramping an axis in).
+    let free: Vec<_> = sent
         .windows(2)
+        .enumerate()
+        .filter(|(k, _)| !checked.tracked.contains(&(k + 1)))
+        .map(|(_, w)| w)
+        .collect();
+    let at_bound = free
+        .iter()
         .filter(|w| {
             let d = w[1].pose_target.translation.vector - w[0].pose_target.translation.vector;
             (d.x.abs() - limits.max_twist[0] * DT).abs() < 1e-12
         })
         .count();
-    assert!(at_bound > 400, "{at_bound}");
+    assert!(
+        at_bound * 10 > free.len() * 8,
+        "{at_bound} of {} ({} tracked)",
+        free.len(),
+        checked.tracked.len()
+    );
 }
 
 #[test]
@@ -201,15 +236,29 @@ fn a_reasoner_far_outside_the_limits_and_non_finite_controller_outputs() {
                     &w[1].pose_target
                 ));
             }
-            // ... and it was at that bound on most ticks (the goals are always far).
-            let at_bound = sent[..333]
+            // ... and it was at that bound on most ticks (the goals are always far) until the
+            // target got `max_tracking_error` ahead of the arm: the per-axis caps let the target
+            // move diagonally at 0.03·√3 m/s, the arm's speed cap is 0.03 m/s (the tightest
+            // axis). From then on the tracking guard keeps it within that bound of the arm.
+            let first = *checked.tracked.first().expect("the target outruns the arm");
+            assert!(first > 50 && first < 333, "{what}: {first}");
+            let at_bound = sent[..first]
                 .windows(2)
                 .filter(|w| {
                     let d = w[1].pose_target.translation.x - w[0].pose_target.translation.x;
                     (d.abs() - limits.max_twist[0] * DT).abs() < 1e-12
                 })
                 .count();
-            assert!(at_bound > 250, "{what}: {at_bound}");
+            assert!(at_bound + 5 > first, "{what}: {at_bound} of {first}");
+            for (k, c) in sent.iter().enumerate().take(333).skip(first) {
+                let m = b.last_finite_pose_before(k);
+                assert!(within_tracking(&limits, &c.pose_target, &m), "{what}: {k}");
+            }
+            assert!(
+                checked.tracked.len() > 200,
+                "{what}: {}",
+                checked.tracked.len()
+            );
         }
     }
 }
@@ -271,6 +320,7 @@ fn limits_from_a_config_file_are_the_ones_enforced() {
          max_delta_perp = 0.002\n\
          max_rho_rate = 0.02\n\
          max_acc = [0.5, 1.5]\n\
+         max_tracking_error = [0.002, 0.02]\n\
          [runtime.episode]\nmax_duration_s = 0.3\n",
         "tight.toml",
     )

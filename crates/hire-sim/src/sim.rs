@@ -315,6 +315,7 @@ impl Sim {
             max_delta_perp: f64::MAX,
             max_rho_rate: f64::MAX,
             max_acc: [f64::MAX; 2],
+            max_tracking_error: [f64::MAX; 2],
         }
         .clamp(cmd);
         let cmd = match finite {

@@ -15,8 +15,11 @@
 //!    manifold); the reasoner decides every 200 ms while it has authority, its chunk merged into
 //!    the running one by the [`ChunkBlender`];
 //! 6. the [`HybridController`] turns the current hybrid command into a [`BackendCommand`]; the
-//!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; [`hire_core::Limits::clamp`] bounds the
-//!    rest (non-finite → safe hold); the backend gets it and advances one period.
+//!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; the [`TrackingGuard`] bounds
+//!    the target's distance from the measured pose by `max_tracking_error` (and ramps an axis
+//!    that switches from force to motion control in from the measured pose);
+//!    [`hire_core::Limits::clamp`] bounds the rest (non-finite → safe hold); the backend gets
+//!    it and advances one period.
 //!
 //! A safe hold sends [`hire_core::Limits::hold`] at the last finite *measured* pose (zero twist,
 //! zero wrench, no force axes) for `hold_s`, then stops the robot (or resumes, by config). A
@@ -36,6 +39,7 @@ use crate::telemetry::{
     AuthorityInterval, DecisionRecord, EndReason, EpisodeRecord, HoldRecord, LatencyRecorder,
     Telemetry,
 };
+use crate::tracking::TrackingGuard;
 use crate::{Error, Result, RuntimeConfig};
 use crossbeam_channel::{bounded, Receiver, Sender, TryRecvError, TrySendError};
 use hire_core::{
@@ -105,6 +109,7 @@ struct Runtime<'a> {
     latest: Option<ReasonerOutput>,
     blender: ChunkBlender,
     limiter: StepLimiter,
+    tracking: TrackingGuard,
     exec_cmd: Option<HybridCommand>,
     gripper: f64,
     hold: Option<ActiveHold>,
@@ -182,6 +187,7 @@ impl<'a> Runtime<'a> {
             latest: None,
             blender,
             limiter,
+            tracking: TrackingGuard::default(),
             exec_cmd: None,
             hold: None,
             next_reason_tick: 0,
@@ -327,6 +333,7 @@ impl<'a> Runtime<'a> {
     fn command(&mut self, t: Instant) -> BackendCommand {
         let limits = &self.cfg.limits;
         if let Some(h) = &self.hold {
+            self.tracking.reset();
             return limits.hold(&h.pose, self.gripper);
         }
         let hybrid = if self.executor_drives() {
@@ -342,10 +349,24 @@ impl<'a> Runtime<'a> {
         }
         let mut raw = self.controller.step(&hybrid, &self.state, self.dt);
         raw.pose_target = self.limiter.limit(&raw.pose_target, limits, self.dt);
+        if finite_pose(&raw.pose_target) {
+            let err =
+                (raw.pose_target.translation.vector - self.measured_pose.translation.vector).norm();
+            self.tel.max_tracking_error_m = self.tel.max_tracking_error_m.max(err);
+        }
+        if self
+            .tracking
+            .limit(&mut raw, &self.measured_pose, limits, self.dt)
+        {
+            self.tel.tracking_clamps += 1;
+            // The step limiter bounds steps from the pose actually sent.
+            self.limiter.reset(Some(raw.pose_target));
+        }
         match limits.clamp(&raw) {
             Ok(c) => c,
             Err(cause) => {
                 self.begin_hold(t, cause, "controller produced a non-finite command");
+                self.tracking.reset();
                 let pose = self.hold.as_ref().map_or(self.measured_pose, |h| h.pose);
                 self.cfg.limits.hold(&pose, self.gripper)
             }

@@ -447,6 +447,7 @@ pub fn tight_limits() -> Limits {
         max_delta_perp: 0.002,
         max_rho_rate: 0.02,
         max_acc: [0.5, 1.5],
+        max_tracking_error: [0.002, 0.02],
     }
 }
 
@@ -737,13 +738,16 @@ pub fn recorded_backend(
 pub struct Checked {
     /// Index of the first hold command (`None`: no hold).
     pub hold_at: Option<usize>,
-    /// Commands checked against `clamp(step_limit(raw))`.
+    /// Commands checked against `clamp(track(step_limit(raw)))`.
     pub clamped: usize,
+    /// Indices of the commands whose target the tracking guard changed.
+    pub tracked: Vec<usize>,
 }
 
 /// The core safety check, tick by tick: the `k`-th command sent equals `limits.clamp` of the
-/// controller's `k`-th output after the step limiter (replayed here from the reset pose at
-/// `limits`), for every tick the controller ran; a tick whose clamp fails, and every tick after
+/// controller's `k`-th output after the step limiter and the tracking guard (replayed here from
+/// the reset pose at `limits`, against the last finite measured pose), for every tick the
+/// controller ran; a tick whose clamp fails, and every tick after
 /// the first hold, sends `limits.hold` at the last finite *measured* pose with the last finite
 /// gripper. Panics with the tick and both commands on the first difference.
 pub fn check_commands(
@@ -756,9 +760,11 @@ pub fn check_commands(
     let init = rec.init.as_ref().expect("reset was called");
     let mut lim = hire_robot::StepLimiter::default();
     lim.reset(Some(init.tcp_pose));
+    let mut guard = hire_robot::TrackingGuard::default();
     let mut gripper = init.gripper;
     let mut hold_at = None;
     let mut clamped = 0;
+    let mut tracked = Vec::new();
     for (k, cmd) in sent.iter().enumerate() {
         if hold_at.is_none() && k < raw.len() {
             let mut r = raw[k].cmd.clone();
@@ -766,6 +772,10 @@ pub fn check_commands(
                 gripper = raw[k].hybrid_gripper.clamp(0.0, 1.0);
             }
             r.pose_target = lim.limit(&r.pose_target, limits, dt);
+            if guard.limit(&mut r, &rec.last_finite_pose_before(k), limits, dt) {
+                lim.reset(Some(r.pose_target));
+                tracked.push(k);
+            }
             match limits.clamp(&r) {
                 Ok(expect) => {
                     assert_eq!(
@@ -788,5 +798,9 @@ pub fn check_commands(
             "tick {k}: not the hold at the last finite measured pose (hold began at {h})"
         );
     }
-    Checked { hold_at, clamped }
+    Checked {
+        hold_at,
+        clamped,
+        tracked,
+    }
 }
