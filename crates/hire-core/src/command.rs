@@ -153,25 +153,49 @@ pub struct Limits {
     pub max_rho_rate: f64,
     /// Acceleration caps `[m/s², rad/s²]` passed to the backend.
     pub max_acc: [f64; 2],
-    /// Tracking-error bound `[m, rad]`: how far a commanded pose target may be from the
-    /// measured TCP pose — the translation distance (m, world) and the rotation angle (rad).
-    /// The runtime applies it every control tick after the controller and before the backend
-    /// (`hire_robot::TrackingGuard`, also its bumpless force → motion transfer); it caps the
-    /// impedance force a stale or runaway target can press with to about stiffness × bound.
+    /// Tracking-error bound in free space `[m, rad]`: how far a commanded pose target may be
+    /// from the measured TCP pose — the translation distance (m, world) and the rotation angle
+    /// (rad). The runtime applies it every control tick after the controller and before the
+    /// backend (`hire_robot::TrackingGuard`, which also makes a force → motion switch of an
+    /// axis bumpless); in contact [`Limits::max_contact_tracking_error`] applies instead.
     ///
-    /// Default `[0.005, 0.04]`: at the default twist caps (0.25 m/s, 1 rad/s) a first-order
-    /// tracker with the spring-wall double's τ = 20 ms lags by v·τ = 5 mm and 0.02 rad without
-    /// feed-forward, so the bound never slows free space there (the built-in controllers also
-    /// send their setpoint's velocity as feed-forward, which keeps hire-sim's arm within a
-    /// fraction of that); and hire-sim's arm stiffness (2000 N/m, 30 N·m/rad) turns it into
-    /// at most 10 N and 1.2 N·m, under the default wrench bound (15 N, 1.5 N·m). Missing in a
-    /// config or checkpoint → this default.
+    /// Default `[0.025, 0.15]`: it must not slow free-space motion at the twist caps. An arm
+    /// interpolator with time constant τ and acceleration cap a lags a target moving at v by
+    /// up to max(v·τ, v²/2a): hire-sim's (τ = 0.05 s, 2 m/s², 5 rad/s²) by 15.6 mm and 0.1 rad
+    /// at the default 0.25 m/s and 1 rad/s (measured: 14.6 mm and 0.091 rad behind a
+    /// step-limited target, 12.3 mm behind the built-in controllers' shaped setpoint), the
+    /// spring-wall double (τ = 0.02 s) 5 mm and 0.02 rad; the default leaves a 1.5× margin.
+    /// Missing in a config or checkpoint → this default.
     #[serde(default = "default_max_tracking_error")]
     pub max_tracking_error: [f64; 2],
+    /// Tracking-error bound in contact `[m, rad]`: replaces `max_tracking_error` while the
+    /// latest F/T sample's force exceeds [`Limits::contact_force_n`]. It caps what the arm's
+    /// impedance can press with through a motion target behind a surface (a target that kept
+    /// running while the axis was force-controlled, say) at about stiffness × bound.
+    ///
+    /// Default `[0.005, 0.04]`: hire-sim's arm stiffness (2000 N/m, 30 N·m/rad) turns it into
+    /// at most 10 N and 1.2 N·m, under the default wrench bound (15 N, 1.5 N·m). Missing →
+    /// this default.
+    #[serde(default = "default_max_contact_tracking_error")]
+    pub max_contact_tracking_error: [f64; 2],
+    /// Sensed force (N, norm of the latest F/T sample) from which the arm counts as in contact
+    /// for [`Limits::max_contact_tracking_error`]. Default 1 N: well above hire-sim's sensor
+    /// noise (0.05 N) and below the 2 N contact onset of the default arbiter, so the contact
+    /// bound is in force before an executor takes over. Missing → this default.
+    #[serde(default = "default_contact_force_n")]
+    pub contact_force_n: f64,
 }
 
 fn default_max_tracking_error() -> [f64; 2] {
+    [0.025, 0.15]
+}
+
+fn default_max_contact_tracking_error() -> [f64; 2] {
     [0.005, 0.04]
+}
+
+fn default_contact_force_n() -> f64 {
+    1.0
 }
 
 impl Default for Limits {
@@ -183,6 +207,8 @@ impl Default for Limits {
             max_rho_rate: 0.05,
             max_acc: [2.0, 5.0],
             max_tracking_error: default_max_tracking_error(),
+            max_contact_tracking_error: default_max_contact_tracking_error(),
+            contact_force_n: default_contact_force_n(),
         }
     }
 }
@@ -217,7 +243,12 @@ impl Limits {
             .chain(&self.max_twist)
             .chain(&self.max_acc)
             .chain(&self.max_tracking_error)
-            .chain([&self.max_delta_perp, &self.max_rho_rate]);
+            .chain(&self.max_contact_tracking_error)
+            .chain([
+                &self.max_delta_perp,
+                &self.max_rho_rate,
+                &self.contact_force_n,
+            ]);
         if all.into_iter().all(|x| x.is_finite() && *x > 0.0) {
             Ok(())
         } else {

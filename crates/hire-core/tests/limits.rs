@@ -119,7 +119,9 @@ fn any_limits() -> impl Strategy<Value = Limits> {
             max_delta_perp: dp,
             max_rho_rate: rho,
             max_acc: acc,
-            max_tracking_error: [0.005, 0.04],
+            max_tracking_error: [0.025, 0.15],
+            max_contact_tracking_error: [0.005, 0.04],
+            contact_force_n: 1.0,
         })
 }
 
@@ -191,7 +193,9 @@ fn admits_rejects_each_field_just_outside_the_limits() {
         max_delta_perp: 0.002,
         max_rho_rate: 0.02,
         max_acc: [0.5, 1.5],
-        max_tracking_error: [0.002, 0.02],
+        max_tracking_error: [0.004, 0.05],
+        max_contact_tracking_error: [0.002, 0.02],
+        contact_force_n: 0.5,
     };
     assert_eq!(limits.linear_speed_cap(), 0.03);
     assert_eq!(limits.angular_speed_cap(), 0.2);
@@ -279,8 +283,8 @@ fn a_hold_is_still_zero_effort_whatever_the_gripper() {
 }
 
 #[test]
-fn the_tracking_error_bound_is_validated_and_defaults_when_missing() {
-    // A config or checkpoint written before the bound existed loads with the default.
+fn the_tracking_error_bounds_are_validated_and_default_when_missing() {
+    // A config or checkpoint written before the bounds existed loads with the defaults.
     let old: Limits = toml::from_str(
         "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
          max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
@@ -288,15 +292,20 @@ fn the_tracking_error_bound_is_validated_and_defaults_when_missing() {
     )
     .unwrap();
     assert_eq!(old, Limits::default());
-    assert_eq!(old.max_tracking_error, [0.005, 0.04]);
+    assert_eq!(old.max_tracking_error, [0.025, 0.15]);
+    assert_eq!(old.max_contact_tracking_error, [0.005, 0.04]);
+    assert_eq!(old.contact_force_n, 1.0);
     let set: Limits = toml::from_str(
         "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
          max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
          max_delta_perp = 0.005\nmax_rho_rate = 0.05\nmax_acc = [2.0, 5.0]\n\
-         max_tracking_error = [0.002, 0.01]\n",
+         max_tracking_error = [0.002, 0.01]\n\
+         max_contact_tracking_error = [0.001, 0.005]\ncontact_force_n = 2.5\n",
     )
     .unwrap();
     assert_eq!(set.max_tracking_error, [0.002, 0.01]);
+    assert_eq!(set.max_contact_tracking_error, [0.001, 0.005]);
+    assert_eq!(set.contact_force_n, 2.5);
     assert!(set.validate().is_ok());
     for bad in [
         [0.0, 0.04],
@@ -304,11 +313,21 @@ fn the_tracking_error_bound_is_validated_and_defaults_when_missing() {
         [f64::NAN, 0.04],
         [0.005, f64::INFINITY],
     ] {
-        let l = Limits {
+        let free = Limits {
             max_tracking_error: bad,
             ..Limits::default()
         };
-        let e = l.validate().unwrap_err().to_string();
-        assert!(e.contains("limits") && e.contains("rad"), "{bad:?}: {e}");
+        let contact = Limits {
+            max_contact_tracking_error: bad,
+            ..Limits::default()
+        };
+        let force = Limits {
+            contact_force_n: if bad[0] > 0.0 { bad[1] } else { bad[0] },
+            ..Limits::default()
+        };
+        for l in [free, contact, force] {
+            let e = l.validate().unwrap_err().to_string();
+            assert!(e.contains("limits") && e.contains("rad"), "{bad:?}: {e}");
+        }
     }
 }

@@ -1,6 +1,7 @@
 //! The tracking-error stage: the [`TrackingGuard`] keeps every commanded pose target within
-//! [`Limits::max_tracking_error`] of the measured TCP pose, and makes a force → motion switch of
-//! an axis bumpless.
+//! [`Limits::max_tracking_error`] (in free space) or [`Limits::max_contact_tracking_error`]
+//! (in contact) of the measured TCP pose, and makes a force → motion switch of an axis
+//! bumpless.
 //!
 //! # How it works (every control tick, after the step limiter, before `Limits::clamp`)
 //! 1. The error of the target against the measured pose is taken in the command's force frame
@@ -13,9 +14,10 @@
 //!    error; the allowance then grows by the axis' `max_twist · dt` per tick up to the bound.
 //!    Every other axis (force-controlled ones included, whose target the arm's internal
 //!    reference still tracks) has the full bound.
-//! 3. Each component is clamped to its allowance, then the translation error to
-//!    `max_tracking_error[0]` (Euclidean, m) and the rotation error to `max_tracking_error[1]`
-//!    (angle, rad). Where anything was clamped, the target is rebuilt from the measured pose
+//! 3. Each component is clamped to its allowance, then the translation error to the bound's
+//!    `[0]` (Euclidean, m) and the rotation error to its `[1]` (angle, rad). The bound is
+//!    `max_contact_tracking_error` while the caller reports contact (the runtime: the latest
+//!    F/T sample's force above `contact_force_n`), else `max_tracking_error`. Where anything was clamped, the target is rebuilt from the measured pose
 //!    and the clamped error, and feed-forward twist that would push the error further out
 //!    along a clamped direction is removed. Otherwise the command is left untouched
 //!    (bit-identical).
@@ -27,19 +29,20 @@
 //! use hire_core::{Limits, RobotState, Instant};
 //! use hire_robot::TrackingGuard;
 //! use nalgebra::Isometry3;
-//! let limits = Limits::default(); // max_tracking_error = [0.005 m, 0.04 rad]
-//! let measured = Isometry3::identity();
+//! // In contact the bound is max_contact_tracking_error = [0.005 m, 0.04 rad].
+//! let limits = Limits::default();
+//! let (measured, contact) = (Isometry3::identity(), true);
 //! let mut cmd = limits.hold(&Isometry3::translation(0.0, 0.0, -0.0116), 1.0);
 //! cmd.hold = false;
 //! let mut g = TrackingGuard::default();
 //! // Force on x, y, z and a target 11.6 mm below the robot: bounded to 5 mm.
 //! cmd.force_axes = [true, true, true, false, false, false];
-//! assert!(g.limit(&mut cmd, &measured, &limits, 1e-3));
+//! assert!(g.limit(&mut cmd, &measured, contact, &limits, 1e-3));
 //! assert!((cmd.pose_target.translation.z + 0.005).abs() < 1e-12);
 //! // Every axis to motion: the switch tick's target is the measured pose.
 //! cmd.force_axes = [false; 6];
 //! cmd.pose_target = Isometry3::translation(0.0, 0.0, -0.0116);
-//! assert!(g.limit(&mut cmd, &measured, &limits, 1e-3));
+//! assert!(g.limit(&mut cmd, &measured, contact, &limits, 1e-3));
 //! assert!(cmd.pose_target.translation.vector.norm() < 1e-12);
 //! ```
 
@@ -122,12 +125,14 @@ impl TrackingGuard {
     }
 
     /// Bound `cmd`'s pose target against `measured` (world ← tcp, finite) under
-    /// `limits.max_tracking_error`, `dt` seconds after the previous call. Returns whether the
-    /// command was changed; an unchanged command is bit-identical.
+    /// `limits.max_contact_tracking_error` if `contact`, else `limits.max_tracking_error`,
+    /// `dt` seconds after the previous call. Returns whether the command was changed; an
+    /// unchanged command is bit-identical.
     pub fn limit(
         &mut self,
         cmd: &mut BackendCommand,
         measured: &Pose,
+        contact: bool,
         limits: &Limits,
         dt: f64,
     ) -> bool {
@@ -154,7 +159,11 @@ impl TrackingGuard {
         }
         self.prev = Some((cmd.force_axes, r));
 
-        let [b_lin, b_rot] = limits.max_tracking_error;
+        let [b_lin, b_rot] = if contact {
+            limits.max_contact_tracking_error
+        } else {
+            limits.max_tracking_error
+        };
         let ri = r.inverse();
         let mut changed = false;
         let e = ri * (cmd.pose_target.translation.vector - measured.translation.vector);

@@ -254,11 +254,12 @@ fn a_reasoner_far_outside_the_limits_and_non_finite_controller_outputs() {
                 let m = b.last_finite_pose_before(k);
                 assert!(within_tracking(&limits, &c.pose_target, &m), "{what}: {k}");
             }
-            assert!(
-                checked.tracked.len() > 200,
-                "{what}: {}",
-                checked.tracked.len()
-            );
+            // ... on every tick from then until the goal flips back toward the arm (the
+            // decision at 0.2 s, blended in over 0.2 s).
+            let n = checked.tracked.len();
+            assert!(n > 100, "{what}: {n}");
+            let run: Vec<usize> = (first..first + n).collect();
+            assert_eq!(checked.tracked, run, "{what}");
         }
     }
 }
@@ -320,7 +321,9 @@ fn limits_from_a_config_file_are_the_ones_enforced() {
          max_delta_perp = 0.002\n\
          max_rho_rate = 0.02\n\
          max_acc = [0.5, 1.5]\n\
-         max_tracking_error = [0.002, 0.02]\n\
+         max_tracking_error = [0.004, 0.05]\n\
+         max_contact_tracking_error = [0.002, 0.02]\n\
+         contact_force_n = 0.5\n\
          [runtime.episode]\nmax_duration_s = 0.3\n",
         "tight.toml",
     )

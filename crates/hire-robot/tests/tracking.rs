@@ -17,13 +17,25 @@ use proptest::prelude::*;
 
 const DT: f64 = 1e-3;
 
-/// Non-default limits: the 15 N bound, other twist caps, a 4 mm / 0.03 rad bound.
+/// Non-default limits: the 15 N bound, other twist caps, tracking bounds of 15 mm /
+/// 0.06 rad in free space and 4 mm / 0.03 rad in contact (from 0.8 N).
 fn limits() -> Limits {
     Limits {
         max_twist: [0.2, 0.2, 0.2, 0.8, 0.8, 0.8],
         max_acc: [1.5, 4.0],
-        max_tracking_error: [0.004, 0.03],
+        max_tracking_error: [0.015, 0.06],
+        max_contact_tracking_error: [0.004, 0.03],
+        contact_force_n: 0.8,
         ..Limits::default()
+    }
+}
+
+/// The bound the runtime applied at the `k`-th command (contact or free space).
+fn bound_at(b: &Recorder<impl Sized>, k: usize, l: &Limits) -> [f64; 2] {
+    if b.contact_before(k, l) {
+        l.max_contact_tracking_error
+    } else {
+        l.max_tracking_error
     }
 }
 
@@ -116,9 +128,9 @@ fn a_stale_force_axis_target_switched_to_motion_stays_within_the_bound() {
     assert!(rec.holds.is_empty(), "{:?}", rec.holds);
     let sent = b.commands();
     assert_eq!(sent.len(), 800);
-    let [bl, br] = limits.max_tracking_error;
     // Tick by tick: no command sent has a larger pose error than the bound.
     for (k, c) in sent.iter().enumerate() {
+        let [bl, br] = bound_at(&b, k, &limits);
         let (d, a) = error(&c.pose_target, &b.last_finite_pose_before(k));
         assert!(d.norm() <= bl * (1.0 + 1e-9), "tick {k}: {} m", d.norm());
         assert!(a <= br, "tick {k}: {a} rad");
@@ -147,6 +159,8 @@ fn a_stale_force_axis_target_switched_to_motion_stays_within_the_bound() {
     // pose sent), and the guard acted on most ticks of the press and after the switch.
     let tel = &rec.telemetry;
     assert!(tel.tracking_clamps > 200, "{tel:?}");
+    let bl = limits.max_contact_tracking_error[0];
+    assert!(b.contact_before(ks, &limits), "pressing at the switch");
     assert!(tel.max_tracking_error_m > bl && tel.max_tracking_error_m < 2.0 * bl);
 }
 
@@ -254,6 +268,7 @@ fn on_hire_sim_without_the_bound_the_stale_target_overloads() {
     // the switch the stale 12 mm presses more than 15 N, and the task ends in an overload.
     let limits = Limits {
         max_tracking_error: [1.0, 10.0],
+        max_contact_tracking_error: [1.0, 10.0],
         ..limits()
     };
     let (rec, press, _) = run_table_press(&limits);
@@ -292,7 +307,7 @@ fn free_space(limits: &Limits) -> (hire_robot::EpisodeRecord, Vec<BackendCommand
 
 #[test]
 fn free_space_motion_at_the_twist_cap_is_not_slowed() {
-    // Default bound, the spring wall's τ = 20 ms and no feed-forward: the arm lags its target
+    // Default bounds, the spring wall's τ = 20 ms and no feed-forward: the arm lags its target
     // by up to v·τ = 5 mm at 0.25 m/s, within the bound: every command equals the one sent
     // with no bound at all, bit for bit.
     let limits = Limits {
@@ -300,11 +315,7 @@ fn free_space_motion_at_the_twist_cap_is_not_slowed() {
         ..Limits::default()
     };
     let (rec, sent, speed) = free_space(&limits);
-    let unbounded = Limits {
-        max_tracking_error: [10.0, 10.0],
-        ..limits.clone()
-    };
-    let (rec_u, sent_u, _) = free_space(&unbounded);
+    let (rec_u, sent_u, _) = free_space(&unbounded(&limits));
     assert!(rec.holds.is_empty() && rec_u.holds.is_empty());
     assert_eq!(rec.telemetry.tracking_clamps, 0);
     assert!(
@@ -314,6 +325,63 @@ fn free_space_motion_at_the_twist_cap_is_not_slowed() {
     );
     assert_eq!(sent, sent_u, "bit-identical commands within the bound");
     assert!(speed > 0.245, "the arm reached the twist cap: {speed} m/s");
+}
+
+fn unbounded(l: &Limits) -> Limits {
+    Limits {
+        max_tracking_error: [10.0, 10.0],
+        max_contact_tracking_error: [10.0, 10.0],
+        ..l.clone()
+    }
+}
+
+/// On hire-sim's connector scene: 1.2 s toward a goal `goal` away from home (world), the
+/// commands sent and the telemetry.
+#[cfg(feature = "sim")]
+fn free_space_sim(
+    limits: &Limits,
+    goal: Isometry3<f64>,
+) -> (hire_robot::EpisodeRecord, Vec<BackendCommand>) {
+    use hire_robot::sim::hire_sim_adapter::hire_sim_backend;
+    let kind = hire_sim::TaskKind::Connector;
+    let inner = hire_sim_backend(kind, 2, hire_sim::SimConfig::default()).unwrap();
+    let mut b = Recorder::new(inner);
+    let reasoner = ScriptReasoner::new(move |_k, obs: &hire_core::Observation| goal * obs.tcp_pose);
+    let mut p = policy(reasoner, None, limits);
+    let mut cfg = RuntimeConfig {
+        limits: limits.clone(),
+        ..Default::default()
+    };
+    cfg.episode.max_duration_s = 1.2;
+    let rec = run_episode(&mut p, &mut b, &cfg, 2).unwrap();
+    (rec, b.commands())
+}
+
+#[cfg(feature = "sim")]
+#[test]
+fn free_space_on_hire_sim_at_the_twist_caps_is_not_slowed() {
+    // hire-sim's arm interpolator (τ = 50 ms, 2 m/s², 5 rad/s²) lags a step-limited target
+    // by about 15 mm and 0.09 rad at the default caps: inside the default free-space bound
+    // [0.025, 0.15], so the commands are bit-identical to those with no bound, translation
+    // and rotation.
+    let limits = Limits::default();
+    for goal in [
+        Isometry3::translation(0.0, 0.5, 0.0),
+        Isometry3::rotation(Vector3::new(0.0, 0.0, 2.0)),
+    ] {
+        let (rec, sent) = free_space_sim(&limits, goal);
+        let (_, sent_u) = free_space_sim(&unbounded(&limits), goal);
+        assert!(rec.holds.is_empty(), "{:?}", rec.holds);
+        assert_eq!(rec.telemetry.tracking_clamps, 0, "{goal:?}");
+        assert_eq!(sent, sent_u, "{goal:?}: bit-identical within the bound");
+    }
+    // ... while the contact bound (5 mm) would have slowed it: the lag is larger than that.
+    let (rec, _) = free_space_sim(&limits, Isometry3::translation(0.0, 0.5, 0.0));
+    assert!(
+        rec.telemetry.max_tracking_error_m > 0.01,
+        "{:?}",
+        rec.telemetry
+    );
 }
 
 // ---- the guard on its own: random selection switches, frames and targets ----
@@ -339,6 +407,7 @@ struct Step {
     sel: [bool; 6],
     target: ([f64; 3], [f64; 3]),
     moved: [f64; 3],
+    contact: bool,
 }
 
 fn step() -> impl Strategy<Value = Step> {
@@ -347,11 +416,13 @@ fn step() -> impl Strategy<Value = Step> {
         proptest::array::uniform3(-0.03f64..0.03),
         proptest::array::uniform3(-0.3f64..0.3),
         proptest::array::uniform3(-0.0005f64..0.0005),
+        proptest::bool::weighted(0.7),
     )
-        .prop_map(|(sel, d, r, moved)| Step {
+        .prop_map(|(sel, d, r, moved, contact)| Step {
             sel,
             target: (d, r),
             moved,
+            contact,
         })
 }
 
@@ -366,7 +437,8 @@ proptest! {
     ) {
         let l = Limits {
             max_twist: [0.05, 0.1, 0.2, 0.5, 0.8, 1.0],
-            max_tracking_error: [0.006, 0.05],
+            max_tracking_error: [0.012, 0.07],
+            max_contact_tracking_error: [0.006, 0.05],
             ..Limits::default()
         };
         let r = UnitQuaternion::from_scaled_axis(Vector3::from(frame));
@@ -383,7 +455,8 @@ proptest! {
             let rv = s.target.1.map(|x| x * scale);
             let raw = command(pose_near(&measured, d, rv), s.sel, r, &l);
             let mut out = raw.clone();
-            let changed = g.limit(&mut out, &measured, &l, DT);
+            let changed = g.limit(&mut out, &measured, s.contact, &l, DT);
+            let bound = if s.contact { l.max_contact_tracking_error } else { l.max_tracking_error };
             for j in 0..6 {
                 since[j] = match (prev, s.sel[j]) {
                     (_, true) => None,
@@ -394,8 +467,8 @@ proptest! {
             prev = Some(s.sel);
             // 1. Never beyond the bound.
             let (e, a) = error(&out.pose_target, &measured);
-            prop_assert!(e.norm() <= l.max_tracking_error[0] * (1.0 + 1e-9), "step {n}: {}", e.norm());
-            prop_assert!(a <= l.max_tracking_error[1] * (1.0 + 1e-9), "step {n}: {a}");
+            prop_assert!(e.norm() <= bound[0] * (1.0 + 1e-9), "step {n}: {}", e.norm());
+            prop_assert!(a <= bound[1] * (1.0 + 1e-9), "step {n}: {a}");
             // 2. An axis that switched to motion k ticks ago is at most k · max_twist · dt
             //    from the measured pose (0 on the switch tick).
             let el = r.inverse() * e;
@@ -439,7 +512,7 @@ proptest! {
         for _ in 0..3 {
             let raw = command(pose_near(&measured, d, rv), sel, r, &l);
             let mut out = raw.clone();
-            prop_assert!(!g.limit(&mut out, &measured, &l, DT));
+            prop_assert!(!g.limit(&mut out, &measured, true, &l, DT));
             prop_assert_eq!(&out, &raw);
         }
     }
@@ -459,11 +532,11 @@ fn a_frame_change_counts_the_direction_not_the_axis_index() {
         UnitQuaternion::identity(),
         &l,
     );
-    assert!(!g.limit(&mut c, &measured, &l, DT));
+    assert!(!g.limit(&mut c, &measured, true, &l, DT));
     let tilt = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), -std::f64::consts::FRAC_PI_2);
     assert!((tilt * Vector3::x() - Vector3::z()).norm() < 1e-12);
     let mut c = command(target, [false; 6], tilt, &l);
-    assert!(g.limit(&mut c, &measured, &l, DT));
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
     let p = c.pose_target.translation.vector;
     assert!(p.z.abs() < 1e-12, "world z (frame x) switched: {p:?}");
     assert!(
@@ -492,18 +565,18 @@ fn a_hold_or_a_non_finite_command_passes_and_restarts_the_guard() {
         UnitQuaternion::identity(),
         &l,
     );
-    assert!(g.limit(&mut c, &measured, &l, DT));
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
     let mut h = l.hold(&far, 1.0);
-    assert!(!g.limit(&mut h, &measured, &l, DT));
+    assert!(!g.limit(&mut h, &measured, true, &l, DT));
     assert_eq!(h, l.hold(&far, 1.0));
     let mut nan = command(far, [false; 6], UnitQuaternion::identity(), &l);
     nan.pose_target.translation.x = f64::NAN;
     let before = nan.clone();
-    assert!(!g.limit(&mut nan, &measured, &l, DT));
+    assert!(!g.limit(&mut nan, &measured, true, &l, DT));
     assert!(nan.pose_target.translation.x.is_nan());
     assert_eq!(nan.force_axes, before.force_axes);
     // After the restart z is no longer "switched": it gets the full bound at once.
     let mut c = command(far, [false; 6], UnitQuaternion::identity(), &l);
-    assert!(g.limit(&mut c, &measured, &l, DT));
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
     assert!((c.pose_target.translation.z + 0.004).abs() < 1e-12);
 }

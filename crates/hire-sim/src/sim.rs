@@ -316,6 +316,8 @@ impl Sim {
             max_rho_rate: f64::MAX,
             max_acc: [f64::MAX; 2],
             max_tracking_error: [f64::MAX; 2],
+            max_contact_tracking_error: [f64::MAX; 2],
+            contact_force_n: f64::MAX,
         }
         .clamp(cmd);
         let cmd = match finite {

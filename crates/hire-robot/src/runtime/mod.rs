@@ -16,8 +16,10 @@
 //!    the running one by the [`ChunkBlender`];
 //! 6. the [`HybridController`] turns the current hybrid command into a [`BackendCommand`]; the
 //!    [`StepLimiter`] bounds the pose step by `max_twist · dt`; the [`TrackingGuard`] bounds
-//!    the target's distance from the measured pose by `max_tracking_error` (and ramps an axis
-//!    that switches from force to motion control in from the measured pose);
+//!    the target's distance from the measured pose by `max_tracking_error`
+//!    (`max_contact_tracking_error` while the latest F/T sample reads more than
+//!    `contact_force_n`) and ramps an axis that switches from force to motion control in from
+//!    the measured pose;
 //!    [`hire_core::Limits::clamp`] bounds the rest (non-finite → safe hold); the backend gets
 //!    it and advances one period.
 //!
@@ -354,9 +356,13 @@ impl<'a> Runtime<'a> {
                 (raw.pose_target.translation.vector - self.measured_pose.translation.vector).norm();
             self.tel.max_tracking_error_m = self.tel.max_tracking_error_m.max(err);
         }
+        let contact = self
+            .log
+            .latest()
+            .is_some_and(|s| s.wrench.force_norm() > limits.contact_force_n);
         if self
             .tracking
-            .limit(&mut raw, &self.measured_pose, limits, self.dt)
+            .limit(&mut raw, &self.measured_pose, contact, limits, self.dt)
         {
             self.tel.tracking_clamps += 1;
             // The step limiter bounds steps from the pose actually sent.

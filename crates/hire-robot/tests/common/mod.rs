@@ -447,7 +447,9 @@ pub fn tight_limits() -> Limits {
         max_delta_perp: 0.002,
         max_rho_rate: 0.02,
         max_acc: [0.5, 1.5],
-        max_tracking_error: [0.002, 0.02],
+        max_tracking_error: [0.004, 0.05],
+        max_contact_tracking_error: [0.002, 0.02],
+        contact_force_n: 0.5,
     }
 }
 
@@ -462,6 +464,8 @@ pub struct Recorder<B> {
     pub states: Vec<RobotState>,
     /// `(states read before this command, the command)`.
     pub sent: Vec<(usize, BackendCommand)>,
+    /// `(states read before this poll, the F/T sample)`, every sample polled.
+    pub samples: Vec<(usize, WrenchSample)>,
     pub stops: usize,
     /// Applied to the `i`-th state read before it is recorded and returned.
     pub corrupt: Option<CorruptFn>,
@@ -474,6 +478,7 @@ impl<B> Recorder<B> {
             init: None,
             states: Vec::new(),
             sent: Vec::new(),
+            samples: Vec::new(),
             stops: 0,
             corrupt: None,
         }
@@ -481,6 +486,17 @@ impl<B> Recorder<B> {
 
     pub fn commands(&self) -> Vec<BackendCommand> {
         self.sent.iter().map(|(_, c)| c.clone()).collect()
+    }
+
+    /// Whether the runtime saw contact at the `i`-th sent command: the latest F/T sample polled
+    /// before it reads more than `limits.contact_force_n`.
+    pub fn contact_before(&self, i: usize, limits: &Limits) -> bool {
+        let n = self.sent[i].0;
+        self.samples
+            .iter()
+            .rev()
+            .find(|(k, _)| *k <= n)
+            .is_some_and(|(_, s)| s.wrench.force_norm() > limits.contact_force_n)
     }
 
     /// The last finite measured pose before the `i`-th sent command (the reset state counts).
@@ -510,6 +526,7 @@ impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
     fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
         self.states.clear();
         self.sent.clear();
+        self.samples.clear();
         let s = self.inner.reset(seed)?;
         self.init = Some(s.clone());
         Ok(s)
@@ -523,7 +540,11 @@ impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
         Ok(s)
     }
     fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
-        self.inner.poll_wrench()
+        let s = self.inner.poll_wrench()?;
+        if let Some(s) = s {
+            self.samples.push((self.states.len(), s));
+        }
+        Ok(s)
     }
     fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
         self.sent.push((self.states.len(), cmd.clone()));
@@ -772,7 +793,9 @@ pub fn check_commands(
                 gripper = raw[k].hybrid_gripper.clamp(0.0, 1.0);
             }
             r.pose_target = lim.limit(&r.pose_target, limits, dt);
-            if guard.limit(&mut r, &rec.last_finite_pose_before(k), limits, dt) {
+            let measured = rec.last_finite_pose_before(k);
+            let contact = rec.contact_before(k, limits);
+            if guard.limit(&mut r, &measured, contact, limits, dt) {
                 lim.reset(Some(r.pose_target));
                 tracked.push(k);
             }
