@@ -331,3 +331,29 @@ fn the_tracking_error_bounds_are_validated_and_default_when_missing() {
         }
     }
 }
+
+#[test]
+fn a_non_finite_translation_or_rotation_alone_is_refused() {
+    // Each part of each pose on its own: a finite rotation must not vouch for a NaN
+    // translation, nor the other way round.
+    let limits = Limits::default();
+    let mut ok = limits.hold(&Pose::translation(0.1, 0.2, 0.3), 0.5);
+    ok.hold = false;
+    assert!(limits.clamp(&ok).is_ok());
+    for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut bad: Vec<BackendCommand> = vec![ok.clone(); 4];
+        bad[0].pose_target.translation.y = v;
+        bad[1].pose_target.rotation =
+            UnitQuaternion::new_unchecked(Quaternion::new(v, 0.0, 0.0, 0.0));
+        bad[2].force_frame.translation.z = v;
+        bad[3].force_frame.rotation =
+            UnitQuaternion::new_unchecked(Quaternion::new(1.0, v, 0.0, 0.0));
+        for (i, c) in bad.iter().enumerate() {
+            assert_eq!(
+                limits.clamp(c),
+                Err(HoldCause::NonFiniteCommand),
+                "{i}: {v}"
+            );
+        }
+    }
+}
