@@ -341,3 +341,43 @@ fn a_wall_clock_episode_that_runs_out_ends_in_a_timeout() {
     assert_eq!(rec.clock, ClockKind::Wall);
     assert_eq!(rec.end, EndReason::Timeout);
 }
+
+/// A reasoner that panics at its second call (its thread dies on the wall clock).
+struct PanickingReasoner(usize);
+
+impl hire_core::Reasoner for PanickingReasoner {
+    fn reason(
+        &mut self,
+        obs: &hire_core::Observation,
+        log: &hire_core::WrenchLog,
+    ) -> hire_core::Result<hire_core::ReasonerOutput> {
+        self.0 += 1;
+        if self.0 == 2 {
+            panic!("the reasoner's thread dies (expected by this test)");
+        }
+        ScriptReasoner::new(hover).reason(obs, log)
+    }
+}
+
+#[test]
+fn a_dead_reasoner_thread_is_a_policy_hold_not_a_backend_fault() {
+    let limits = Limits::default();
+    let mut p = policy(PanickingReasoner(0), None, &limits);
+    let mut c = cfg(1.0);
+    c.episode.clock = hire_robot::ClockMode::Wall;
+    // Printing the panic may overrun ticks on a loaded machine: not what this test is about.
+    c.safety.deadline_misses_to_hold = u32::MAX;
+    let rec = run_episode(&mut p, &mut wall(), &c, 1).unwrap();
+    assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
+    assert_eq!(rec.holds[0].cause, HoldCause::PolicyError);
+    assert!(
+        rec.holds[0].detail.contains("reasoner thread"),
+        "{:?}",
+        rec.holds[0]
+    );
+    assert!(
+        matches!(rec.end, EndReason::BackendError { .. }),
+        "{:?}",
+        rec.end
+    );
+}
