@@ -313,7 +313,8 @@ impl Limits {
 
     /// Clamp a command into the limits.
     ///
-    /// Non-finite fields give `Err(HoldCause::NonFiniteCommand)`: the caller sends
+    /// Non-finite fields (or a rotation that cannot be normalized, such as a zero quaternion)
+    /// give `Err(HoldCause::NonFiniteCommand)`: the caller sends
     /// [`Limits::hold`] at the last safe pose instead. Wrench and twist are clamped per axis,
     /// unselected wrench axes are zeroed, velocity and acceleration caps are bounded by the
     /// limits, the gripper is clamped to [0, 1]. The rotation is renormalized.
@@ -337,6 +338,10 @@ impl Limits {
             UnitQuaternion::new_normalize(cmd.pose_target.rotation.into_inner());
         out.force_frame.rotation =
             UnitQuaternion::new_normalize(cmd.force_frame.rotation.into_inner());
+        // A zero (or denormal) quaternion is finite but normalizes to NaN.
+        if !(finite_iso(&out.pose_target) && finite_iso(&out.force_frame)) {
+            return Err(HoldCause::NonFiniteCommand);
+        }
         for i in 0..6 {
             out.wrench_target[i] = if cmd.force_axes[i] {
                 cmd.wrench_target[i].clamp(-self.max_wrench[i], self.max_wrench[i])

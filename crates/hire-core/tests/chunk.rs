@@ -37,6 +37,7 @@ fn sample_interpolates_between_waypoints_and_holds_at_the_ends() {
     close(x_g(&c, 1.15), (2.0, 0.75));
     close(x_g(&c, 0.5), (0.0, 0.0)); // before t0: the first action
     close(x_g(&c, 1.2), (3.0, 1.0)); // the last waypoint
+    close(x_g(&c, 1.25), (3.0, 1.0)); // past the last waypoint, within its period
     close(x_g(&c, 9.0), (3.0, 1.0)); // after the end: held
     assert_eq!(c.t_end(), Instant::from_secs_f64(1.2));
     assert!(ActionChunk {

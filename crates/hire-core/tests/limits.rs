@@ -356,4 +356,12 @@ fn a_non_finite_translation_or_rotation_alone_is_refused() {
             );
         }
     }
+    // A zero quaternion is finite but has no rotation: refused too, never sent as NaN.
+    let zero = UnitQuaternion::new_unchecked(Quaternion::new(0.0, 0.0, 0.0, 0.0));
+    let mut c = ok.clone();
+    c.pose_target.rotation = zero;
+    assert_eq!(limits.clamp(&c), Err(HoldCause::NonFiniteCommand));
+    let mut c = ok.clone();
+    c.force_frame.rotation = zero;
+    assert_eq!(limits.clamp(&c), Err(HoldCause::NonFiniteCommand));
 }

@@ -580,3 +580,176 @@ fn a_hold_or_a_non_finite_command_passes_and_restarts_the_guard() {
     assert!(g.limit(&mut c, &measured, true, &l, DT));
     assert!((c.pose_target.translation.z + 0.004).abs() < 1e-12);
 }
+
+#[test]
+fn a_target_exactly_at_the_bound_passes_untouched() {
+    let l = limits(); // contact bound 4 mm
+    let measured = Isometry3::identity();
+    let mut g = TrackingGuard::default();
+    let raw = command(
+        Isometry3::translation(0.0, 0.0, -0.004),
+        [false; 6],
+        UnitQuaternion::identity(),
+        &l,
+    );
+    let mut c = raw.clone();
+    assert!(!g.limit(&mut c, &measured, true, &l, DT));
+    assert_eq!(c, raw);
+    // ... and per axis: one tick after a switch the allowance is max_twist · dt = 0.2 mm.
+    let mut g = TrackingGuard::default();
+    let sel = [false, false, true, false, false, false];
+    let mut c = command(measured, sel, UnitQuaternion::identity(), &l);
+    assert!(!g.limit(&mut c, &measured, true, &l, DT));
+    let mut c = command(measured, [false; 6], UnitQuaternion::identity(), &l);
+    assert!(
+        !g.limit(&mut c, &measured, true, &l, DT),
+        "switch tick, at the pose"
+    );
+    let raw = command(
+        Isometry3::translation(0.0, 0.0, -0.2 * DT),
+        [false; 6],
+        UnitQuaternion::identity(),
+        &l,
+    );
+    let mut c = raw.clone();
+    assert!(!g.limit(&mut c, &measured, true, &l, DT));
+    assert_eq!(c, raw);
+}
+
+#[test]
+fn feed_forward_that_pushes_further_out_is_removed_where_the_target_was_clamped() {
+    let l = limits();
+    let measured = Isometry3::identity();
+    let far = Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, -0.012),
+        UnitQuaternion::from_axis_angle(&Vector3::x_axis(), 0.2),
+    );
+    // Norm clamp: the target is 12 mm below and 0.2 rad about x; the feed-forward pushes
+    // down (outward) at 0.1 m/s and sideways at 0.05 m/s, turns about +x (outward) and +y.
+    let mut g = TrackingGuard::default();
+    let mut c = command(far, [false; 6], UnitQuaternion::identity(), &l);
+    c.twist_target = Vector6::new(0.05, 0.0, -0.1, 0.3, 0.2, 0.0);
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
+    let t = c.twist_target;
+    assert!(t[2].abs() < 1e-12, "outward linear part removed: {t:?}");
+    assert!((t[0] - 0.05).abs() < 1e-12, "sideways part kept: {t:?}");
+    assert!(t[3].abs() < 1e-12, "outward angular part removed: {t:?}");
+    assert!((t[4] - 0.2).abs() < 1e-12, "other angular part kept: {t:?}");
+    // Inward feed-forward (back toward the measured pose) is kept.
+    let mut g = TrackingGuard::default();
+    let mut c = command(far, [false; 6], UnitQuaternion::identity(), &l);
+    c.twist_target = Vector6::new(0.0, 0.0, 0.1, -0.3, 0.0, 0.0);
+    let inward = c.twist_target;
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
+    assert!(
+        (c.twist_target - inward).norm() < 1e-12,
+        "{:?}",
+        c.twist_target
+    );
+    // Per-axis clamp on the switch tick: z was force-controlled, the error is 2 mm (within
+    // the bound) but z's allowance is 0; its outward feed-forward goes, x's stays.
+    let mut g = TrackingGuard::default();
+    let sel = [false, false, true, false, false, false];
+    let mut c = command(measured, sel, UnitQuaternion::identity(), &l);
+    assert!(!g.limit(&mut c, &measured, true, &l, DT));
+    let near = Isometry3::translation(0.0, 0.0, -0.002);
+    let mut c = command(near, [false; 6], UnitQuaternion::identity(), &l);
+    c.twist_target = Vector6::new(0.05, 0.0, -0.1, 0.0, 0.0, 0.0);
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
+    assert!(c.pose_target.translation.z.abs() < 1e-12);
+    assert!(c.twist_target[2].abs() < 1e-12 && (c.twist_target[0] - 0.05).abs() < 1e-12);
+    // Norm clamp only (no component beyond the bound): 3 mm down and 3 mm along −x is
+    // 4.24 mm; the outward part of the feed-forward along that direction goes, the rest stays.
+    let diag = Isometry3::translation(-0.003, 0.0, -0.003);
+    let u = Vector3::new(-1.0, 0.0, -1.0) / 2f64.sqrt();
+    let mut g = TrackingGuard::default();
+    let mut c = command(diag, [false; 6], UnitQuaternion::identity(), &l);
+    c.twist_target = Vector6::new(-0.1, 0.05, 0.0, 0.0, 0.0, 0.0);
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
+    let v = c.twist_target.fixed_rows::<3>(0).into_owned();
+    assert!(v.dot(&u).abs() < 1e-12, "{v:?}");
+    assert!(
+        (v - Vector3::new(-0.05, 0.05, 0.05)).norm() < 1e-12,
+        "{v:?}"
+    );
+    let mut g = TrackingGuard::default();
+    let mut c = command(diag, [false; 6], UnitQuaternion::identity(), &l);
+    c.twist_target = Vector6::new(0.1, 0.0, 0.0, 0.0, 0.0, 0.0);
+    assert!(g.limit(&mut c, &measured, true, &l, DT));
+    assert_eq!(
+        c.twist_target,
+        Vector6::new(0.1, 0.0, 0.0, 0.0, 0.0, 0.0),
+        "inward: kept"
+    );
+}
+
+#[test]
+fn a_non_finite_input_passes_through_and_restarts_the_guard() {
+    let l = limits();
+    let measured = Isometry3::identity();
+    let far = Isometry3::translation(0.0, 0.0, -0.012);
+    let z_force = [false, false, true, false, false, false];
+    let bad_frame = |q: nalgebra::Quaternion<f64>| {
+        let mut c = command(far, z_force, UnitQuaternion::identity(), &l);
+        c.force_frame.rotation = UnitQuaternion::new_unchecked(q);
+        c
+    };
+    let mut nan_target = command(far, z_force, UnitQuaternion::identity(), &l);
+    nan_target.pose_target.translation.x = f64::NAN;
+    let mut nan_rotation = command(far, z_force, UnitQuaternion::identity(), &l);
+    nan_rotation.pose_target.rotation =
+        UnitQuaternion::new_unchecked(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0));
+    let cases = [
+        ("target translation", nan_target, measured),
+        ("target rotation", nan_rotation, measured),
+        (
+            "frame NaN",
+            bad_frame(nalgebra::Quaternion::new(f64::NAN, 0.0, 0.0, 0.0)),
+            measured,
+        ),
+        (
+            "frame zero",
+            bad_frame(nalgebra::Quaternion::new(0.0, 0.0, 0.0, 0.0)),
+            measured,
+        ),
+        (
+            "measured",
+            command(far, z_force, UnitQuaternion::identity(), &l),
+            Isometry3::translation(f64::NAN, 0.0, 0.0),
+        ),
+    ];
+    for (what, bad, m) in cases {
+        let mut g = TrackingGuard::default();
+        // z force-controlled, then the bad command (with z force-controlled too), then z
+        // motion-controlled: the bad command restarted the guard, so z is not "switched" and
+        // gets the full bound at once instead of starting at the measured pose.
+        let mut c = command(far, z_force, UnitQuaternion::identity(), &l);
+        assert!(g.limit(&mut c, &measured, true, &l, DT));
+        let mut b = bad.clone();
+        assert!(!g.limit(&mut b, &m, true, &l, DT), "{what}");
+        assert_eq!(format!("{b:?}"), format!("{bad:?}"), "{what}: untouched");
+        let mut c = command(far, [false; 6], UnitQuaternion::identity(), &l);
+        assert!(g.limit(&mut c, &measured, true, &l, DT));
+        let z = c.pose_target.translation.z;
+        assert!((z + 0.004).abs() < 1e-12, "{what}: {z}");
+    }
+}
+
+#[test]
+fn an_unusable_dt_does_not_grow_the_allowance() {
+    let l = limits();
+    let measured = Isometry3::identity();
+    let far = Isometry3::translation(0.0, 0.0, -0.012);
+    for dt in [f64::NAN, f64::INFINITY, -1.0, 0.0] {
+        let mut g = TrackingGuard::default();
+        let z_force = [false, false, true, false, false, false];
+        let mut c = command(far, z_force, UnitQuaternion::identity(), &l);
+        g.limit(&mut c, &measured, true, &l, DT);
+        for _ in 0..3 {
+            let mut c = command(far, [false; 6], UnitQuaternion::identity(), &l);
+            assert!(g.limit(&mut c, &measured, true, &l, dt));
+            let z = c.pose_target.translation.z;
+            assert!(z.abs() < 1e-12, "dt {dt}: {z}");
+        }
+    }
+}
