@@ -17,16 +17,16 @@
 //! 3. Each component is clamped to its allowance, then the translation error to the bound's
 //!    `[0]` (Euclidean, m) and the rotation error to its `[1]` (angle, rad). The bound is
 //!    `max_contact_tracking_error` while the caller reports contact (the runtime: the latest
-//!    F/T sample's force above `contact_force_n`), else `max_tracking_error`. Where anything was clamped, the target is rebuilt from the measured pose
-//!    and the clamped error, and feed-forward twist that would push the error further out
-//!    along a clamped direction is removed. Otherwise the command is left untouched
-//!    (bit-identical).
+//!    F/T sample's force above `contact_force_n`), else `max_tracking_error`. Where anything
+//!    was clamped, the target is rebuilt from the measured pose and the clamped error, and
+//!    feed-forward twist that would push the error further out along a clamped direction is
+//!    removed. Otherwise the command is left untouched (bit-identical).
 //!
 //! A hold or a non-finite command passes through and restarts the guard (`Limits::clamp`
 //! turns non-finite commands into holds; a hold targets the measured pose anyway).
 //!
 //! ```
-//! use hire_core::{Limits, RobotState, Instant};
+//! use hire_core::Limits;
 //! use hire_robot::TrackingGuard;
 //! use nalgebra::Isometry3;
 //! // In contact the bound is max_contact_tracking_error = [0.005 m, 0.04 rad].
