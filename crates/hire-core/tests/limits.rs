@@ -119,6 +119,9 @@ fn any_limits() -> impl Strategy<Value = Limits> {
             max_delta_perp: dp,
             max_rho_rate: rho,
             max_acc: acc,
+            max_tracking_error: [0.025, 0.15],
+            max_contact_tracking_error: [0.005, 0.04],
+            contact_force_n: 1.0,
         })
 }
 
@@ -190,6 +193,9 @@ fn admits_rejects_each_field_just_outside_the_limits() {
         max_delta_perp: 0.002,
         max_rho_rate: 0.02,
         max_acc: [0.5, 1.5],
+        max_tracking_error: [0.004, 0.05],
+        max_contact_tracking_error: [0.002, 0.02],
+        contact_force_n: 0.5,
     };
     assert_eq!(limits.linear_speed_cap(), 0.03);
     assert_eq!(limits.angular_speed_cap(), 0.2);
@@ -274,4 +280,88 @@ fn a_hold_is_still_zero_effort_whatever_the_gripper() {
         assert_eq!(h.max_vel, [0.03, 0.2]);
         assert_eq!(h.max_acc, [0.5, 1.5]);
     }
+}
+
+#[test]
+fn the_tracking_error_bounds_are_validated_and_default_when_missing() {
+    // A config or checkpoint written before the bounds existed loads with the defaults.
+    let old: Limits = toml::from_str(
+        "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
+         max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
+         max_delta_perp = 0.005\nmax_rho_rate = 0.05\nmax_acc = [2.0, 5.0]\n",
+    )
+    .unwrap();
+    assert_eq!(old, Limits::default());
+    assert_eq!(old.max_tracking_error, [0.025, 0.15]);
+    assert_eq!(old.max_contact_tracking_error, [0.005, 0.04]);
+    assert_eq!(old.contact_force_n, 1.0);
+    let set: Limits = toml::from_str(
+        "max_wrench = [15.0, 15.0, 15.0, 1.5, 1.5, 1.5]\n\
+         max_twist = [0.25, 0.25, 0.25, 1.0, 1.0, 1.0]\n\
+         max_delta_perp = 0.005\nmax_rho_rate = 0.05\nmax_acc = [2.0, 5.0]\n\
+         max_tracking_error = [0.002, 0.01]\n\
+         max_contact_tracking_error = [0.001, 0.005]\ncontact_force_n = 2.5\n",
+    )
+    .unwrap();
+    assert_eq!(set.max_tracking_error, [0.002, 0.01]);
+    assert_eq!(set.max_contact_tracking_error, [0.001, 0.005]);
+    assert_eq!(set.contact_force_n, 2.5);
+    assert!(set.validate().is_ok());
+    for bad in [
+        [0.0, 0.04],
+        [0.005, -1.0],
+        [f64::NAN, 0.04],
+        [0.005, f64::INFINITY],
+    ] {
+        let free = Limits {
+            max_tracking_error: bad,
+            ..Limits::default()
+        };
+        let contact = Limits {
+            max_contact_tracking_error: bad,
+            ..Limits::default()
+        };
+        let force = Limits {
+            contact_force_n: if bad[0] > 0.0 { bad[1] } else { bad[0] },
+            ..Limits::default()
+        };
+        for l in [free, contact, force] {
+            let e = l.validate().unwrap_err().to_string();
+            assert!(e.contains("limits") && e.contains("rad"), "{bad:?}: {e}");
+        }
+    }
+}
+
+#[test]
+fn a_non_finite_translation_or_rotation_alone_is_refused() {
+    // Each part of each pose on its own: a finite rotation must not vouch for a NaN
+    // translation, nor the other way round.
+    let limits = Limits::default();
+    let mut ok = limits.hold(&Pose::translation(0.1, 0.2, 0.3), 0.5);
+    ok.hold = false;
+    assert!(limits.clamp(&ok).is_ok());
+    for v in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+        let mut bad: Vec<BackendCommand> = vec![ok.clone(); 4];
+        bad[0].pose_target.translation.y = v;
+        bad[1].pose_target.rotation =
+            UnitQuaternion::new_unchecked(Quaternion::new(v, 0.0, 0.0, 0.0));
+        bad[2].force_frame.translation.z = v;
+        bad[3].force_frame.rotation =
+            UnitQuaternion::new_unchecked(Quaternion::new(1.0, v, 0.0, 0.0));
+        for (i, c) in bad.iter().enumerate() {
+            assert_eq!(
+                limits.clamp(c),
+                Err(HoldCause::NonFiniteCommand),
+                "{i}: {v}"
+            );
+        }
+    }
+    // A zero quaternion is finite but has no rotation: refused too, never sent as NaN.
+    let zero = UnitQuaternion::new_unchecked(Quaternion::new(0.0, 0.0, 0.0, 0.0));
+    let mut c = ok.clone();
+    c.pose_target.rotation = zero;
+    assert_eq!(limits.clamp(&c), Err(HoldCause::NonFiniteCommand));
+    let mut c = ok.clone();
+    c.force_frame.rotation = zero;
+    assert_eq!(limits.clamp(&c), Err(HoldCause::NonFiniteCommand));
 }
