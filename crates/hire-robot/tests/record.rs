@@ -231,6 +231,7 @@ impl hire_core::Projector for DtProjector {
         raw: &hire_core::ImeCommand,
         _m: &dyn hire_core::InteractionManifold,
         _l: &Limits,
+        _measured: Option<&hire_core::Pose>,
         dt: f64,
     ) -> hire_core::Projection {
         self.0.lock().unwrap().push(dt);
