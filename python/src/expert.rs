@@ -26,7 +26,7 @@ use hire_core::{
     ActionChunk, Authority, AuthorityArbiter, HybridCommand, HybridController, Instant,
 };
 use hire_ime::{ContactHysteresis, HysteresisParams, SelectionHybrid, SelectionHybridParams};
-use hire_sim::expert::{run_episode, script_for, ExpertConfig, RecordConfig, Script};
+use hire_sim::expert::{make_chunk, run_episode, script_for, ExpertConfig, RecordConfig, Script};
 use hire_sim::TaskKind;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -172,7 +172,7 @@ impl Expert {
             let hybrid = match st.auth {
                 Authority::Reasoner => {
                     if st.chunk.is_none() || switched || t.as_micros() % 200_000 == 0 {
-                        st.chunk = Some(chunk(script.as_ref(), t, &self.record));
+                        st.chunk = Some(make_chunk(script.as_ref(), t, &self.record));
                     }
                     let next =
                         Instant::from_micros(t.as_micros() + (CONTROL_DT * 1e6).round() as u64);
@@ -240,19 +240,6 @@ impl Expert {
             None => d.set_item("hybrid", py.None())?,
         }
         Ok(d)
-    }
-}
-
-/// The expert's chunk at `t`: `rec.chunk_len` waypoints of its plan `rec.chunk_dt` apart (as
-/// hire-sim's expert loop makes it).
-fn chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
-    let ts = t.as_secs_f64();
-    ActionChunk {
-        t0: t,
-        dt: rec.chunk_dt,
-        actions: (0..rec.chunk_len.max(1))
-            .map(|k| script.plan(ts + (k + 1) as f64 * rec.chunk_dt))
-            .collect(),
     }
 }
 

@@ -306,8 +306,10 @@ pub(crate) fn fault_name(f: Fault) -> &'static str {
     }
 }
 
-/// The expert's chunk at `t`: `rec.chunk_len` waypoints of its plan, `rec.chunk_dt` apart.
-pub(crate) fn make_chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
+/// The expert's chunk at `t`: `rec.chunk_len` waypoints of its plan, `rec.chunk_dt` apart
+/// (what the recorder stores as the reasoner's label; also for callers that step an expert
+/// themselves, such as the Python environments).
+pub fn make_chunk(script: &dyn Script, t: Instant, rec: &RecordConfig) -> ActionChunk {
     let ts = t.as_secs_f64();
     ActionChunk {
         t0: t,
