@@ -191,8 +191,13 @@ impl Table {
         if files.is_empty() {
             return Err(layout(dir, "no chunk-*/file-*.parquet files"));
         }
+        // Errors in the values name the file they came from: the file itself when the dir
+        // holds one (hire's exports do), else the dir.
         let mut out = Table {
-            path: dir.to_path_buf(),
+            path: match files.as_slice() {
+                [one] => one.clone(),
+                _ => dir.to_path_buf(),
+            },
             batches: vec![],
             rows: 0,
         };
