@@ -98,6 +98,17 @@ fn shape(
     }
 }
 
+/// `x` (world) without its components along the `selected` axes of `frame`.
+fn without_axes(x: Vector3<f64>, frame: &UnitQuaternion<f64>, selected: &[bool]) -> Vector3<f64> {
+    let mut t = frame.inverse() * x;
+    for (c, &s) in t.iter_mut().zip(selected) {
+        if s {
+            *c = 0.0;
+        }
+    }
+    frame * t
+}
+
 /// `pose` with its components along the selected axes of `frame` (translations 0–2, rotations
 /// 3–5, small-angle composition) replaced by those of `measured`; `pose` itself when
 /// `measured` is not finite.
@@ -110,15 +121,7 @@ fn on_measured(
     if !finite_pose(measured) {
         return *pose;
     }
-    let keep = |x: Vector3<f64>, off: usize| {
-        let mut t = frame.inverse() * x;
-        for i in 0..3 {
-            if axes[off + i] {
-                t[i] = 0.0;
-            }
-        }
-        frame * t
-    };
+    let keep = |x: Vector3<f64>, off: usize| without_axes(x, frame, &axes[off..off + 3]);
     let mut out = *pose;
     if axes[..3].iter().any(|&a| a) {
         let e = keep(pose.translation.vector - measured.translation.vector, 0);
@@ -153,17 +156,8 @@ impl MotionShaper {
         let p = on_measured(&here, frame, axes, measured);
         self.pos = Some(p.translation.vector);
         self.rot = p.rotation;
-        let zero = |x: Vector3<f64>, off: usize| {
-            let mut t = frame.inverse() * x;
-            for i in 0..3 {
-                if axes[off + i] {
-                    t[i] = 0.0;
-                }
-            }
-            frame * t
-        };
-        self.v = zero(self.v, 0);
-        self.w = zero(self.w, 3);
+        self.v = without_axes(self.v, frame, &axes[..3]);
+        self.w = without_axes(self.w, frame, &axes[3..]);
     }
 
     /// Advance the setpoint toward `target`; `None` if it cannot be initialized from `state`.
