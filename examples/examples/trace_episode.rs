@@ -3,6 +3,11 @@
 //!
 //! `cargo run --release -p hire-examples --example trace_episode -- <method> <task> <checkpoint> <seed> [ablation]`
 //!
+//! `<seed>` means what it means to `hire-bench episode --seed`: the same scene (the backend is
+//! seeded with `seed + EVAL_SEED_OFFSET`) and the same policy noise, so an episode that
+//! command printed can be traced. Configs are read from `HIRE_TRACE_CONFIGS` (default
+//! `configs`).
+//!
 //! `HIRE_TRACE_ZERO_TWIST=1` feeds the policy observations with a zero TCP twist (a probe for
 //! policies that copy their own velocity). `HIRE_TRACE_PRECONTACT_CCE=<N>` hands the executor,
 //! at onset, the CCE of the last decision whose newest wrench was below `<N>` newtons instead
@@ -205,10 +210,11 @@ fn main() -> Result<()> {
     let (method, task, ckpt, seed) = (&a[1], &a[2], &a[3], a[4].parse::<u64>()?);
     let ablation = a.get(5).map(|s| s.as_str());
     hire_bench::link_plugins();
-    let exp = Experiment::new("configs");
+    let configs = std::env::var("HIRE_TRACE_CONFIGS").unwrap_or_else(|_| "configs".into());
+    let exp = Experiment::new(configs);
     let cfg = exp.method(method, ablation)?;
     let mut policy =
-        hire_bench::sim_pipeline::load_policy(&cfg, task, 0, std::path::Path::new(ckpt))?;
+        hire_bench::sim_pipeline::load_policy(&cfg, task, seed, std::path::Path::new(ckpt))?;
     let log: Log = Default::default();
     let decisions: Decisions = Default::default();
     policy.reasoner = Box::new(TracedReasoner {
@@ -234,7 +240,7 @@ fn main() -> Result<()> {
     let kind: hire_sim::TaskKind = task.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
     let inner = hire_robot::sim::hire_sim_adapter::hire_sim_backend(
         kind,
-        seed,
+        seed + hire_bench::sim_pipeline::EVAL_SEED_OFFSET,
         hire_sim::SimConfig::default(),
     )
     .context("backend")?;

@@ -172,9 +172,7 @@ impl Trainer for SimTrainer {
         crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
     }
 
-    /// The successful demos plus every shadow-labelled episode (whatever its outcome: the
-    /// targets are the expert's) and the expert-driven ones (β) that completed every stage,
-    /// like the demos, in dir order.
+    /// On [`aggregated_episodes`] of `demos` and `labelled`.
     fn train_aggregated(
         &self,
         method: &MethodConfig,
@@ -185,20 +183,28 @@ impl Trainer for SimTrainer {
         labelled: &[std::path::PathBuf],
         dir: &Path,
     ) -> Result<()> {
-        let mut episodes = successful_demos(demos)?;
-        for d in labelled {
-            let (_, eps) =
-                simdata::read_dataset(d).map_err(|e| step_err("train")(e.to_string()))?;
-            let shadow = |e: &Episode| e.meta.metrics.contains_key("labels.shadow");
-            let complete =
-                |e: &Episode| !e.meta.stages.is_empty() && e.meta.stages.iter().all(|s| s.success);
-            episodes.extend(
-                eps.into_iter()
-                    .filter(|e| !e.reasoner.is_empty() && (shadow(e) || complete(e))),
-            );
-        }
+        let episodes = aggregated_episodes(demos, labelled)?;
         crate::method::train(method, task, seed, steps, &episodes, dir, self.progress)
     }
+}
+
+/// The training set of the expert-in-the-loop protocol: the successful demos of `demos`, then
+/// from each `labelled` dataset dir (in order) every shadow-labelled episode (whatever its
+/// outcome: the targets are the expert's) and every expert-driven one (β) that completed
+/// every stage, like the demos, in dir order.
+pub fn aggregated_episodes(demos: &Path, labelled: &[std::path::PathBuf]) -> Result<Vec<Episode>> {
+    let mut episodes = successful_demos(demos)?;
+    for d in labelled {
+        let (_, eps) = simdata::read_dataset(d).map_err(|e| step_err("train")(e.to_string()))?;
+        let shadow = |e: &Episode| e.meta.metrics.contains_key("labels.shadow");
+        let complete =
+            |e: &Episode| !e.meta.stages.is_empty() && e.meta.stages.iter().all(|s| s.success);
+        episodes.extend(
+            eps.into_iter()
+                .filter(|e| !e.reasoner.is_empty() && (shadow(e) || complete(e))),
+        );
+    }
+    Ok(episodes)
 }
 
 /// Rolls trained policies out on the simulator.

@@ -56,6 +56,18 @@ pub struct Budget {
     pub executor_share: f64,
 }
 
+impl Budget {
+    /// Optimizer steps of a method's slow (reasoner) and fast (executor) network: the slow one
+    /// `(1 − executor_share)` of [`Budget::steps`] (the share clamped to [0, 0.9]), the fast one
+    /// the rest; both at least 1. Every method with two networks splits its budget here, so
+    /// they split it alike.
+    pub fn split(&self) -> (usize, usize) {
+        let share = self.executor_share.clamp(0.0, 0.9);
+        let slow = ((self.steps as f64) * (1.0 - share)).round().max(1.0) as usize;
+        (slow, self.steps.saturating_sub(slow).max(1))
+    }
+}
+
 /// What a method is trained from.
 pub struct TrainRequest<'a> {
     /// Task name (`transparent`, `connector`, `latch`).
@@ -128,4 +140,31 @@ macro_rules! register_method {
             $crate::method::MethodPlugin::new($name, $summary, $build)
         }
     };
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Budget;
+
+    fn budget(steps: usize, executor_share: f64) -> Budget {
+        Budget {
+            steps,
+            batch_size: 1,
+            learning_rate: 1e-3,
+            weight_decay: 0.0,
+            warmup_steps: 0,
+            grad_clip: 0.0,
+            executor_share,
+        }
+    }
+
+    #[test]
+    fn the_split_follows_the_executor_share_and_gives_each_network_a_step() {
+        assert_eq!(budget(100, 0.3).split(), (70, 30));
+        assert_eq!(budget(11_200, 0.75).split(), (2_800, 8_400));
+        assert_eq!(budget(1, 0.3).split(), (1, 1));
+        assert_eq!(budget(10, 0.0).split(), (10, 1));
+        // The share is clamped: the slow network always keeps a tenth.
+        assert_eq!(budget(100, 1.0).split(), (10, 90));
+    }
 }

@@ -99,13 +99,6 @@ pub(crate) fn relative_at(acts: &[[f64; 7]], gripper_now: f64, dt: f64, s: f64) 
     out
 }
 
-/// Step split of the budget: the slow part `(1 − share)`, the fast part the rest (≥ 1 each).
-pub(crate) fn split_steps(steps: usize, share: f64) -> (usize, usize) {
-    let share = share.clamp(0.0, 0.9);
-    let slow = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
-    (slow, steps.saturating_sub(slow).max(1))
-}
-
 /// The per-step losses of one training call (steps already done before a resume are not
 /// repeated, so they are not listed).
 #[derive(Debug, Clone, Default, PartialEq)]

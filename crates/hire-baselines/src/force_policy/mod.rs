@@ -36,7 +36,6 @@ pub mod frame;
 pub mod local;
 
 use crate::common::checkpoint as ckpt;
-use crate::common::nets::split_steps;
 use crate::common::train::{fit, Schedule};
 use crate::common::{hybrid_parts, TrainLog};
 use crate::error::{Error, Result, TensorContext};
@@ -224,7 +223,7 @@ pub fn train(
 ) -> Result<TrainLog> {
     let (gcfg, lp) = configs(parts, seed)?;
     let dev = Device::Cpu;
-    let (gsteps, lsteps) = split_steps(budget.steps, budget.executor_share);
+    let (gsteps, lsteps) = budget.split();
     // 1. The global policy (hire-isr's trainer, with its own checkpoint and resume).
     let gdir = dir.join(GLOBAL_DIR);
     let tcfg = hire_isr::TrainConfig {

@@ -37,7 +37,6 @@
 pub mod net;
 
 use crate::common::checkpoint as ckpt;
-use crate::common::nets::split_steps;
 use crate::common::train::{fit, Schedule};
 pub use crate::common::{hybrid_parts, TrainLog};
 use crate::error::{Error, Result, TensorContext};

@@ -340,13 +340,6 @@ fn nan_weights_and_bad_context_give_a_finite_hold() {
 }
 
 #[test]
-fn step_split_follows_the_executor_share() {
-    assert_eq!(split_steps(100, 0.3), (70, 30));
-    assert_eq!(split_steps(1, 0.3), (1, 1));
-    assert_eq!(split_steps(10, 0.0), (10, 1));
-}
-
-#[test]
 fn resumed_training_equals_uninterrupted_training() {
     let (tcfg, _) = configs(&tiny_parts(), 9).unwrap();
     let (eps, logs, items) = tiny_data();

@@ -69,7 +69,7 @@ pub fn train(
         ));
     }
     let logs: Vec<WrenchLog> = episodes.iter().map(|e| e.wrench_log()).collect();
-    let (slow_steps, fast_steps) = split_steps(budget.steps, budget.executor_share);
+    let (slow_steps, fast_steps) = budget.split();
     let bs = budget.batch_size.max(1);
     let pick = |rng: &mut ChaCha8Rng| -> Vec<(usize, usize)> {
         (0..bs)

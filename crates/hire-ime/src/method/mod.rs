@@ -66,8 +66,7 @@ impl Method for Hire {
     fn train(&self, req: &TrainRequest<'_>) -> hire_core::Result<()> {
         let isr_cfg = isr_config(req.parts, req.seed)?;
         let ime_p = ImeParams::from_parts(req.parts)?;
-        let (isr_steps, ime_steps) =
-            train::split_steps(req.budget.steps, req.budget.executor_share, ime_p.is_some());
+        let (isr_steps, ime_steps) = train::split_steps(&req.budget, ime_p.is_some());
         let data = IsrDataset::new(req.episodes.to_vec());
         let norm = data.stats(&isr_cfg);
         let model = hire_isr::train::train_or_resume(&isr_cfg, req, isr_steps, &data, &norm)?;

@@ -17,7 +17,7 @@ use super::config::ImeParams;
 use crate::network::{self as ime, ImeNetConfig, ImeTrainConfig};
 use hire_core::config::PartConfig;
 use hire_core::dataset::{ContactInterval, Episode};
-use hire_core::method::TrainRequest;
+use hire_core::method::{Budget, TrainRequest};
 use hire_core::registry::ManifoldPlugin;
 use hire_isr::IsrReasoner;
 
@@ -25,16 +25,14 @@ pub use hire_isr::train::ISR_DIR;
 /// The IME's checkpoint sub-directory (the ISR's is [`ISR_DIR`]).
 pub const IME_DIR: &str = "ime";
 
-/// Optimizer steps of the ISR and of the IME for a budget of `steps` (both ≥ 1; the IME gets
-/// none without an executor).
-pub fn split_steps(steps: usize, executor_share: f64, has_executor: bool) -> (usize, usize) {
-    let share = if has_executor {
-        executor_share.clamp(0.0, 0.9)
+/// Optimizer steps of the ISR and of the IME for `budget` ([`Budget::split`]; without an
+/// executor the ISR gets every step).
+pub fn split_steps(budget: &Budget, has_executor: bool) -> (usize, usize) {
+    if has_executor {
+        budget.split()
     } else {
-        0.0
-    };
-    let isr = ((steps as f64) * (1.0 - share)).round().max(1.0) as usize;
-    (isr, steps.saturating_sub(isr).max(1))
+        (budget.steps.max(1), 1)
+    }
 }
 
 /// The RMS (m or rad) of the IME's progress target `ρ* − ρ_ref` (`ρ_ref` per `cfg`'s
