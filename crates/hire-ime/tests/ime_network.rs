@@ -409,6 +409,61 @@ fn save_load_gives_identical_outputs_and_mismatch_is_explained() {
 }
 
 #[test]
+fn a_checkpoint_of_other_data_is_trained_anew_and_one_of_the_same_data_resumes() {
+    let cfg = tiny_cfg();
+    let ds = dataset(&cfg, 3);
+    let dir = tempfile::tempdir().unwrap();
+    let with = |steps: usize, data: Option<&str>| ImeTrainConfig {
+        steps,
+        batch_size: 4,
+        checkpoint_every: 0,
+        data: data.map(str::to_string),
+        ..ImeTrainConfig::default()
+    };
+    let meta = |d: &std::path::Path| net::checkpoint::read_meta(d).unwrap();
+    let first = net::train::train_ime(&ds, &with(4, Some("A")), Some(dir.path()), false).unwrap();
+    assert_eq!(first.losses.len(), 4);
+    assert_eq!(meta(dir.path()).data.as_deref(), Some("A"));
+
+    // Same data, more steps: continues from step 4.
+    assert!(net::train::resumes(dir.path(), Some("A")));
+    let more = net::train::train_ime(&ds, &with(6, Some("A")), Some(dir.path()), false).unwrap();
+    assert_eq!(more.losses.len(), 2);
+    assert_eq!(meta(dir.path()).step, 6);
+
+    // Other data: starts over, from the same initialization as a run in an empty dir.
+    assert!(!net::train::resumes(dir.path(), Some("B")));
+    let anew = net::train::train_ime(&ds, &with(5, Some("B")), Some(dir.path()), false).unwrap();
+    let empty = tempfile::tempdir().unwrap();
+    let fresh = net::train::train_ime(&ds, &with(5, Some("B")), Some(empty.path()), false).unwrap();
+    assert_eq!(anew.losses, fresh.losses);
+    let m = meta(dir.path());
+    assert_eq!((m.step, m.data.as_deref()), (5, Some("B")));
+
+    // No fingerprint: any checkpoint resumes (and none is not "other data").
+    assert!(net::train::resumes(dir.path(), None));
+    let cont = net::train::train_ime(&ds, &with(7, None), Some(dir.path()), false).unwrap();
+    assert_eq!(cont.losses.len(), 2);
+    assert!(!net::train::resumes(
+        tempfile::tempdir().unwrap().path(),
+        None
+    ));
+}
+
+#[test]
+fn the_data_fingerprint_changes_when_an_episode_is_added_and_only_then() {
+    let cfg = tiny_cfg();
+    let eps: Vec<Episode> = (0..3).map(|s| episode(s, &cfg)).collect();
+    let f = hire_ime::method::train::data_fingerprint;
+    assert_eq!(f(&eps), f(&eps.clone()));
+    let mut more = eps.clone();
+    more.push(episode(7, &cfg));
+    assert_ne!(f(&eps), f(&more));
+    assert_ne!(f(&eps[..2]), f(&eps));
+    assert!(f(&more).starts_with("4 episodes"), "{}", f(&more));
+}
+
+#[test]
 fn executor_matches_the_training_forward_on_every_tick() {
     executor_matches_training(&tiny_cfg());
     executor_matches_training(&ImeNetConfig {

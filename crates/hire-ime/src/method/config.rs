@@ -114,6 +114,14 @@ pub struct ImeParams {
     /// Weight of the release head's (rare) positive ticks in its BCE.
     #[serde(default = "default_release_pos_weight")]
     pub release_pos_weight: f64,
+    /// When the episodes of a resumed IME checkpoint differ from the ones it was trained on
+    /// (the expert-in-the-loop protocol adds labelled episodes every round), train the IME
+    /// anew on all of them for the full step count instead of continuing the checkpoint. An
+    /// interrupted call on the same episodes resumes either way. Default on: continuing
+    /// under-fits the new labels (results/standard-sweep/README.md, session 10), and an IME
+    /// step costs a few percent of an ISR step. `false`: continue, as the ISR does.
+    #[serde(default = "default_true")]
+    pub retrain_on_new_data: bool,
 }
 
 fn default_true() -> bool {

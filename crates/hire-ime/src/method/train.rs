@@ -62,6 +62,31 @@ pub fn rho_rms(
     Ok((n > 0).then(|| (sum / n as f64).sqrt().max(1e-4)))
 }
 
+/// A fingerprint of a training set, stable across builds: FNV-1a over each episode's task,
+/// seed, duration and sample counts, in order, with the episode count. Two sets of episodes
+/// get the same fingerprint only if they agree on all of these (a labelled episode added to
+/// the demos changes it).
+pub fn data_fingerprint(episodes: &[Episode]) -> String {
+    let mut text = format!("{}", episodes.len());
+    for e in episodes {
+        text.push_str(&format!(
+            ";{}:{}:{:.6}:{}:{}:{}:{}",
+            e.meta.task,
+            e.meta.seed,
+            e.meta.duration_s,
+            e.wrench.len(),
+            e.reasoner.len(),
+            e.executor.len(),
+            e.intervals.len()
+        ));
+    }
+    format!(
+        "{} episodes, fnv1a {:016x}",
+        episodes.len(),
+        hire_core::hash::fnv1a(text.as_bytes())
+    )
+}
+
 /// The task's `[policy.manifold.<task>]`, or an error saying it is needed.
 pub fn manifold_part<'a>(
     manifold: Option<&'a PartConfig>,
@@ -104,9 +129,13 @@ pub fn train_ime(
     let manifold_for = |iv: &ContactInterval| ManifoldPlugin::build(mpart, &iv.entry);
     let mut net_cfg = p.net_config(dim, cce_dim);
     // A resumed IME keeps the scale it was built with (training data may have grown since,
-    // e.g. under an expert-in-the-loop protocol); a fresh one takes it from the data.
+    // e.g. under an expert-in-the-loop protocol); a fresh one takes it from the data. With
+    // `retrain_on_new_data` a checkpoint of other episodes is not resumed but trained anew.
+    let data = p
+        .retrain_on_new_data
+        .then(|| data_fingerprint(req.episodes));
     let resumed = req.dir.join(IME_DIR);
-    let resumed_scale = if ime::checkpoint::LAYOUT.exists(&resumed) {
+    let resumed_scale = if ime::train::resumes(&resumed, data.as_deref()) {
         Some(
             ime::checkpoint::read_meta(&resumed)
                 .map_err(|e| hire_core::Error::invalid("IME checkpoint", e.to_string()))?
@@ -157,6 +186,7 @@ pub fn train_ime(
         seed: ime_seed,
         checkpoint_every: (steps / 4).max(1),
         loss: p.loss_weights(),
+        data,
     };
     ime::train::train_ime(&ds, &itcfg, Some(&req.dir.join(IME_DIR)), req.progress)?;
     Ok(())

@@ -32,6 +32,10 @@ pub struct CheckpointMeta {
     pub step: usize,
     /// The network config the weights belong to.
     pub net: ImeNetConfig,
+    /// Fingerprint of the training set ([`super::ImeTrainConfig::data`]); absent in
+    /// checkpoints written without one.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<String>,
 }
 
 fn ck_err(path: &Path, message: impl Into<String>) -> NetError {

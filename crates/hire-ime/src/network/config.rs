@@ -249,6 +249,10 @@ pub struct ImeTrainConfig {
     pub checkpoint_every: usize,
     /// Loss weights.
     pub loss: LossWeights,
+    /// A fingerprint of the training set (e.g. [`crate::method::train::data_fingerprint`]),
+    /// stored in the checkpoint. A checkpoint stored with another fingerprint is not resumed:
+    /// training starts over. `None`: any checkpoint in the dir is resumed.
+    pub data: Option<String>,
 }
 
 impl Default for ImeTrainConfig {
@@ -263,6 +267,7 @@ impl Default for ImeTrainConfig {
             seed: 0,
             checkpoint_every: 500,
             loss: LossWeights::default(),
+            data: None,
         }
     }
 }

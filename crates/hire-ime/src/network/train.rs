@@ -114,8 +114,20 @@ pub struct TrainOutcome {
     pub step: usize,
 }
 
-/// Train on `ds`. With `ckpt_dir`, resumes from a checkpoint there (if its config matches)
-/// and writes one every `checkpoint_every` steps and at the end.
+/// Whether [`train_ime`] continues the checkpoint in `dir` when training on data of
+/// fingerprint `data` ([`ImeTrainConfig::data`]): there is one, and it was trained on the same
+/// data (`None` resumes any).
+pub fn resumes(dir: &Path, data: Option<&str>) -> bool {
+    checkpoint::LAYOUT.exists(dir)
+        && match data {
+            None => true,
+            Some(d) => checkpoint::read_meta(dir).is_ok_and(|m| m.data.as_deref() == Some(d)),
+        }
+}
+
+/// Train on `ds`. With `ckpt_dir`, resumes from a checkpoint there if [`resumes`] says so (its
+/// config must match) and writes one every `checkpoint_every` steps and at the end; a
+/// checkpoint of other data is overwritten by the new training.
 pub fn train_ime(
     ds: &ImeDataset,
     tcfg: &ImeTrainConfig,
@@ -142,16 +154,14 @@ pub fn train_ime(
         tcfg.grad_clip,
     )?;
     let mut start = 0;
-    if let Some(dir) = ckpt_dir {
-        if checkpoint::LAYOUT.exists(dir) {
-            let meta = checkpoint::load(dir, &mut model.varmap, Some(&cfg))?;
-            start = meta.step;
-            let opt = dir.join(checkpoint::OPTIMIZER);
-            if opt.exists() {
-                stepper.optimizer_mut().load(&opt)?;
-            }
-            stepper.set_step(start);
+    if let Some(dir) = ckpt_dir.filter(|d| resumes(d, tcfg.data.as_deref())) {
+        let meta = checkpoint::load(dir, &mut model.varmap, Some(&cfg))?;
+        start = meta.step;
+        let opt = dir.join(checkpoint::OPTIMIZER);
+        if opt.exists() {
+            stepper.optimizer_mut().load(&opt)?;
         }
+        stepper.set_step(start);
     }
     let bar = hire_core::train::progress_bar("IME train", tcfg.steps, start, progress);
     let mut losses = Vec::new();
@@ -189,6 +199,7 @@ pub fn train_ime(
                     format: 1,
                     step: done,
                     net: cfg.clone(),
+                    data: tcfg.data.clone(),
                 };
                 checkpoint::LAYOUT.save(
                     dir,
