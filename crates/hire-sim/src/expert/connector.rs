@@ -55,6 +55,8 @@ fn truth(sim: &Sim) -> ConnectorTruth {
 impl ConnectorExpert {
     /// A new expert for `sim`.
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        // The script starts now (0 in a plain episode; later after the order decision).
+        let t0 = sim.time().as_secs_f64();
         let t = truth(sim);
         let u: f64 = rng.random();
         let pert = cfg
@@ -62,9 +64,9 @@ impl ConnectorExpert {
             .or_else(|| (u < cfg.recovery_prob).then_some(Fault::ConnectorMissedAcquisition));
         let mut e = ConnectorExpert {
             ph: Ph::Approach,
-            path: Path::start(0.0, sim.tcp_pose(), GRIP),
-            now: 0.0,
-            t_ph: 0.0,
+            path: Path::start(t0, sim.tcp_pose(), GRIP),
+            now: t0,
+            t_ph: t0,
             aim: t.socket_xy,
             yaw_est: t.socket_yaw,
             target_xy: t.socket_xy,
@@ -72,14 +74,14 @@ impl ConnectorExpert {
             pert,
             attempts: 0,
             best_depth: -1.0,
-            t_progress: 0.0,
-            wiggle_until: 0.0,
+            t_progress: t0,
+            wiggle_until: t0,
             truth: t.clone(),
             noise: cfg.noise,
             rng: rand::SeedableRng::seed_from_u64(rng.random()),
         };
         e.new_aim();
-        e.path = e.approach_path(0.0, sim.tcp_pose(), true);
+        e.path = e.approach_path(t0, sim.tcp_pose(), true);
         e
     }
 

@@ -55,6 +55,8 @@ fn truth(sim: &Sim) -> LatchTruth {
 impl LatchExpert {
     /// A new expert for `sim`.
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        // The script starts now (0 in a plain episode; later after the order decision).
+        let t0 = sim.time().as_secs_f64();
         let t = truth(sim);
         let n = cfg.noise;
         let r_nom = t.polar_radius() + n * rng.random_range(-0.0008..0.0008);
@@ -85,9 +87,9 @@ impl LatchExpert {
         let approach_offset = (detour < cfg.approach_offset_prob).then_some((arc, radial));
         let mut e = LatchExpert {
             ph: Ph::Approach,
-            path: Path::start(0.0, sim.tcp_pose(), 0.0),
-            now: 0.0,
-            t_ph: 0.0,
+            path: Path::start(t0, sim.tcp_pose(), 0.0),
+            now: t0,
+            t_ph: t0,
             phi_cmd: t.start_phi,
             r_cmd: r_nom,
             r_nom,
@@ -103,7 +105,7 @@ impl LatchExpert {
             approach_noise,
             approach_offset,
         };
-        e.path = e.approach_path(0.0, sim.tcp_pose(), t.start_phi, true);
+        e.path = e.approach_path(t0, sim.tcp_pose(), t.start_phi, true);
         e
     }
 

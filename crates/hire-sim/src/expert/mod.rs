@@ -16,6 +16,7 @@
 
 pub mod connector;
 pub mod latch;
+pub mod order;
 mod record;
 mod shadow;
 pub mod transparent;
@@ -77,6 +78,36 @@ pub struct ExpertConfig {
     /// it stays an option until measured over three seeds.
     #[serde(default)]
     pub approach_offset_prob: f64,
+    /// The order-only aliased decision ([`order`], docs/tasks.md#order-decisions): before the
+    /// task, the expert taps two spots beside the task's first hover, a light tap and a firm
+    /// press, in an order drawn per episode (or forced), settles at the hover and marks a
+    /// decision that only the order of the two contacts decides. `off` (the default, and what
+    /// files written before the option read as) records exactly the episodes of before; it
+    /// is not written out while off, so manifests stay as they were.
+    #[serde(default, skip_serializing_if = "OrderDecision::is_off")]
+    pub order_decision: OrderDecision,
+}
+
+/// Whether and how an episode starts with the order-only decision ([`order`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum OrderDecision {
+    /// No order decision: the task's script as before.
+    #[default]
+    Off,
+    /// The order drawn per episode from the seed (each order with probability ½).
+    Random,
+    /// The firm press first, the light tap last: class 0 (proceed with the task).
+    LightLast,
+    /// The light tap first, the firm press last: class 1 (tap lightly again first).
+    FirmLast,
+}
+
+impl OrderDecision {
+    /// Whether the option is off.
+    pub fn is_off(&self) -> bool {
+        *self == OrderDecision::Off
+    }
 }
 
 impl Default for ExpertConfig {
@@ -86,6 +117,7 @@ impl Default for ExpertConfig {
             recovery_prob: 0.2,
             fault: None,
             approach_offset_prob: 0.0,
+            order_decision: OrderDecision::Off,
         }
     }
 }
@@ -211,10 +243,24 @@ pub trait Script: Send {
     fn manifold_params(&self, sim: &Sim) -> BTreeMap<String, f64>;
     /// Which perturbation this episode got, if any.
     fn perturbation(&self) -> Option<Fault>;
+    /// An aliased decision the script itself stages (the order decision, [`order`]); it takes
+    /// precedence over the scene's [`Sim::decision_point`]. `None` for the tasks' own scripts.
+    fn decision_point(&self, _sim: &Sim) -> Option<hire_core::dataset::DecisionPoint> {
+        None
+    }
 }
 
-/// Build the expert for `sim`'s task.
+/// Build the expert for `sim`'s task (with the order decision first where
+/// [`ExpertConfig::order_decision`] asks for it).
 pub fn script_for(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
+    if !cfg.order_decision.is_off() {
+        return Box::new(order::OrderProbe::new(sim, cfg));
+    }
+    task_script(sim, cfg)
+}
+
+/// The task's own expert, starting from `sim`'s current time and pose.
+pub(crate) fn task_script(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
     let mut rng =
         <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(sim.seed() ^ 0xE4_9E27);
     match sim.task() {
@@ -239,7 +285,13 @@ pub fn run_episode(
     arbiter: &mut dyn AuthorityArbiter,
     controller: &mut dyn HybridController,
 ) -> Result<Episode> {
-    let mut sim = Sim::new(task, seed, sim_cfg.clone())?;
+    let mut sim_cfg = sim_cfg.clone();
+    if !expert_cfg.order_decision.is_off() && sim_cfg.horizon_s.is_none() {
+        // The taps before the task take up to ~15 s: the task keeps its own time.
+        let task_horizon = Sim::new(task, seed, sim_cfg.clone())?.horizon_s();
+        sim_cfg.horizon_s = Some(task_horizon + order::EXTRA_HORIZON_S);
+    }
+    let mut sim = Sim::new(task, seed, sim_cfg)?;
     let mut script = script_for(&sim, expert_cfg);
     arbiter.reset();
     controller.reset();

@@ -147,7 +147,7 @@ impl Recorder {
                 obs,
                 target: target.clone(),
                 stage: sim.current_stage(),
-                decision: sim.decision_point(),
+                decision: script.decision_point(sim).or_else(|| sim.decision_point()),
                 in_contact: self.auth == Authority::Executor,
             });
             chunk = Some(target);

@@ -53,6 +53,8 @@ fn truth(sim: &Sim) -> TransparentTruth {
 impl TransparentExpert {
     /// A new expert for `sim`.
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        // The script starts now (0 in a plain episode; later after the order decision).
+        let t0 = sim.time().as_secs_f64();
         let t = truth(sim);
         let n = cfg.noise;
         let u: f64 = rng.random();
@@ -61,9 +63,9 @@ impl TransparentExpert {
             .or_else(|| (u < cfg.recovery_prob).then_some(Fault::TransparentShallowProbe));
         let mut e = TransparentExpert {
             ph: Ph::Approach,
-            path: Path::start(0.0, sim.tcp_pose(), 0.0),
-            now: 0.0,
-            t_ph: 0.0,
+            path: Path::start(t0, sim.tcp_pose(), 0.0),
+            now: t0,
+            t_ph: t0,
             pert,
             truth: t.clone(),
             xy_noise: [
@@ -87,7 +89,7 @@ impl TransparentExpert {
         above.translation.vector.x = o.x;
         above.translation.vector.y = o.y;
         above.translation.vector.z = above.translation.vector.z.max(t.height + 0.06);
-        let mut p = Path::start(0.0, sim.tcp_pose(), 0.0)
+        let mut p = Path::start(t0, sim.tcp_pose(), 0.0)
             .then_at(above, 0.0, 0.1, 0.3)
             .then_at(hover, 0.0, 0.06, 0.3)
             .wait(0.6);
