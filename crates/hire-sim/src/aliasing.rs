@@ -140,3 +140,48 @@ pub fn aliasing_report(episodes: &[Episode]) -> Vec<AliasRow> {
     }
     rows
 }
+
+/// Per view, the number of pixels of channel `c` (0 depth in m, 1 intensity in [0, 1]) whose
+/// value differs by more than `tol` between two samples; the largest count over the views.
+/// `None` when the samples do not carry the same views of the same shape.
+pub fn changed_pixels(a: &ReasonerSample, b: &ReasonerSample, c: usize, tol: f64) -> Option<usize> {
+    let mut most = 0;
+    for va in &a.obs.views {
+        let vb = b.obs.view(&va.name)?;
+        if (va.width, va.height, va.channels) != (vb.width, vb.height, vb.channels)
+            || c >= va.channels
+        {
+            return None;
+        }
+        let n = va
+            .data
+            .iter()
+            .zip(&vb.data)
+            .skip(c)
+            .step_by(va.channels)
+            .filter(|(x, y)| (**x as f64 - **y as f64).abs() > tol)
+            .count();
+        most = most.max(n);
+    }
+    (a.obs.views.len() == b.obs.views.len()).then_some(most)
+}
+
+/// What the robot state says about a pair of samples: |Δposition| (m), |Δorientation| (rad),
+/// the larger angular and the larger linear speed of the two (rad/s, m/s), |Δgripper|.
+pub fn state_gap(a: &ReasonerSample, b: &ReasonerSample) -> [f64; 5] {
+    let dp = (a.obs.tcp_pose.translation.vector - b.obs.tcp_pose.translation.vector).norm();
+    let dr = a.obs.tcp_pose.rotation.angle_to(&b.obs.tcp_pose.rotation);
+    let w = a
+        .obs
+        .tcp_twist
+        .angular()
+        .norm()
+        .max(b.obs.tcp_twist.angular().norm());
+    let v = a
+        .obs
+        .tcp_twist
+        .linear()
+        .norm()
+        .max(b.obs.tcp_twist.linear().norm());
+    [dp, dr, w, v, (a.obs.gripper - b.obs.gripper).abs()]
+}

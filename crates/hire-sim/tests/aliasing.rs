@@ -3,9 +3,9 @@
 //! every view, hardly any pixel changes; and the robot state the policies see (position,
 //! orientation, linear and angular twist, gripper) is the same within the hover tolerance.
 
-use hire_core::dataset::{DecisionPoint, Episode, ReasonerSample};
+use hire_core::dataset::{DecisionPoint, Episode};
 use hire_core::{AuthorityArbiter, HybridController};
-use hire_sim::aliasing::aliasing_report;
+use hire_sim::aliasing::{aliasing_report, changed_pixels, state_gap};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::testing::{HysteresisArbiter, PassThroughController};
 use hire_sim::TaskKind;
@@ -112,50 +112,6 @@ fn family(d: &DecisionPoint) -> String {
     format!("{task}.{}", d.classes.join("-vs-"))
 }
 
-/// Per view and channel, the number of pixels whose value differs by more than `tol`
-/// (intensity 0..1, depth m); the largest count over the views.
-fn changed_pixels(a: &ReasonerSample, b: &ReasonerSample, c: usize, tol: f64) -> usize {
-    a.obs
-        .views
-        .iter()
-        .map(|va| {
-            let vb = b.obs.view(&va.name).expect("same views");
-            assert_eq!(
-                (va.width, va.height, va.channels),
-                (vb.width, vb.height, vb.channels)
-            );
-            va.data
-                .iter()
-                .zip(&vb.data)
-                .skip(c)
-                .step_by(va.channels)
-                .filter(|(x, y)| (**x as f64 - **y as f64).abs() > tol)
-                .count()
-        })
-        .max()
-        .unwrap_or(0)
-}
-
-/// What the robot state says about a pair: |Δposition| (m), |Δorientation| (rad), the larger
-/// angular and linear speed of the two (rad/s, m/s), |Δgripper|.
-fn state_gap(a: &ReasonerSample, b: &ReasonerSample) -> [f64; 5] {
-    let dp = (a.obs.tcp_pose.translation.vector - b.obs.tcp_pose.translation.vector).norm();
-    let dr = a.obs.tcp_pose.rotation.angle_to(&b.obs.tcp_pose.rotation);
-    let w = a
-        .obs
-        .tcp_twist
-        .angular()
-        .norm()
-        .max(b.obs.tcp_twist.angular().norm());
-    let v = a
-        .obs
-        .tcp_twist
-        .linear()
-        .norm()
-        .max(b.obs.tcp_twist.linear().norm());
-    [dp, dr, w, v, (a.obs.gripper - b.obs.gripper).abs()]
-}
-
 /// The hardest pair of every family of an episode: the last label-0 state and the first
 /// label-1 state (the same hover before and after what decides), and the label-0 state's
 /// successor 1 s later for scale.
@@ -208,8 +164,8 @@ fn aliased_pairs_match_per_pixel_and_in_the_robot_state() {
             for (f, a, b) in ps {
                 let (ra, rb) = (&ep.reasoner[a], &ep.reasoner[b]);
                 let npx = ra.obs.views.first().map_or(0, |v| v.width * v.height);
-                let di = changed_pixels(ra, rb, 1, 0.1);
-                let dd = changed_pixels(ra, rb, 0, 0.01);
+                let di = changed_pixels(ra, rb, 1, 0.1).expect("same views");
+                let dd = changed_pixels(ra, rb, 0, 0.01).expect("same views");
                 let [dp, dr, w, v, dg] = state_gap(ra, rb);
                 eprintln!(
                     "{task} {f} ep {}: {di}/{npx} px Δintensity > 0.1, {dd} px Δdepth > 1 cm, \
@@ -254,8 +210,8 @@ fn aliased_pairs_match_per_pixel_and_in_the_robot_state() {
                 assert!(dg <= 0.01, "{task} {f}: gripper {dg:.3} apart");
                 // The measure has teeth: the state 1 s after the label-0 state has moved.
                 if let Some(later) = ep.reasoner.get(a + 5) {
-                    let li = changed_pixels(ra, later, 1, 0.1);
-                    let ld = changed_pixels(ra, later, 0, 0.01);
+                    let li = changed_pixels(ra, later, 1, 0.1).expect("same views");
+                    let ld = changed_pixels(ra, later, 0, 0.01).expect("same views");
                     eprintln!("{task} {f}: +1 s: {li} px intensity, {ld} px depth");
                     assert!(
                         li + ld > 2 * (di + dd).max(5),

@@ -1,20 +1,31 @@
 //! The order-only aliased decision (`ExpertConfig::order_decision`, docs/tasks.md#order-decisions):
 //! both classes are preceded by the same contact events (one light tap, one firm press) in a
-//! different order, they look alike at the decision state, and the expert still completes the
+//! different order and in the same time slots, they look alike at the decision state (per
+//! pixel and in the robot state, as in tests/aliasing.rs), and the expert still completes the
 //! task.
 //!
 //! A contact event is a recorded contact interval (executor authority) classified by the
-//! peak sensed force over it (`hire_sim::expert::order::contact_events`).
+//! peak sensed force over it: light ≤ 4.25 N < firm (`hire_sim::expert::order::contact_events`).
 
 use hire_core::dataset::{Episode, ReasonerSample};
-use hire_sim::expert::order::{contact_events, decision_name, ContactKind, CLASSES};
+use hire_core::{AuthorityArbiter, HybridController};
+use hire_sim::aliasing::{changed_pixels, state_gap};
+use hire_sim::dataset::{generate, DatasetConfig};
+use hire_sim::expert::order::{contact_events, decision_name, ContactEvent, ContactKind, CLASSES};
 use hire_sim::expert::{run_episode, ExpertConfig, OrderDecision, RecordConfig};
 use hire_sim::testing::{HysteresisArbiter, PassThroughController};
 use hire_sim::{SimConfig, TaskKind};
 
-fn episode(task: TaskKind, seed: u64, order: OrderDecision, images: bool) -> Episode {
+fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
+    (
+        Box::new(HysteresisArbiter::default()),
+        Box::new(PassThroughController::default()),
+    )
+}
+
+/// One episode with the order forced, recorded with images.
+fn forced(task: TaskKind, seed: u64, order: OrderDecision) -> Episode {
     let rec = RecordConfig {
-        images,
         executor_image_stride: 0,
         ..Default::default()
     };
@@ -24,7 +35,6 @@ fn episode(task: TaskKind, seed: u64, order: OrderDecision, images: bool) -> Epi
         &SimConfig::default(),
         &ExpertConfig {
             order_decision: order,
-            recovery_prob: 0.0,
             ..Default::default()
         },
         &rec,
@@ -34,88 +44,222 @@ fn episode(task: TaskKind, seed: u64, order: OrderDecision, images: bool) -> Epi
     .unwrap()
 }
 
-/// The reasoner samples marked with the order decision.
-fn marked(ep: &Episode, task: TaskKind) -> Vec<&ReasonerSample> {
+/// The reasoner samples marked with the order decision, by index.
+fn marked(ep: &Episode, task: TaskKind) -> Vec<usize> {
     ep.reasoner
         .iter()
-        .filter(|r| {
+        .enumerate()
+        .filter(|(_, r)| {
             r.decision
                 .as_ref()
                 .is_some_and(|d| d.name == decision_name(task))
         })
+        .map(|(i, _)| i)
         .collect()
 }
 
-/// The kinds of the contact events that ended before `t`, in order.
-fn kinds_before(ep: &Episode, t: hire_core::Instant) -> Vec<ContactKind> {
+/// The contact events that ended before `t`, in order.
+fn events_before(ep: &Episode, t: hire_core::Instant) -> Vec<ContactEvent> {
     contact_events(ep)
         .into_iter()
         .filter(|e| e.end <= t)
-        .map(|e| e.kind)
         .collect()
 }
 
+fn kinds(ev: &[ContactEvent]) -> Vec<ContactKind> {
+    ev.iter().map(|e| e.kind).collect()
+}
+
+fn completed(ep: &Episode) -> bool {
+    !ep.meta.stages.is_empty() && ep.meta.stages.iter().all(|s| s.success)
+}
+
+/// Over generated episodes (the order drawn per episode, the default noise and perturbations):
+/// both classes occur, every marked state has exactly two contacts behind it, one light and
+/// one firm (the same multiset in both classes), the last one gives the label (so the order
+/// differs between the classes), and the expert completes the task after the decision.
 #[test]
-fn order_decision_classes_share_the_contact_multiset_in_a_different_order() {
+fn classes_share_the_contact_multiset_in_a_different_order() {
     for task in TaskKind::ALL {
-        for seed in [3u64, 8] {
-            let mut seqs = vec![];
-            for (order, label) in [(OrderDecision::LightLast, 0), (OrderDecision::FirmLast, 1)] {
-                let ep = episode(task, seed, order, false);
-                let ev = contact_events(&ep);
-                eprintln!(
-                    "{task} seed {seed} {order:?}: events {:?}, stages {:?}, failure {:?}, {:.1} s",
-                    ev.iter()
-                        .map(|e| (e.kind, e.start.as_secs_f64(), e.peak_n))
-                        .collect::<Vec<_>>(),
-                    ep.meta.stages.iter().map(|s| s.success).collect::<Vec<_>>(),
-                    ep.meta
-                        .metrics
-                        .keys()
-                        .filter(|k| k.starts_with("failure"))
-                        .collect::<Vec<_>>(),
-                    ep.meta.duration_s
-                );
-                let m = marked(&ep, task);
+        let cfg = DatasetConfig {
+            episodes: 6,
+            seed: 21,
+            progress: false,
+            threads: Some(1),
+            expert: ExpertConfig {
+                order_decision: OrderDecision::Random,
+                ..Default::default()
+            },
+            record: RecordConfig {
+                images: false,
+                executor_image_stride: 0,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        let eps = generate(task, &cfg, &parts).unwrap();
+        let mut orders = std::collections::BTreeMap::new();
+        let mut complete = 0;
+        for ep in &eps {
+            let m = marked(ep, task);
+            eprintln!(
+                "{task} ep {}: {} marked, events {:?}, complete {}, {:.1} s",
+                ep.meta.seed,
+                m.len(),
+                contact_events(ep)
+                    .iter()
+                    .map(|e| (e.kind, (e.start.as_secs_f64() * 100.0).round() / 100.0))
+                    .collect::<Vec<_>>(),
+                completed(ep),
+                ep.meta.duration_s
+            );
+            assert!(
+                !m.is_empty(),
+                "{task} ep {}: no order decision state",
+                ep.meta.seed
+            );
+            let label = ep.reasoner[m[0]].decision.as_ref().unwrap().label;
+            let before = kinds(&events_before(ep, ep.reasoner[m[0]].obs.t));
+            for &i in &m {
+                let r = &ep.reasoner[i];
+                let d = r.decision.as_ref().unwrap();
+                assert_eq!(d.classes, CLASSES);
+                assert_eq!(d.label, label, "{task}: one label per episode");
+                assert_eq!(kinds(&events_before(ep, r.obs.t)), before);
+            }
+            let mut sorted = before.clone();
+            sorted.sort();
+            assert_eq!(
+                sorted,
+                [ContactKind::Light, ContactKind::Firm],
+                "{task} ep {}: contacts before the decision {before:?}",
+                ep.meta.seed
+            );
+            let last = [ContactKind::Light, ContactKind::Firm][label];
+            assert_eq!(before[1], last, "{task} ep {}: {before:?}", ep.meta.seed);
+            orders.insert(label, before);
+            complete += usize::from(completed(ep));
+        }
+        assert_eq!(orders.len(), 2, "{task}: only {orders:?}");
+        assert_ne!(orders[&0], orders[&1]);
+        // The default perturbations (recovery_prob 0.2) stay on: the expert completes at
+        // least 5 of 6.
+        assert!(complete >= 5, "{task}: {complete} of 6 episodes complete");
+    }
+}
+
+/// The two orders of one scene (same seed): the contacts fall in the same time slots, the
+/// decision comes at the same time, the expert completes both, and the decision states alike
+/// per pixel (≤ 1 % of the pixels of any view change by more than 0.1 in intensity or 1 cm in
+/// depth) and in the robot state (position within 8 mm, orientation within 1°, settled, same
+/// gripper), while the state 1 s later changes visibly.
+#[test]
+fn the_two_orders_alias_per_pixel_and_in_the_robot_state() {
+    for task in TaskKind::ALL {
+        for seed in [4u64, 15] {
+            let a = forced(task, seed, OrderDecision::LightLast);
+            let b = forced(task, seed, OrderDecision::FirmLast);
+            for (ep, label) in [(&a, 0), (&b, 1)] {
                 assert!(
-                    !m.is_empty(),
-                    "{task} seed {seed} {order:?}: no order decision state"
-                );
-                for r in &m {
-                    let d = r.decision.as_ref().unwrap();
-                    assert_eq!(d.label, label, "{task} seed {seed} {order:?}");
-                    assert_eq!(d.classes, CLASSES);
-                    assert!(d.decode(&r.obs.tcp_pose, &r.target).is_some());
-                }
-                let first = m[0].obs.t;
-                let kinds = kinds_before(&ep, first);
-                // The decision comes after exactly the two contacts, the last one deciding.
-                assert_eq!(kinds.len(), 2, "{task} seed {seed} {order:?}: {kinds:?}");
-                let last = if label == 1 {
-                    ContactKind::Firm
-                } else {
-                    ContactKind::Light
-                };
-                assert_eq!(kinds[1], last, "{task} seed {seed} {order:?}: {kinds:?}");
-                // Every marked state of the episode has the same contacts behind it.
-                for r in &m {
-                    assert_eq!(kinds_before(&ep, r.obs.t), kinds);
-                }
-                // The expert completes the task after the decision.
-                assert!(
-                    ep.meta.stages.iter().all(|s| s.success),
-                    "{task} seed {seed} {order:?}: stages {:?}",
+                    completed(ep),
+                    "{task} seed {seed} label {label}: {:?}",
                     ep.meta.stages
                 );
-                seqs.push(kinds);
+                let m = marked(ep, task);
+                assert!(
+                    !m.is_empty(),
+                    "{task} seed {seed} label {label}: none marked"
+                );
+                assert!(m
+                    .iter()
+                    .all(|&i| ep.reasoner[i].decision.as_ref().unwrap().label == label));
             }
-            // Same multiset, different order.
-            let mut a = seqs[0].clone();
-            let mut b = seqs[1].clone();
-            assert_ne!(a, b, "{task} seed {seed}: the same order in both classes");
-            a.sort();
-            b.sort();
-            assert_eq!(a, b, "{task} seed {seed}: different contact multisets");
+            let (ma, mb) = (marked(&a, task), marked(&b, task));
+            let (ea, eb) = (
+                events_before(&a, a.reasoner[ma[0]].obs.t),
+                events_before(&b, b.reasoner[mb[0]].obs.t),
+            );
+            assert_eq!(kinds(&ea), [ContactKind::Firm, ContactKind::Light]);
+            assert_eq!(kinds(&eb), [ContactKind::Light, ContactKind::Firm]);
+            // Same time slots: elapsed time does not tell the order.
+            for (x, y) in ea.iter().zip(&eb) {
+                let dt = (x.start.as_secs_f64() - y.start.as_secs_f64()).abs();
+                assert!(dt < 0.3, "{task} seed {seed}: contacts {dt:.2} s apart");
+            }
+            let dt = (a.reasoner[ma[0]].obs.t.as_secs_f64()
+                - b.reasoner[mb[0]].obs.t.as_secs_f64())
+            .abs();
+            assert!(
+                dt <= 0.41,
+                "{task} seed {seed}: first marks {dt:.2} s apart"
+            );
+            // The hardest pair: the last marked state of each order.
+            let (ia, ib) = (*ma.last().unwrap(), *mb.last().unwrap());
+            let (ra, rb): (&ReasonerSample, &ReasonerSample) = (&a.reasoner[ia], &b.reasoner[ib]);
+            let npx = ra.obs.views.first().map_or(0, |v| v.width * v.height);
+            assert!(npx > 0, "{task}: recorded without images");
+            let di = changed_pixels(ra, rb, 1, 0.1).expect("same views");
+            let dd = changed_pixels(ra, rb, 0, 0.01).expect("same views");
+            let [dp, dr, w, v, dg] = state_gap(ra, rb);
+            eprintln!(
+                "{task} seed {seed}: {di}/{npx} px Δintensity > 0.1, {dd} px Δdepth > 1 cm, \
+                 Δp {:.2} mm, Δrot {:.3}°, ω {w:.4} rad/s, v {:.2} mm/s, Δgripper {dg:.4}",
+                dp * 1e3,
+                dr.to_degrees(),
+                v * 1e3
+            );
+            assert!(
+                di * 100 <= npx,
+                "{task} seed {seed}: {di} of {npx} px in intensity"
+            );
+            assert!(
+                dd * 100 <= npx,
+                "{task} seed {seed}: {dd} of {npx} px in depth"
+            );
+            assert!(dp <= 0.008, "{task} seed {seed}: {:.2} mm apart", dp * 1e3);
+            assert!(
+                dr <= 1f64.to_radians(),
+                "{task} seed {seed}: {:.2}°",
+                dr.to_degrees()
+            );
+            assert!(w <= hire_sim::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9);
+            assert!(v <= hire_sim::tasks::DECISION_MAX_SPEED + 1e-9);
+            assert!(dg <= 0.01, "{task} seed {seed}: gripper {dg:.3} apart");
+            // The measure has teeth: 1 s after the class-1 state the tool is on its way.
+            if let Some(later) = b.reasoner.get(ib + 5) {
+                let li = changed_pixels(rb, later, 1, 0.1).expect("same views");
+                let ld = changed_pixels(rb, later, 0, 0.01).expect("same views");
+                eprintln!("{task} seed {seed}: +1 s: {li} px intensity, {ld} px depth");
+                assert!(
+                    li + ld > 2 * (di + dd).max(5),
+                    "{task} seed {seed}: +1 s changes only {li}+{ld} px"
+                );
+            }
+            // The expert's own chunk at the last marked state decodes to its class.
+            for (r, label) in [(ra, 0), (rb, 1)] {
+                let d = r.decision.as_ref().unwrap();
+                assert_eq!(
+                    d.decode(&r.obs.tcp_pose, &r.target),
+                    Some(label),
+                    "{task} seed {seed}: the expert's chunk at the last class-{label} state"
+                );
+            }
         }
     }
+}
+
+/// Off by default, and expert settings written before the option read as off.
+#[test]
+fn the_order_decision_is_off_by_default_and_in_old_settings() {
+    assert_eq!(ExpertConfig::default().order_decision, OrderDecision::Off);
+    let old: ExpertConfig = serde_json::from_str(
+        r#"{"noise": 1.0, "recovery_prob": 0.2, "fault": null, "approach_offset_prob": 0.0}"#,
+    )
+    .unwrap();
+    assert_eq!(old, ExpertConfig::default());
+    // Not written while off, so manifests keep their bytes.
+    let json = serde_json::to_string(&ExpertConfig::default()).unwrap();
+    assert!(!json.contains("order_decision"), "{json}");
+    let on: ExpertConfig = serde_json::from_str(r#"{"order_decision": "random"}"#).unwrap();
+    assert_eq!(on.order_decision, OrderDecision::Random);
 }

@@ -55,8 +55,12 @@ fn truth(sim: &Sim) -> ConnectorTruth {
 impl ConnectorExpert {
     /// A new expert for `sim`.
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
-        // The script starts now (0 in a plain episode; later after the order decision).
-        let t0 = sim.time().as_secs_f64();
+        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
+    }
+
+    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
+    /// pose until then: the order decision ([`super::order`]) hands over to it after its dwell.
+    pub fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
         let t = truth(sim);
         let u: f64 = rng.random();
         let pert = cfg

@@ -256,17 +256,19 @@ pub fn script_for(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
     if !cfg.order_decision.is_off() {
         return Box::new(order::OrderProbe::new(sim, cfg));
     }
-    task_script(sim, cfg)
+    task_script(sim, cfg, sim.time().as_secs_f64())
 }
 
-/// The task's own expert, starting from `sim`'s current time and pose.
-pub(crate) fn task_script(sim: &Sim, cfg: &ExpertConfig) -> Box<dyn Script> {
+/// The task's own expert, its plan starting at time `t0` (s) from `sim`'s current pose.
+pub(crate) fn task_script(sim: &Sim, cfg: &ExpertConfig, t0: f64) -> Box<dyn Script> {
     let mut rng =
         <rand_chacha::ChaCha8Rng as rand::SeedableRng>::seed_from_u64(sim.seed() ^ 0xE4_9E27);
     match sim.task() {
-        TaskKind::Latch => Box::new(latch::LatchExpert::new(sim, cfg, &mut rng)),
-        TaskKind::Connector => Box::new(connector::ConnectorExpert::new(sim, cfg, &mut rng)),
-        TaskKind::Transparent => Box::new(transparent::TransparentExpert::new(sim, cfg, &mut rng)),
+        TaskKind::Latch => Box::new(latch::LatchExpert::new_at(sim, cfg, &mut rng, t0)),
+        TaskKind::Connector => Box::new(connector::ConnectorExpert::new_at(sim, cfg, &mut rng, t0)),
+        TaskKind::Transparent => Box::new(transparent::TransparentExpert::new_at(
+            sim, cfg, &mut rng, t0,
+        )),
     }
 }
 

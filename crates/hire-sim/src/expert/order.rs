@@ -215,7 +215,7 @@ pub struct OrderProbe {
     task: TaskKind,
     cfg: ExpertConfig,
     spots: Spots,
-    /// Taps still to do (true = firm).
+    /// Taps still to do before the decision (true = firm).
     todo: Vec<bool>,
     /// Peak contact force of each finished tap (N), in order.
     peaks: Vec<f64>,
@@ -227,8 +227,13 @@ pub struct OrderProbe {
     t_ph: f64,
     press_pose: Pose,
     peak: f64,
-    /// Whether the decision dwell is the first one (the only one marked).
+    /// Whether the decision dwell is still to come or running (the only one marked).
     first_dwell: bool,
+    /// End of the decision dwell (s).
+    dwell_end: f64,
+    /// Class 0: the task's expert, built on arrival at the hover and planned from the end of
+    /// the dwell on (so the recorded chunks in the dwell show what follows it).
+    pending: Option<Box<dyn Script>>,
     inner: Option<Box<dyn Script>>,
 }
 
@@ -244,6 +249,8 @@ impl OrderProbe {
             OrderDecision::Random => rng.random::<bool>(),
         };
         let spots = spots(sim);
+        let now = sim.time().as_secs_f64();
+        let start = Path::start(now, sim.tcp_pose(), spots.gripper);
         let mut e = OrderProbe {
             task: sim.task(),
             cfg: ExpertConfig {
@@ -254,17 +261,20 @@ impl OrderProbe {
             peaks: vec![],
             current: false,
             ph: Ph::Descend,
-            path: Path::start(0.0, sim.tcp_pose(), spots.gripper),
-            now: sim.time().as_secs_f64(),
-            t_ph: sim.time().as_secs_f64(),
+            path: start.clone(),
+            now,
+            t_ph: now,
             press_pose: sim.tcp_pose(),
             peak: 0.0,
             first_dwell: true,
+            dwell_end: f64::INFINITY,
+            pending: None,
             inner: None,
             spots,
         };
-        let start = Path::start(sim.time().as_secs_f64(), sim.tcp_pose(), e.spots.gripper);
-        e.next_tap(start, Leg::FromHome);
+        let firm = e.todo.remove(0);
+        e.current = firm;
+        e.path = e.tap_path(start, firm, Leg::FromHome);
         e
     }
 
@@ -287,11 +297,8 @@ impl OrderProbe {
         q
     }
 
-    /// Extend `path` (which ends at the hover height) to the next tap's spot and down into
-    /// contact.
-    fn next_tap(&mut self, path: Path, leg: Leg) {
-        let firm = self.todo.remove(0);
-        self.current = firm;
+    /// `path` extended over the spot of a tap (`firm` or light) and down into contact.
+    fn tap_path(&self, path: Path, firm: bool, leg: Leg) -> Path {
         let g = self.spots.gripper;
         let spot = self.spot(firm);
         let above = match leg {
@@ -310,12 +317,10 @@ impl OrderProbe {
             Leg::FromHome => path.then_at(above, g, 0.1, 0.3),
             _ => path.then(above, g, LEG_S),
         };
-        self.path = path
-            .wait(0.2)
+        path.wait(0.2)
             .then_at(near, g, 0.1, 0.1)
             .then_at(low, g, 0.02, 0.2)
-            .wait(10.0);
-        self.set(Ph::Descend);
+            .wait(10.0)
     }
 
     /// The label the measured contacts give: 1 if the last one was firm.
@@ -323,11 +328,6 @@ impl OrderProbe {
         self.peaks
             .last()
             .map(|p| usize::from(*p > FIRM_THRESHOLD_N))
-    }
-
-    fn hand_over(&mut self, sim: &Sim) {
-        self.inner = Some(task_script(sim, &self.cfg));
-        self.set(Ph::Task);
     }
 }
 
@@ -339,6 +339,7 @@ impl Script for OrderProbe {
         }
         let mut out = Tick::default();
         let here = sim.tcp_pose();
+        let g = self.spots.gripper;
         match self.ph {
             Ph::Descend => {
                 if auth == Authority::Executor {
@@ -359,20 +360,29 @@ impl Script for OrderProbe {
             }
             Ph::Lift => {
                 if auth == Authority::Reasoner {
-                    let g = self.spots.gripper;
                     if !self.todo.is_empty() {
                         // Up a little and over to the other spot.
                         let mut up = here;
                         up.translation.vector.z =
                             self.press_pose.translation.vector.z + TRANSIT_ABOVE;
                         let lift = Path::start(self.now, here, g).then_at(up, g, 0.1, 0.2);
-                        self.next_tap(lift, Leg::BetweenSpots);
+                        let firm = self.todo.remove(0);
+                        self.current = firm;
+                        self.path = self.tap_path(lift, firm, Leg::BetweenSpots);
+                        self.set(Ph::Descend);
                     } else if self.first_dwell {
+                        // To the decision hover and wait; what follows is planned now.
                         let up = self.at_hover_height(&here);
-                        self.path = Path::start(self.now, here, g)
+                        let dwell = Path::start(self.now, here, g)
                             .then_at(up, g, 0.1, 0.2)
                             .then(self.spots.hover, g, LEG_S)
                             .wait(DWELL_S);
+                        self.dwell_end = dwell.end_time();
+                        self.path = if self.label() == Some(1) {
+                            self.tap_path(dwell, false, Leg::FromHover)
+                        } else {
+                            dwell
+                        };
                         self.set(Ph::Dwell);
                     } else {
                         // After the repeated light tap: up to the hover height, and the
@@ -386,20 +396,30 @@ impl Script for OrderProbe {
                 }
             }
             Ph::Dwell => {
-                if self.path.done(self.now) {
+                let proceed = self.label() != Some(1);
+                if proceed && self.pending.is_none() && self.now >= self.dwell_end - DWELL_S {
+                    // At the hover: the task's expert plans from here, from the dwell's end.
+                    self.pending = Some(task_script(sim, &self.cfg, self.dwell_end));
+                }
+                if self.now >= self.dwell_end {
                     self.first_dwell = false;
-                    if self.label() == Some(1) {
-                        self.todo.push(false);
-                        let start = Path::start(self.now, here, self.spots.gripper);
-                        self.next_tap(start, Leg::FromHover);
-                    } else {
-                        self.hand_over(sim);
+                    match self.pending.take() {
+                        Some(inner) => {
+                            self.inner = Some(inner);
+                            self.set(Ph::Task);
+                        }
+                        None => {
+                            // The repeated light tap (already planned).
+                            self.current = false;
+                            self.set(Ph::Descend);
+                        }
                     }
                 }
             }
             Ph::Back => {
                 if self.path.done(self.now) {
-                    self.hand_over(sim);
+                    self.inner = Some(task_script(sim, &self.cfg, self.now));
+                    self.set(Ph::Task);
                 }
             }
             Ph::Task => {}
@@ -410,8 +430,9 @@ impl Script for OrderProbe {
     fn plan(&self, t: f64) -> Action {
         match &self.inner {
             Some(inner) => inner.plan(t),
-            None => match self.ph {
-                Ph::Press | Ph::Unload | Ph::Lift => {
+            None => match (self.ph, &self.pending) {
+                (Ph::Dwell, Some(next)) if t > self.dwell_end => next.plan(t),
+                (Ph::Press | Ph::Unload | Ph::Lift, _) => {
                     let mut p = self.press_pose;
                     p.translation.vector.z += 0.01;
                     Action {
@@ -495,7 +516,7 @@ impl Script for OrderProbe {
             _ => -0.004,
         };
         let to_light = self.spots.light.translation.vector - hover;
-        let side = ::nalgebra::Vector2::new(to_light.x, to_light.y).normalize() * 0.02;
+        let side = ::nalgebra::Vector2::new(to_light.x, to_light.y).normalize() * 0.015;
         let g = self.spots.gripper;
         Some(DecisionPoint {
             name: decision_name(self.task),
