@@ -271,6 +271,15 @@ pub struct Profile {
     pub max_episode_s: f64,
     /// Seeds of the matrix.
     pub seeds: Vec<u64>,
+    /// The order-only aliased decision of every task (docs/tasks.md#order-decisions): with
+    /// `"random"` the demos and the held-out decision episodes start with it, so Fig. 3 gets
+    /// a `<task>.proceed-vs-tap-light-again` family that only the order of the wrench history
+    /// decides. `"off"` (the default; not written out) leaves every episode as before.
+    #[serde(
+        default,
+        skip_serializing_if = "hire_sim::expert::OrderDecision::is_off"
+    )]
+    pub order_decision: hire_sim::expert::OrderDecision,
 }
 
 /// `[matrix]`: which cells a profile runs by default.

@@ -461,6 +461,7 @@ pub fn default_runner(
     work: impl Into<PathBuf>,
 ) -> Result<PipelineRunner> {
     use crate::sim_pipeline::{SimDemos, SimEvaluator, SimTrainer};
+    let order_decision = profile.order_decision;
     let mut runner = PipelineRunner::new(
         experiment,
         profile,
@@ -468,6 +469,7 @@ pub fn default_runner(
         Box::new(SimDemos {
             threads: None,
             progress: false,
+            order_decision,
         }),
         Box::new(SimTrainer { progress: false }),
         Box::new(SimEvaluator { progress: false }),

@@ -76,6 +76,19 @@ pub struct SimDemos {
     pub threads: Option<usize>,
     /// Show progress bars.
     pub progress: bool,
+    /// The order-only decision ([`crate::config::Profile::order_decision`]; default off).
+    pub order_decision: hire_sim::expert::OrderDecision,
+}
+
+impl SimDemos {
+    /// The expert settings these demos are recorded with: the defaults, with the profile's
+    /// order decision.
+    pub fn expert(&self) -> hire_sim::expert::ExpertConfig {
+        hire_sim::expert::ExpertConfig {
+            order_decision: self.order_decision,
+            ..Default::default()
+        }
+    }
 }
 
 impl DemoSource for SimDemos {
@@ -87,6 +100,7 @@ impl DemoSource for SimDemos {
             seed,
             threads: self.threads,
             progress: self.progress,
+            expert: self.expert(),
             ..DatasetConfig::default()
         };
         // Check the parts once up front so a config error is reported, not hidden in a worker.
@@ -98,7 +112,8 @@ impl DemoSource for SimDemos {
     }
 
     /// Cached demos must have been recorded by today's experts with today's settings
-    /// ([`hire_sim::expert::EXPERT_REVISION`] and the expert defaults): the cache is keyed by
+    /// ([`hire_sim::expert::EXPERT_REVISION`] and the expert defaults with the profile's
+    /// order decision, [`SimDemos::expert`]): the cache is keyed by
     /// task, seed and count only, so demos from a binary whose experts differ would otherwise
     /// be trained on silently.
     fn check(&self, dir: &Path) -> Result<()> {
@@ -113,7 +128,7 @@ impl DemoSource for SimDemos {
                 m.expert_revision
             )));
         }
-        let now = DatasetConfig::default().expert;
+        let now = self.expert();
         if m.config.expert != now {
             return Err(step_err("demos")(format!(
                 "{}: recorded with expert settings {:?}, this binary records {:?}; delete the \
@@ -327,6 +342,11 @@ impl Evaluator for SimEvaluator {
                     overlay: scene.clone(),
                     ..SimConfig::default()
                 },
+                // The profile's order decision (docs/tasks.md#order-decisions).
+                expert: hire_sim::expert::ExpertConfig {
+                    order_decision: profile.order_decision,
+                    ..Default::default()
+                },
                 ..DatasetConfig::default()
             },
             &{
@@ -408,5 +428,28 @@ mod tests {
             e.contains("expert settings") && e.contains("delete the dir"),
             "{e}"
         );
+    }
+
+    /// A profile with the order decision on refuses demos recorded without it (and the other
+    /// way round); demos recorded with it are accepted.
+    #[test]
+    fn cached_demos_must_match_the_profiles_order_decision() {
+        use hire_sim::expert::OrderDecision;
+        let d = tempfile::tempdir().unwrap();
+        let order = SimDemos {
+            order_decision: OrderDecision::Random,
+            ..Default::default()
+        };
+        write_manifest(
+            d.path(),
+            hire_sim::expert::EXPERT_REVISION,
+            DatasetConfig::default().expert,
+        );
+        let e = order.check(d.path()).unwrap_err().to_string();
+        assert!(e.contains("expert settings"), "{e}");
+        write_manifest(d.path(), hire_sim::expert::EXPERT_REVISION, order.expert());
+        order.check(d.path()).unwrap();
+        let e = SimDemos::default().check(d.path()).unwrap_err().to_string();
+        assert!(e.contains("expert settings"), "{e}");
     }
 }

@@ -278,6 +278,7 @@ pub fn eval_profile(rollouts: usize) -> Profile {
         train_steps: 0,
         max_episode_s: 40.0,
         seeds: vec![],
+        order_decision: Default::default(),
     }
 }
 

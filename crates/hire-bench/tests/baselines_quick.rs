@@ -62,6 +62,7 @@ fn demos(root: &Path) {
     let src = SimDemos {
         threads: Some(1),
         progress: false,
+        ..Default::default()
     };
     for task in TASKS {
         src.demos(task, 0, 2, &root.join(task)).unwrap();

@@ -23,6 +23,7 @@ fn native() -> &'static Path {
         SimDemos {
             threads: Some(2),
             progress: false,
+            ..Default::default()
         }
         .demos("latch", 7, 2, &dir)
         .unwrap();

@@ -22,6 +22,7 @@ pub fn tiny_profile() -> Profile {
         train_steps: 1,
         max_episode_s: 10.0,
         seeds: vec![0, 1],
+        order_decision: Default::default(),
     }
 }
 
