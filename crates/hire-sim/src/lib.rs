@@ -67,6 +67,7 @@ pub mod dataset;
 pub mod error;
 pub mod expert;
 pub mod overlay;
+pub mod probe;
 pub mod sensor;
 pub mod signatures;
 pub mod sim;
