@@ -26,6 +26,7 @@ fn main() -> Result<()> {
         train_steps: 30,
         max_episode_s: 15.0,
         seeds: vec![0],
+        order_decision: Default::default(),
     };
     let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
     let experiment = Experiment::new(configs);

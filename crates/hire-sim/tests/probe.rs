@@ -39,8 +39,9 @@ fn the_probe_finds_a_linear_signal_and_not_a_missing_one() {
         .collect();
     let none: Vec<Vec<f64>> = (0..n).map(|_| noise(&mut rng)).collect();
     let cfg = ProbeConfig::default();
-    let s = cross_validated_balanced_accuracy(&signal, &y, &groups, &[0..400], &cfg).unwrap();
-    let c = cross_validated_balanced_accuracy(&none, &y, &groups, &[0..400], &cfg).unwrap();
+    let one_block = vec![std::ops::Range { start: 0, end: 400 }];
+    let s = cross_validated_balanced_accuracy(&signal, &y, &groups, &one_block, &cfg).unwrap();
+    let c = cross_validated_balanced_accuracy(&none, &y, &groups, &one_block, &cfg).unwrap();
     eprintln!("signal {s:.3}, none {c:.3}");
     assert!(s > 0.9, "signal: {s}");
     assert!((0.3..0.7).contains(&c), "no signal: {c}");

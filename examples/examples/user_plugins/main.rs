@@ -37,6 +37,7 @@ fn main() -> Result<()> {
         train_steps: 4,
         max_episode_s: 3.0,
         seeds: vec![0],
+        order_decision: Default::default(),
     };
     let out = std::env::temp_dir().join("hire-user-plugins-example");
     let _ = std::fs::remove_dir_all(&out);
