@@ -27,7 +27,7 @@
 //! [`super::run_episode`] gives such an episode the task's horizon plus [`EXTRA_HORIZON_S`].
 //!
 //! The two spots lie symmetrically about `D` (same distance, same surface height), the legs
-//! take the same time in either order, and the taps leave the scene as it was, so the two
+//! take the same time in either order, the way into `D` passes the same via point in both, and the taps leave the scene as it was, so the two
 //! classes are the same at `D` in the images and the robot state; a shuffled wrench window
 //! holds one light and one firm contact in both. The label is read from the forces measured
 //! during the taps (the last contact's peak force), not from the plan.
@@ -142,14 +142,18 @@ struct Spots {
     /// Light-tap and firm-press spots (the TCP pose on the surface; x, y, surface z).
     light: Pose,
     firm: Pose,
+    /// The via point at the hover height that both orders pass on the way to `D`, as far from
+    /// either spot: the last leg into `D` is the same in both, so is the way the tool settles
+    /// (a linear probe read the arrival direction from the residual twist otherwise).
+    via: Pose,
     gripper: f64,
 }
 
 fn spots(sim: &Sim) -> Spots {
     let gripper = sim.gripper_opening();
-    // Horizontal offsets (world, m) of the light and the firm spot from the hover: the same
-    // distance from it.
-    let (hover, d_light, d_firm, yaw) = match sim.truth() {
+    // Horizontal offsets (world, m) of the light and the firm spot and of the via point from
+    // the hover: the spots mirror each other about the line through the hover and the via.
+    let (hover, d_light, d_firm, d_via, yaw) = match sim.truth() {
         Truth::Latch(t) => {
             let hover = crate::tasks::latch::hover_pose(&t);
             // Outward along the radius through the start position, past the arm tips, ±12 mm
@@ -157,16 +161,17 @@ fn spots(sim: &Sim) -> Spots {
             let (c, s) = (t.start_phi.cos(), t.start_phi.sin());
             let out = (t.arm_length + 0.018 - t.polar_radius()).max(0.02);
             let at = |k: f64| [out * c - k * 0.012 * s, out * s + k * 0.012 * c];
-            (hover, at(1.0), at(-1.0), tasks::yaw_of(&hover))
+            (hover, at(1.0), at(-1.0), at(0.0), tasks::yaw_of(&hover))
         }
         Truth::Transparent(t) => {
             // Beside the object along +y (the coaster lies along +x), ±15 mm along x.
             let o = t.object.translation.vector;
             let hover = tool_down(o.x, o.y, t.height + 0.06, 0.0);
-            (hover, [0.015, 0.06], [-0.015, 0.06], 0.0)
+            (hover, [0.015, 0.06], [-0.015, 0.06], [0.0, 0.06], 0.0)
         }
         Truth::Connector(t) => {
-            // On the block's top face, ±18 mm along the socket's x axis.
+            // On the block's top face, ±18 mm along the socket's x axis; the via 18 mm along its
+            // y axis (over the block, at the hover height).
             let z = crate::tasks::connector::SOCKET_TOP + crate::tasks::connector::HOVER_ABOVE;
             let (c, s) = (t.socket_yaw.cos(), t.socket_yaw.sin());
             let hover = tool_down(t.socket_xy[0], t.socket_xy[1], z, t.socket_yaw);
@@ -174,6 +179,7 @@ fn spots(sim: &Sim) -> Spots {
                 hover,
                 [0.018 * c, 0.018 * s],
                 [-0.018 * c, -0.018 * s],
+                [-0.018 * s, 0.018 * c],
                 t.socket_yaw,
             )
         }
@@ -184,10 +190,13 @@ fn spots(sim: &Sim) -> Spots {
         let z = sim.surface_height(x, y).unwrap_or(0.0);
         tool_down(x, y, z, yaw)
     };
+    let mut via = at(d_via);
+    via.translation.vector.z = h.z;
     Spots {
         hover,
         light: at(d_light),
         firm: at(d_firm),
+        via,
         gripper,
     }
 }
@@ -375,6 +384,7 @@ impl Script for OrderProbe {
                         let up = self.at_hover_height(&here);
                         let dwell = Path::start(self.now, here, g)
                             .then_at(up, g, 0.1, 0.2)
+                            .then(self.spots.via, g, 0.5 * LEG_S)
                             .then(self.spots.hover, g, LEG_S)
                             .wait(DWELL_S);
                         self.dwell_end = dwell.end_time();
