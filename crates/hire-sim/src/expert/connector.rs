@@ -55,6 +55,12 @@ fn truth(sim: &Sim) -> ConnectorTruth {
 impl ConnectorExpert {
     /// A new expert for `sim`.
     pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
+    }
+
+    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
+    /// pose until then: the order decision ([`super::order`]) hands over to it after its dwell.
+    pub fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
         let t = truth(sim);
         let u: f64 = rng.random();
         let pert = cfg
@@ -62,9 +68,9 @@ impl ConnectorExpert {
             .or_else(|| (u < cfg.recovery_prob).then_some(Fault::ConnectorMissedAcquisition));
         let mut e = ConnectorExpert {
             ph: Ph::Approach,
-            path: Path::start(0.0, sim.tcp_pose(), GRIP),
-            now: 0.0,
-            t_ph: 0.0,
+            path: Path::start(t0, sim.tcp_pose(), GRIP),
+            now: t0,
+            t_ph: t0,
             aim: t.socket_xy,
             yaw_est: t.socket_yaw,
             target_xy: t.socket_xy,
@@ -72,14 +78,14 @@ impl ConnectorExpert {
             pert,
             attempts: 0,
             best_depth: -1.0,
-            t_progress: 0.0,
-            wiggle_until: 0.0,
+            t_progress: t0,
+            wiggle_until: t0,
             truth: t.clone(),
             noise: cfg.noise,
             rng: rand::SeedableRng::seed_from_u64(rng.random()),
         };
         e.new_aim();
-        e.path = e.approach_path(0.0, sim.tcp_pose(), true);
+        e.path = e.approach_path(t0, sim.tcp_pose(), true);
         e
     }
 
