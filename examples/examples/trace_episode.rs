@@ -3,10 +3,10 @@
 //!
 //! `cargo run --release -p hire-examples --example trace_episode -- <method> <task> <checkpoint> <seed> [ablation]`
 //!
-//! `<seed>` means what it means to `hire-bench episode --seed`: the same scene (the backend is
-//! seeded with `seed + EVAL_SEED_OFFSET`) and the same policy noise, so an episode that
-//! command printed can be traced. Configs are read from `HIRE_TRACE_CONFIGS` (default
-//! `configs`).
+//! `<seed>` means what it means to `hire-bench episode --seed` (and to the matrix's rollouts,
+//! whose scene seeds are `cell seed + 1 000 000 + i`): the scene and the policy noise of that
+//! seed, so an episode either printed can be traced. Configs are read from `HIRE_TRACE_CONFIGS`
+//! (default `configs`).
 //!
 //! `HIRE_TRACE_ZERO_TWIST=1` feeds the policy observations with a zero TCP twist (a probe for
 //! policies that copy their own velocity). `HIRE_TRACE_PRECONTACT_CCE=<N>` hands the executor,
@@ -240,7 +240,7 @@ fn main() -> Result<()> {
     let kind: hire_sim::TaskKind = task.parse().map_err(|e| anyhow::anyhow!("{e}"))?;
     let inner = hire_robot::sim::hire_sim_adapter::hire_sim_backend(
         kind,
-        seed + hire_bench::sim_pipeline::EVAL_SEED_OFFSET,
+        seed,
         hire_sim::SimConfig::default(),
     )
     .context("backend")?;

@@ -188,7 +188,6 @@ impl Labeller for SimLabeller {
             dir,
         } = *req;
         let kind: TaskKind = task.parse().map_err(err)?;
-        let mut policy = load_policy(method, task, seed, checkpoint)?;
         let limits = method.limits_for(task).clone();
         let mut mix = rand_chacha::ChaCha8Rng::seed_from_u64(mix_seed);
         std::fs::create_dir_all(dir).map_err(|e| Error::io("cannot create", dir, e))?;
@@ -213,6 +212,9 @@ impl Labeller for SimLabeller {
             } else {
                 let m = method.clone();
                 let actor = Box::new(move || crate::method::arbiter(&m));
+                // Policy noise from the rollout's seed: independent rollouts (see the
+                // evaluator in `sim_pipeline`).
+                let mut policy = load_policy(method, task, s, checkpoint)?;
                 shadow_rollout(&mut policy, actor, kind, s, profile, &limits)?.1
             };
             let file = simdata::episode_stem(i);

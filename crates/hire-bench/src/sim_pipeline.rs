@@ -327,6 +327,11 @@ impl Evaluator for SimEvaluator {
             }
         }
         for (seed, variation, split, object) in runs {
+            // Each rollout draws its policy noise (the flow-matching reasoners' initial noise)
+            // from its own seed, as `hire-bench episode --seed` does: with one policy for all,
+            // every rollout restarted the same noise sequence (a reasoner's reset reseeds it),
+            // so the rollouts of a cell were not independent samples.
+            let mut policy = load_policy(method, &cell.task, seed, checkpoint)?;
             let rec = rollout(&mut policy, kind, seed, variation, profile, &limits, &scene)?;
             result.episodes.push(EpisodeResult {
                 seed,
