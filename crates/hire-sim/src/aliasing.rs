@@ -185,3 +185,89 @@ pub fn state_gap(a: &ReasonerSample, b: &ReasonerSample) -> [f64; 5] {
         .max(b.obs.tcp_twist.linear().norm());
     [dp, dr, w, v, (a.obs.gripper - b.obs.gripper).abs()]
 }
+
+/// How far apart two reasoner states are, as the aliasing checks measure it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StateGap {
+    /// Pixels per view (of the first view).
+    pub pixels: usize,
+    /// Pixels whose intensity differs by more than 0.1 (the most over the views).
+    pub intensity: usize,
+    /// Pixels whose depth differs by more than 1 cm (the most over the views).
+    pub depth: usize,
+    /// [`state_gap`]: |Δposition| (m), |Δorientation| (rad), the larger angular (rad/s) and
+    /// linear (m/s) speed, |Δgripper|.
+    pub state: [f64; 5],
+}
+
+impl std::fmt::Display for StateGap {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let [dp, dr, w, v, dg] = self.state;
+        write!(
+            f,
+            "{}/{} px Δintensity > 0.1, {} px Δdepth > 1 cm, Δp {:.2} mm, Δrot {:.3}°, \
+             ω {w:.4} rad/s, v {:.2} mm/s, Δgripper {dg:.4}",
+            self.intensity,
+            self.pixels,
+            self.depth,
+            dp * 1e3,
+            dr.to_degrees(),
+            v * 1e3
+        )
+    }
+}
+
+/// Whether two states look alike to a policy: at most 1 % of the pixels of any view change
+/// visibly in either channel (a whole-image mean would let dozens of fully changed pixels
+/// through), positions within 8 mm (both at the hover, 4 mm each), orientations within 1°,
+/// both settled ([`crate::tasks::DECISION_MAX_SPEED`], [`crate::tasks::DECISION_MAX_ANGULAR_SPEED`])
+/// and grippers within 0.01. `Err` says which bound failed; `Ok` gives the gap.
+pub fn check_aliased(a: &ReasonerSample, b: &ReasonerSample) -> Result<StateGap, String> {
+    let views = "the two states carry different views";
+    let gap = StateGap {
+        pixels: a.obs.views.first().map_or(0, |v| v.width * v.height),
+        intensity: changed_pixels(a, b, 1, 0.1).ok_or(views)?,
+        depth: changed_pixels(a, b, 0, 0.01).ok_or(views)?,
+        state: state_gap(a, b),
+    };
+    let [dp, dr, w, v, dg] = gap.state;
+    let fail = if gap.pixels == 0 {
+        Some("recorded without images".to_string())
+    } else if gap.intensity * 100 > gap.pixels || gap.depth * 100 > gap.pixels {
+        Some("more than 1 % of the pixels changed".into())
+    } else if dp > 0.008 {
+        Some("positions more than 8 mm apart".into())
+    } else if dr > 1f64.to_radians() {
+        Some("orientations more than 1° apart".into())
+    } else if w > crate::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9 {
+        Some("turning".into())
+    } else if v > crate::tasks::DECISION_MAX_SPEED + 1e-9 {
+        Some("moving".into())
+    } else if dg > 0.01 {
+        Some("grippers apart".into())
+    } else {
+        None
+    };
+    match fail {
+        Some(why) => Err(format!("{why}: {gap}")),
+        None => Ok(gap),
+    }
+}
+
+/// The check has teeth: `later` (a state about 1 s after `s`, when the robot is on its way)
+/// differs from `s` in more than twice the pixels that an aliased pair `gap` differs in (and
+/// in more than 10). Gives the changed intensity and depth pixels.
+pub fn check_moved(
+    s: &ReasonerSample,
+    later: &ReasonerSample,
+    gap: &StateGap,
+) -> Result<(usize, usize), String> {
+    let views = "the two states carry different views";
+    let li = changed_pixels(s, later, 1, 0.1).ok_or(views)?;
+    let ld = changed_pixels(s, later, 0, 0.01).ok_or(views)?;
+    if li + ld > 2 * (gap.intensity + gap.depth).max(5) {
+        Ok((li, ld))
+    } else {
+        Err(format!("+1 s changes only {li}+{ld} px"))
+    }
+}

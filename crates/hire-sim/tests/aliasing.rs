@@ -5,7 +5,7 @@
 
 use hire_core::dataset::{DecisionPoint, Episode};
 use hire_core::{AuthorityArbiter, HybridController};
-use hire_sim::aliasing::{aliasing_report, changed_pixels, state_gap};
+use hire_sim::aliasing::{aliasing_report, check_aliased, check_moved};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::testing::{HysteresisArbiter, PassThroughController};
 use hire_sim::TaskKind;
@@ -163,59 +163,16 @@ fn aliased_pairs_match_per_pixel_and_in_the_robot_state() {
             episodes_with_pairs += usize::from(!ps.is_empty());
             for (f, a, b) in ps {
                 let (ra, rb) = (&ep.reasoner[a], &ep.reasoner[b]);
-                let npx = ra.obs.views.first().map_or(0, |v| v.width * v.height);
-                let di = changed_pixels(ra, rb, 1, 0.1).expect("same views");
-                let dd = changed_pixels(ra, rb, 0, 0.01).expect("same views");
-                let [dp, dr, w, v, dg] = state_gap(ra, rb);
-                eprintln!(
-                    "{task} {f} ep {}: {di}/{npx} px Δintensity > 0.1, {dd} px Δdepth > 1 cm, \
-                     Δp {:.2} mm, Δrot {:.3}°, ω {:.4} rad/s, v {:.2} mm/s, Δgripper {dg:.4}",
-                    ep.meta.seed,
-                    dp * 1e3,
-                    dr.to_degrees(),
-                    w,
-                    v * 1e3
-                );
-                // Per pixel: at most 1 % of the pixels of any view change visibly, in either
-                // channel (a whole-image mean would let dozens of fully changed pixels through).
-                assert!(
-                    di * 100 <= npx,
-                    "{task} {f}: {di} of {npx} pixels changed in intensity"
-                );
-                assert!(
-                    dd * 100 <= npx,
-                    "{task} {f}: {dd} of {npx} pixels changed in depth"
-                );
-                // The state token: both at the hover (4 mm each), settled, same orientation
-                // and gripper.
-                assert!(
-                    dp <= 0.008,
-                    "{task} {f}: positions {:.2} mm apart",
-                    dp * 1e3
-                );
-                assert!(
-                    dr <= 1f64.to_radians(),
-                    "{task} {f}: orientations {:.2}° apart",
-                    dr.to_degrees()
-                );
-                assert!(
-                    w <= hire_sim::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9,
-                    "{task} {f}: turning at {w:.4} rad/s"
-                );
-                assert!(
-                    v <= hire_sim::tasks::DECISION_MAX_SPEED + 1e-9,
-                    "{task} {f}: moving at {:.2} mm/s",
-                    v * 1e3
-                );
-                assert!(dg <= 0.01, "{task} {f}: gripper {dg:.3} apart");
+                let gap = check_aliased(ra, rb).unwrap_or_else(|e| panic!("{task} {f}: {e}"));
+                eprintln!("{task} {f} ep {}: {gap}", ep.meta.seed);
                 // The measure has teeth: the state 1 s after the label-0 state has moved.
                 if let Some(later) = ep.reasoner.get(a + 5) {
-                    let li = changed_pixels(ra, later, 1, 0.1).expect("same views");
-                    let ld = changed_pixels(ra, later, 0, 0.01).expect("same views");
+                    let (li, ld) =
+                        check_moved(ra, later, &gap).unwrap_or_else(|e| panic!("{task} {f}: {e}"));
                     eprintln!("{task} {f}: +1 s: {li} px intensity, {ld} px depth");
                     assert!(
-                        li + ld > 2 * (di + dd).max(5),
-                        "{task} {f}: +1 s changes only {li}+{ld} px"
+                        check_aliased(ra, later).is_err(),
+                        "{task} {f}: a state 1 s later passes as aliased"
                     );
                 }
                 n += 1;

@@ -9,7 +9,7 @@
 
 use hire_core::dataset::{Episode, ReasonerSample};
 use hire_core::{AuthorityArbiter, HybridController};
-use hire_sim::aliasing::{changed_pixels, state_gap};
+use hire_sim::aliasing::{check_aliased, check_moved};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::expert::order::{contact_events, decision_name, ContactEvent, ContactKind, CLASSES};
 use hire_sim::expert::{run_episode, ExpertConfig, OrderDecision, RecordConfig};
@@ -196,44 +196,13 @@ fn the_two_orders_alias_per_pixel_and_in_the_robot_state() {
             // The hardest pair: the last marked state of each order.
             let (ia, ib) = (*ma.last().unwrap(), *mb.last().unwrap());
             let (ra, rb): (&ReasonerSample, &ReasonerSample) = (&a.reasoner[ia], &b.reasoner[ib]);
-            let npx = ra.obs.views.first().map_or(0, |v| v.width * v.height);
-            assert!(npx > 0, "{task}: recorded without images");
-            let di = changed_pixels(ra, rb, 1, 0.1).expect("same views");
-            let dd = changed_pixels(ra, rb, 0, 0.01).expect("same views");
-            let [dp, dr, w, v, dg] = state_gap(ra, rb);
-            eprintln!(
-                "{task} seed {seed}: {di}/{npx} px Δintensity > 0.1, {dd} px Δdepth > 1 cm, \
-                 Δp {:.2} mm, Δrot {:.3}°, ω {w:.4} rad/s, v {:.2} mm/s, Δgripper {dg:.4}",
-                dp * 1e3,
-                dr.to_degrees(),
-                v * 1e3
-            );
-            assert!(
-                di * 100 <= npx,
-                "{task} seed {seed}: {di} of {npx} px in intensity"
-            );
-            assert!(
-                dd * 100 <= npx,
-                "{task} seed {seed}: {dd} of {npx} px in depth"
-            );
-            assert!(dp <= 0.008, "{task} seed {seed}: {:.2} mm apart", dp * 1e3);
-            assert!(
-                dr <= 1f64.to_radians(),
-                "{task} seed {seed}: {:.2}°",
-                dr.to_degrees()
-            );
-            assert!(w <= hire_sim::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9);
-            assert!(v <= hire_sim::tasks::DECISION_MAX_SPEED + 1e-9);
-            assert!(dg <= 0.01, "{task} seed {seed}: gripper {dg:.3} apart");
+            let gap = check_aliased(ra, rb).unwrap_or_else(|e| panic!("{task} seed {seed}: {e}"));
+            eprintln!("{task} seed {seed}: {gap}");
             // The measure has teeth: 1 s after the class-1 state the tool is on its way.
             if let Some(later) = b.reasoner.get(ib + 5) {
-                let li = changed_pixels(rb, later, 1, 0.1).expect("same views");
-                let ld = changed_pixels(rb, later, 0, 0.01).expect("same views");
+                let (li, ld) = check_moved(rb, later, &gap)
+                    .unwrap_or_else(|e| panic!("{task} seed {seed}: {e}"));
                 eprintln!("{task} seed {seed}: +1 s: {li} px intensity, {ld} px depth");
-                assert!(
-                    li + ld > 2 * (di + dd).max(5),
-                    "{task} seed {seed}: +1 s changes only {li}+{ld} px"
-                );
             }
             // The expert's own chunk at the last marked state decodes to its class.
             for (r, label) in [(ra, 0), (rb, 1)] {
