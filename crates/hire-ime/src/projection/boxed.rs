@@ -1,6 +1,6 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
-use super::{exact_projection, measured_rho, previous_or_initial, sanitize, TickBounds};
+use super::{exact_projection, Tick};
 use hire_core::{ImeCommand, InteractionManifold, Limits, Pose, Projection, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
@@ -31,18 +31,9 @@ impl Projector for BoxProjector {
         measured: Option<&Pose>,
         dt: f64,
     ) -> Projection {
-        let c = manifold.constraints();
-        let dim = manifold.transverse_dim();
-        let prev = previous_or_initial(self.last.as_ref(), &c, dim);
-        let x = sanitize(raw, &prev, dim);
-        let mut bounds = TickBounds::new(
-            &c,
-            limits,
-            prev.rho,
-            measured_rho(manifold, measured),
-            &x.s,
-            dt,
-        );
+        let Tick {
+            c, x, mut bounds, ..
+        } = Tick::new(self.last.as_ref(), raw, manifold, limits, measured, dt);
         // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:
         // only the manifold's own box applies (the twist caps bound how fast it is reached).
         bounds.r_max = if c.max_delta_perp.is_finite() {

@@ -291,6 +291,48 @@ impl Projector for ManifoldProjector {
     }
 }
 
+/// What every projector starts a tick from: the manifold's constraints and transverse
+/// dimension, the previous command ([`previous_or_initial`]), the sanitized raw command and
+/// the tick's bounds (with the measured pose's ρ as the monotone floor's fallback).
+pub(crate) struct Tick {
+    pub c: ManifoldConstraints,
+    pub dim: usize,
+    pub prev: ImeCommand,
+    pub x: ImeCommand,
+    pub bounds: TickBounds,
+}
+
+impl Tick {
+    pub(crate) fn new(
+        last: Option<&ImeCommand>,
+        raw: &ImeCommand,
+        manifold: &dyn InteractionManifold,
+        limits: &Limits,
+        measured: Option<&Pose>,
+        dt: f64,
+    ) -> Tick {
+        let c = manifold.constraints();
+        let dim = manifold.transverse_dim();
+        let prev = previous_or_initial(last, &c, dim);
+        let x = sanitize(raw, &prev, dim);
+        let bounds = TickBounds::new(
+            &c,
+            limits,
+            prev.rho,
+            measured_rho(manifold, measured),
+            &x.s,
+            dt,
+        );
+        Tick {
+            c,
+            dim,
+            prev,
+            x,
+            bounds,
+        }
+    }
+}
+
 /// The chart ρ of a measured pose, where there is one and it is finite.
 pub(crate) fn measured_rho(
     manifold: &dyn InteractionManifold,

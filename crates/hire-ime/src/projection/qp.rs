@@ -1,7 +1,7 @@
 //! The Clarabel projection QP.
 
 use super::exact::{effective_mu, exact_projection, friction_axes, safe_norm};
-use super::{measured_rho, previous_or_initial, sanitize, TickBounds};
+use super::{Tick, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use hire_core::{
@@ -472,18 +472,13 @@ impl Projector for QpProjector {
         measured: Option<&Pose>,
         dt: f64,
     ) -> Projection {
-        let c = manifold.constraints();
-        let dim = manifold.transverse_dim();
-        let prev = previous_or_initial(self.last.as_ref(), &c, dim);
-        let x = sanitize(raw, &prev, dim);
-        let bounds = TickBounds::new(
-            &c,
-            limits,
-            prev.rho,
-            measured_rho(manifold, measured),
-            &x.s,
-            dt,
-        );
+        let Tick {
+            c,
+            dim,
+            prev,
+            x,
+            bounds,
+        } = Tick::new(self.last.as_ref(), raw, manifold, limits, measured, dt);
         self.stats.solves += 1;
         let exact = exact_projection(&x, &bounds, &c, false);
         let (st, sig) = self.structure(&c, &bounds, dim);
