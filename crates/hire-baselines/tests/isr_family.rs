@@ -53,7 +53,7 @@ fn variants_map_like_the_isr_pipeline() {
     );
     assert_eq!(
         v.backbone.get("width").and_then(|t| t.as_integer()),
-        Some(128)
+        Some(64)
     );
     let n = variant_config(IsrVariant::NaiveForce, &parts("naive-force"), 3).unwrap();
     assert!(n.obs.state_wrench);

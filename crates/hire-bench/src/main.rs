@@ -125,7 +125,7 @@ enum Command {
         record: Option<PathBuf>,
         /// First evaluate the shipped weights (`--weights`) with this many held-out rollouts
         /// per cell (0: skip them).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 20)]
         shipped_rollouts: usize,
         /// The shipped weights dir.
         #[arg(long, default_value = "weights")]

@@ -36,7 +36,13 @@ fn one_dagger_round_of_hire_trains_labels_and_resumes() {
     assert!(!eps[0].reasoner.is_empty());
     let seeds = hire_bench::dagger::rollout_seeds(&profile, &p, &cell, 1).unwrap();
     assert_eq!(manifest.episodes[0].seed, seeds[0]);
-    // The ISR went on from its BC step count to the round's (70 % of 4, then of 6 steps).
+    // The ISR went on from its BC step count to the round's: its share of the 4 BC steps,
+    // then of 4 + 2 (the split of configs/hire.toml's `executor_share`).
+    let isr_steps = |n: u64| hire_bench::method::budget(&method, n).split().0 as i64;
+    assert!(
+        isr_steps(6) > isr_steps(4),
+        "the round must train the ISR further"
+    );
     let step = |d: &std::path::Path| -> i64 {
         let t: toml::Table = std::fs::read_to_string(d.join("isr/config.toml"))
             .unwrap()
@@ -44,8 +50,8 @@ fn one_dagger_round_of_hire_trains_labels_and_resumes() {
             .unwrap();
         t["train"]["step"].as_integer().unwrap()
     };
-    assert_eq!(step(&runner.checkpoint_dir(&cell)), 3);
-    assert_eq!(step(&ckpt), 4);
+    assert_eq!(step(&runner.checkpoint_dir(&cell)), isr_steps(4));
+    assert_eq!(step(&ckpt), isr_steps(6));
     // The round's checkpoint loads as a policy.
     hire_bench::sim_pipeline::load_policy(&method, "latch", 0, &ckpt).unwrap();
     assert!(runner.checkpoint_dir(&cell).join(".done").exists());

@@ -227,3 +227,22 @@ fn corrupted_manifests_and_results_give_errors_naming_the_file_never_a_panic() {
     let t = hire_core::testing::check_reader(&plan, 0..60, || matrix::read_plan(&results));
     assert!(t.errors >= 30, "{t:?}");
 }
+
+/// The repository's own `weights/`: every shipped checkpoint was trained under the config that
+/// `configs/` describes now (a config change that alters a shipped method must retrain and
+/// repack it, or `hire-bench run` silently stops showing it), and holds the files its manifest
+/// lists, at their sizes.
+#[test]
+fn the_repositorys_shipped_weights_match_the_configs_and_their_manifests() {
+    let e = exp();
+    let root = common::configs_dir().parent().unwrap().join("weights");
+    for s in weights::list(&root).unwrap() {
+        let m = &s.manifest;
+        assert_eq!(s.stale(&e), None, "{}", s.dir.display());
+        assert!(!m.files.is_empty(), "{}", s.dir.display());
+        for (file, bytes) in &m.files {
+            let len = std::fs::metadata(s.dir.join(file)).map(|f| f.len());
+            assert_eq!(len.ok(), Some(*bytes), "{} {file}", s.dir.display());
+        }
+    }
+}
