@@ -353,6 +353,10 @@ pub struct Provenance {
     /// existed read as `bc`.
     #[serde(default = "crate::protocol::bc_name")]
     pub protocol: String,
+    /// The command line of the process that ran the cell ([`crate::matrix::MatrixOptions`]);
+    /// absent in results written before it was recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub command: Option<String>,
 }
 
 impl Default for Provenance {
@@ -369,6 +373,7 @@ impl Default for Provenance {
             seeds: BTreeMap::new(),
             sim_overlay: None,
             protocol: crate::protocol::bc_name(),
+            command: None,
         }
     }
 }

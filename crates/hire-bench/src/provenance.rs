@@ -110,6 +110,29 @@ pub fn git_commit(dir: &Path) -> String {
     }
 }
 
+/// This process's command line ([`shell_line`] of its arguments).
+pub fn command_line() -> String {
+    shell_line(std::env::args_os().map(|a| a.to_string_lossy().into_owned()))
+}
+
+/// Arguments as one shell line: each single-quoted where it holds anything but letters,
+/// digits and `-_./=,:+@%`, so the line can be pasted back into a shell.
+pub fn shell_line(args: impl IntoIterator<Item = String>) -> String {
+    args.into_iter()
+        .map(|a| {
+            let plain = !a.is_empty()
+                && a.chars()
+                    .all(|c| c.is_ascii_alphanumeric() || "-_./=,:+@%".contains(c));
+            if plain {
+                a
+            } else {
+                format!("'{}'", a.replace('\'', "'\\''"))
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// This machine's host name (`unknown` if it cannot be read).
 pub fn hostname() -> String {
     if let Ok(h) = std::fs::read_to_string("/proc/sys/kernel/hostname") {
@@ -157,6 +180,23 @@ mod tests {
 
     fn exp() -> crate::config::Experiment {
         crate::config::Experiment::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../../configs"))
+    }
+
+    #[test]
+    fn a_command_line_quotes_only_what_the_shell_would_split_or_expand() {
+        let args = [
+            "hire-bench",
+            "--out",
+            "runs/a b",
+            "--tasks",
+            "latch,connector",
+            "it's",
+            "",
+        ];
+        assert_eq!(
+            shell_line(args.map(String::from)),
+            "hire-bench --out 'runs/a b' --tasks latch,connector 'it'\\''s' ''"
+        );
     }
 
     #[test]

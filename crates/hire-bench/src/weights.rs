@@ -52,8 +52,12 @@ pub struct Manifest {
     pub config_hash: String,
     /// The code that trained it.
     pub commit: String,
-    /// The command that trained it (and then packed it).
+    /// The command that packed it.
     pub command: String,
+    /// The command that trained it (the training cell's recorded command line); absent for
+    /// cells that ran before command lines were recorded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub trained_by: Option<String>,
     /// Wall time of the training cell (demos, training, evaluation) (s).
     pub cell_wall_s: f64,
     /// Shipped files (relative paths) and their sizes (bytes).
@@ -160,6 +164,7 @@ pub fn pack(results: &Path, cell: &Cell, root: &Path, command: &str) -> Result<P
         config_hash: config_hash.clone(),
         commit: p.commit.clone(),
         command: command.into(),
+        trained_by: p.command.clone(),
         cell_wall_s: r.wall_time_s,
         files,
     };

@@ -347,6 +347,12 @@ fn a_cell_made_under_another_config_is_neither_resumed_nor_pooled() {
     let r = matrix::load_results(tmp.path()).unwrap();
     assert_eq!(r[1].provenance.config_hash.as_deref(), Some("aaaa"));
     assert_eq!(r[1].provenance.seeds.get("demos"), Some(&1));
+    // The command line that ran it (here the test binary's).
+    assert!(r[1]
+        .provenance
+        .command
+        .as_deref()
+        .is_some_and(|c| !c.is_empty()));
     // Same hash: finished. Another hash: the matrix refuses, naming both hashes.
     assert_eq!(
         run_matrix(&plan, &old, &opts(tmp.path(), 1))

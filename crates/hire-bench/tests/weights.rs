@@ -24,6 +24,7 @@ fn finished_cell(results: &Path, cell: &Cell, hash: Option<&str>) {
     r.provenance.commit = "abc123".into();
     r.provenance.config_hash = hash.map(Into::into);
     r.provenance.profile_hash = Some("ffff".into());
+    r.provenance.command = Some("hire-bench --profile standard matrix --seed 0".into());
     let json = serde_json::to_string(&r).unwrap();
     matrix::write_atomic(&matrix::cell_path(results, cell), json.as_bytes()).unwrap();
     let ck = results.join("work/checkpoints").join(cell.id());
@@ -71,7 +72,7 @@ fn a_packed_cell_ships_without_optimizer_state_and_names_its_origin() {
     let (results, root) = (tmp.path().join("out"), tmp.path().join("weights"));
     let cell = Cell::new("hire", None, "latch", 0);
     finished_cell(&results, &cell, Some("0123456789abcdef"));
-    let dir = weights::pack(&results, &cell, &root, "hire-bench matrix …").unwrap();
+    let dir = weights::pack(&results, &cell, &root, "hire-bench weights pack …").unwrap();
     assert_eq!(dir, root.join("hire/latch"));
     assert!(dir.join("isr/model.safetensors").exists() && dir.join("isr/config.toml").exists());
     assert!(!dir.join("isr/optimizer.safetensors").exists() && !dir.join(".done").exists());
@@ -89,6 +90,14 @@ fn a_packed_cell_ships_without_optimizer_state_and_names_its_origin() {
     assert_eq!(
         (m.profile.as_str(), m.commit.as_str()),
         ("standard", "abc123")
+    );
+    // The command that trained it (recorded by the matrix) and the one that packed it.
+    assert_eq!(
+        (m.trained_by.as_deref(), m.command.as_str()),
+        (
+            Some("hire-bench --profile standard matrix --seed 0"),
+            "hire-bench weights pack …"
+        )
     );
     assert_eq!(m.files.get("isr/model.safetensors"), Some(&7));
     assert_eq!(m.files.len(), 2);

@@ -32,6 +32,8 @@ pub struct MatrixOptions {
     pub host: String,
     /// Cores recorded in each result.
     pub cores: usize,
+    /// The command line recorded in each result (default: this process's arguments).
+    pub command: Option<String>,
 }
 
 impl MatrixOptions {
@@ -45,6 +47,7 @@ impl MatrixOptions {
             commit: crate::provenance::code_commit(Path::new(".")),
             host: crate::provenance::hostname(),
             cores: crate::provenance::cores(),
+            command: Some(crate::provenance::command_line()),
         }
     }
 }
@@ -120,6 +123,7 @@ fn run_cell(
         seeds: stamp.seeds,
         sim_overlay: conditions.sim_overlay,
         protocol: conditions.protocol,
+        command: opts.command.clone(),
     };
     Ok(r)
 }
