@@ -10,7 +10,7 @@
 //! token (plus a learned frame embedding).
 
 use crate::common::{
-    base_isr_config, load_isr_reasoner, need_samples, split_params, table, table_of,
+    base_isr_config, load_isr_reasoner, need_samples, reasoner_part, split_params, table, table_of,
     train_isr_model, validated, BackboneParams, BACKBONE_KEYS,
 };
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
@@ -22,12 +22,6 @@ use hire_isr::nn::{linear, Linear};
 use hire_isr::IsrConfig;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
-
-fn reasoner(parts: &BTreeMap<String, PartConfig>) -> hire_core::Result<&PartConfig> {
-    parts
-        .get("reasoner")
-        .ok_or_else(|| hire_core::Error::invalid("method config", "`[policy.reasoner]` is missing"))
-}
 
 /// `[policy.reasoner]` keys of `vision-only` and `naive-force` beyond the shared backbone
 /// keys: exactly those HIRE's `isr` reasoner takes (the forecast keys are accepted and unused:
@@ -77,7 +71,7 @@ pub fn variant_config(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> hire_core::Result<IsrConfig> {
-    let part = reasoner(parts)?;
+    let part = reasoner_part(parts)?;
     let (bp, p): (BackboneParams, ForecastKeys) = split_params(part, &BACKBONE_KEYS)?;
     let mut cfg = base_isr_config(&bp, seed);
     if let Some(r) = parts.get("resampler") {
@@ -280,7 +274,7 @@ pub fn ta_vla_config(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> hire_core::Result<IsrConfig> {
-    let part = reasoner(parts)?;
+    let part = reasoner_part(parts)?;
     let (bp, tp): (BackboneParams, TaVlaParams) = split_params(part, &BACKBONE_KEYS)?;
     if tp.history_frames == 0 || !(tp.history_s.is_finite() && tp.history_s > 0.0) {
         return Err(part.error("history_frames must be ≥ 1 and history_s > 0 (s)"));

@@ -92,6 +92,18 @@ pub struct ActionExpert {
 impl ActionExpert {
     /// Width `width` (= backbone width), weights under `vb`.
     pub fn new(cfg: &ExpertConfig, width: usize, vb: VarBuilder) -> Result<Self> {
+        Self::with_token_dim(cfg, width, ACTION_DIM, vb)
+    }
+
+    /// The same expert over `token_dim`-wide tokens instead of 7-wide actions (RDP's latent
+    /// chunk in `hire-baselines`): its input and output projections map `token_dim ↔ width`,
+    /// so `x`, `eps` and the velocity are `[B, H, token_dim]`.
+    pub fn with_token_dim(
+        cfg: &ExpertConfig,
+        width: usize,
+        token_dim: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
         if cfg.heads == 0
             || !width.is_multiple_of(cfg.heads)
             || cfg.horizon == 0
@@ -116,7 +128,7 @@ impl ActionExpert {
             })
             .collect::<Result<_>>()?;
         Ok(ActionExpert {
-            in_proj: linear(ACTION_DIM, width, vb.pp("in_proj"))?,
+            in_proj: linear(token_dim, width, vb.pp("in_proj"))?,
             time_mlp: Mlp::new(2 * cfg.time_freqs, width, width, vb.pp("time_mlp"))?,
             pos: vb.get_with_hints(
                 (cfg.horizon, width),
@@ -128,7 +140,7 @@ impl ActionExpert {
             )?,
             layers,
             ln_out: LayerNorm::new(width, vb.pp("ln_out"))?,
-            out: linear(width, ACTION_DIM, vb.pp("out"))?,
+            out: linear(width, token_dim, vb.pp("out"))?,
             cfg: cfg.clone(),
         })
     }

@@ -10,8 +10,8 @@
 
 use crate::backbone::{ObsEncoding, PrefixInputs};
 use crate::data::{decision_chunk, IsrDataset};
-use crate::expert::ACTION_DIM;
-use crate::model::IsrModel;
+use crate::expert::{ExpertConfig, ACTION_DIM};
+use crate::model::{IsrConfig, IsrModel, NormStats};
 use crate::Result;
 use candle_core::{Device, Tensor};
 use hire_core::{Cce, HistoryTensors, Observation, Reasoner, ReasonerOutput, Resampler, WrenchLog};
@@ -67,37 +67,66 @@ impl IsrReasoner {
     pub fn decide(&mut self, obs: &Observation, log: &WrenchLog) -> Result<ReasonerOutput> {
         let cfg = self.model.config();
         let dev = self.model.device();
-        let h = self.resampler.resample(log, obs.t, cfg.window());
-        let hist = HistoryTensors::from_histories(&[&h], dev)?;
-        let enc = ObsEncoding::from_observation(obs, &cfg.obs)?;
-        let inputs = PrefixInputs::from_encodings(&[&enc], dev)?;
-        let n = cfg.expert.horizon * ACTION_DIM;
-        let eps: Vec<f32> = (0..n)
-            .map(|_| self.rng.sample::<f32, _>(StandardNormal))
-            .collect();
-        let eps = Tensor::from_vec(eps, (1, cfg.expert.horizon, ACTION_DIM), dev)?;
+        let (hist, inputs) = decision_inputs(self.resampler.as_ref(), cfg, obs, log, dev)?;
+        let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
         let (a, cce) = self.model.act(&hist, &inputs, &eps)?;
-        let a: Vec<f32> = a.flatten_all()?.to_vec1()?;
-        let norm = self.model.norm();
-        let acts: Vec<[f64; ACTION_DIM]> = a
-            .chunks(ACTION_DIM)
-            .map(|r| {
-                let mut o = [0.0; ACTION_DIM];
-                for k in 0..ACTION_DIM {
-                    o[k] = norm.action_mean[k] + norm.action_std[k] * r[k] as f64;
-                }
-                o
-            })
-            .collect();
-        let chunk = decision_chunk(obs, cfg.expert.chunk_dt_s, &acts);
-        Ok(ReasonerOutput {
-            chunk,
-            cce: Cce {
-                t: obs.t,
-                data: cce.flatten_all()?.to_vec1()?,
-            },
-        })
+        decision_output(obs, &a, &cce, self.model.norm(), &cfg.expert)
     }
+}
+
+/// The network inputs of one decision at `obs.t` (a batch of one): the causal wrench history
+/// resampled from `log` over `cfg`'s window, and the observation's prefix inputs.
+pub fn decision_inputs(
+    resampler: &dyn Resampler,
+    cfg: &IsrConfig,
+    obs: &Observation,
+    log: &WrenchLog,
+    device: &Device,
+) -> Result<(HistoryTensors, PrefixInputs)> {
+    let h = resampler.resample(log, obs.t, cfg.window());
+    let hist = HistoryTensors::from_histories(&[&h], device)?;
+    let enc = ObsEncoding::from_observation(obs, &cfg.obs)?;
+    Ok((hist, PrefixInputs::from_encodings(&[&enc], device)?))
+}
+
+/// Standard-normal flow noise `[1, H, 7]` for one decision, drawn from `rng` in row order.
+pub fn decision_noise(rng: &mut ChaCha8Rng, e: &ExpertConfig, device: &Device) -> Result<Tensor> {
+    let n = e.horizon * ACTION_DIM;
+    let eps: Vec<f32> = (0..n)
+        .map(|_| rng.sample::<f32, _>(StandardNormal))
+        .collect();
+    Ok(Tensor::from_vec(eps, (1, e.horizon, ACTION_DIM), device)?)
+}
+
+/// The reasoner output of one decision: normalized actions `a [1, H, 7]` de-normalized by
+/// `norm` into the absolute chunk from the current TCP pose (`t0 = obs.t`, action `k` at
+/// `obs.t + k·chunk_dt_s`, the time base of the training targets), and the CCE `[1, D]`
+/// stamped `obs.t`.
+pub fn decision_output(
+    obs: &Observation,
+    a: &Tensor,
+    cce: &Tensor,
+    norm: &NormStats,
+    e: &ExpertConfig,
+) -> Result<ReasonerOutput> {
+    let a: Vec<f32> = a.flatten_all()?.to_vec1()?;
+    let acts: Vec<[f64; ACTION_DIM]> = a
+        .chunks(ACTION_DIM)
+        .map(|r| {
+            let mut o = [0.0; ACTION_DIM];
+            for k in 0..ACTION_DIM {
+                o[k] = norm.action_mean[k] + norm.action_std[k] * r[k] as f64;
+            }
+            o
+        })
+        .collect();
+    Ok(ReasonerOutput {
+        chunk: decision_chunk(obs, e.chunk_dt_s, &acts),
+        cce: Cce {
+            t: obs.t,
+            data: cce.flatten_all()?.to_vec1()?,
+        },
+    })
 }
 
 impl Reasoner for IsrReasoner {

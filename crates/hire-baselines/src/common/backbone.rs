@@ -6,9 +6,10 @@
 
 use crate::error::{Error, Result};
 use crate::method::TrainRequest;
-use candle_core::Device;
+use candle_core::{DType, Device, Tensor};
 use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
+use hire_isr::backbone::{Backbone, Prefix, PrefixInputs};
 use hire_isr::{IsrConfig, IsrDataset, IsrReasoner, NormStats};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -17,6 +18,25 @@ pub use hire_isr::params::{
     base_isr_config, split_params, table, table_of, BackboneParams, BACKBONE_KEYS,
 };
 pub use hire_isr::train::{budget_config as train_config, ISR_DIR};
+
+/// The backbone prefix of `inputs` without force tokens, for the baselines that bring force
+/// in elsewhere (or not at all).
+pub fn force_free_prefix(
+    backbone: &dyn Backbone,
+    inputs: &PrefixInputs,
+    train: bool,
+) -> candle_core::Result<Prefix> {
+    let b = inputs.state.dim(0)?;
+    let none = Tensor::zeros((b, 0, backbone.width()), DType::F32, inputs.state.device())?;
+    backbone.prefix(inputs, &none, train)
+}
+
+/// The `[policy.reasoner]` part of a method's config.
+pub fn reasoner_part(parts: &BTreeMap<String, PartConfig>) -> hire_core::Result<&PartConfig> {
+    parts
+        .get("reasoner")
+        .ok_or_else(|| hire_core::Error::invalid("method config", "`[policy.reasoner]` is missing"))
+}
 
 /// The `[policy.reasoner]` and `[policy.executor]` parts of a two-network method whose
 /// executor must be of type `executor_type`; `why` says what that executor is, for the error.

@@ -22,15 +22,17 @@ pub mod nets;
 pub mod train;
 
 pub use backbone::{
-    base_isr_config, load_isr_reasoner, need_samples, reasoner_and_executor, split_params, table,
-    table_of, train_config, train_isr_model, validated, BackboneParams, BACKBONE_KEYS, ISR_DIR,
+    base_isr_config, force_free_prefix, load_isr_reasoner, need_samples, reasoner_and_executor,
+    reasoner_part, split_params, table, table_of, train_config, train_isr_model, validated,
+    BackboneParams, BACKBONE_KEYS, ISR_DIR,
 };
 pub use checkpoint::{
     load_vars, optimizer_file, read_checkpoint, save_checkpoint, CheckpointMeta, CONFIG_FILE,
     MODEL_FILE,
 };
 pub use flow::{
-    decision_noise, decode_chunk, flow_loss, flow_noise, newest_wrench, normalize_wrench,
+    decision_inputs, decision_noise, decision_output, flow_loss, flow_noise, newest_wrench,
+    normalize_wrench,
 };
 pub use nets::{hybrid_parts, TrainLog};
 pub use train::{vars_with_prefix, StepRecord, StepTrainer};

@@ -208,9 +208,7 @@ impl FmVlaModel {
         train: bool,
     ) -> candle_core::Result<(Prefix, Prefix)> {
         let b = inputs.state.dim(0)?;
-        let d = self.backbone.width();
-        let none = Tensor::zeros((b, 0, d), DType::F32, &self.device)?;
-        let prefix = self.backbone.prefix(inputs, &none, train)?;
+        let prefix = force_free_prefix(self.backbone.as_ref(), inputs, train)?;
         let mem = self
             .mem_proj
             .forward(&self.vae.memory(history, &self.norm)?)?

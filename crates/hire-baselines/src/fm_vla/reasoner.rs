@@ -33,21 +33,18 @@ impl FmVlaReasoner {
         }
         let cfg = &self.model.cfg.isr;
         let dev = &self.model.device;
-        let h = self.resampler.resample(log, obs.t, cfg.window());
-        let hist = HistoryTensors::from_histories(&[&h], dev)?;
-        let enc = ObsEncoding::from_observation(obs, &cfg.obs)?;
-        let inputs = PrefixInputs::from_encodings(&[&enc], dev)?;
+        let (hist, inputs) = decision_inputs(self.resampler.as_ref(), cfg, obs, log, dev)?;
         let st: Vec<StateEntry> = self.states.iter().copied().collect();
         let states = Tensor::from_vec(state_features(&st, k), (1, k, STATE_DIM), dev)?;
         let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
         let (a, cce) = self.model.act(&hist, &inputs, &states, &eps)?;
-        Ok(ReasonerOutput {
-            chunk: decode_chunk(obs, &a, &self.model.norm, &cfg.expert)?,
-            cce: Cce {
-                t: obs.t,
-                data: cce.flatten_all()?.to_vec1()?,
-            },
-        })
+        Ok(decision_output(
+            obs,
+            &a,
+            &cce,
+            &self.model.norm,
+            &cfg.expert,
+        )?)
     }
 }
 
@@ -65,10 +62,7 @@ pub(super) fn config_of(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> hire_core::Result<FmVlaConfig> {
-    let part = parts.get("reasoner").ok_or_else(|| {
-        hire_core::Error::invalid("method config", "`[policy.reasoner]` is missing")
-    })?;
-    FmVlaConfig::from_part(part, seed)
+    FmVlaConfig::from_part(reasoner_part(parts)?, seed)
 }
 
 /// The `fm-vla` baseline (see the module docs).

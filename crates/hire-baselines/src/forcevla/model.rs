@@ -216,9 +216,7 @@ impl ForceVlaModel {
         train: bool,
     ) -> candle_core::Result<FusedContext> {
         let b = inputs.state.dim(0)?;
-        let d = self.backbone.width();
-        let none = Tensor::zeros((b, 0, d), DType::F32, &self.device)?;
-        let prefix = self.backbone.prefix(inputs, &none, train)?;
+        let prefix = force_free_prefix(self.backbone.as_ref(), inputs, train)?;
         let f = self
             .force_proj
             .forward(&newest_wrench(history, &self.norm)?)?; // [B, 1, D]

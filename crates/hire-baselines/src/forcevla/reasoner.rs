@@ -26,19 +26,16 @@ impl ForceVlaReasoner {
     pub fn decide(&mut self, obs: &Observation, log: &WrenchLog) -> Result<ReasonerOutput> {
         let cfg = &self.model.cfg.isr;
         let dev = &self.model.device;
-        let h = self.resampler.resample(log, obs.t, cfg.window());
-        let hist = HistoryTensors::from_histories(&[&h], dev)?;
-        let enc = ObsEncoding::from_observation(obs, &cfg.obs)?;
-        let inputs = PrefixInputs::from_encodings(&[&enc], dev)?;
+        let (hist, inputs) = decision_inputs(self.resampler.as_ref(), cfg, obs, log, dev)?;
         let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
         let (a, cce) = self.model.act(&hist, &inputs, &eps)?;
-        Ok(ReasonerOutput {
-            chunk: decode_chunk(obs, &a, &self.model.norm, &cfg.expert)?,
-            cce: Cce {
-                t: obs.t,
-                data: cce.flatten_all()?.to_vec1()?,
-            },
-        })
+        Ok(decision_output(
+            obs,
+            &a,
+            &cce,
+            &self.model.norm,
+            &cfg.expert,
+        )?)
     }
 }
 
@@ -55,10 +52,7 @@ pub(super) fn config_of(
     parts: &BTreeMap<String, PartConfig>,
     seed: u64,
 ) -> hire_core::Result<ForceVlaConfig> {
-    let part = parts.get("reasoner").ok_or_else(|| {
-        hire_core::Error::invalid("method config", "`[policy.reasoner]` is missing")
-    })?;
-    ForceVlaConfig::from_part(part, seed)
+    ForceVlaConfig::from_part(reasoner_part(parts)?, seed)
 }
 
 /// Train a ForceVLA model on `episodes` for `trainer`'s schedule, checkpointing into `dir`

@@ -10,13 +10,13 @@
 //!   latent chunk `[B, L, D]` (normalized by dataset latent statistics).
 
 use crate::common::nets::GruCell;
-use candle_core::{DType, Module, Result, Tensor};
+use crate::common::{flow_loss, force_free_prefix};
+use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
 use hire_isr::backbone::{build_backbone, Backbone, ObsConfig, PrefixInputs};
-use hire_isr::expert::ExpertConfig;
-use hire_isr::nn::{
-    linear, sinusoidal, KeyMask, LayerNorm, Linear, Mlp, MultiHeadAttention, SelfAttention,
-};
+use hire_isr::expert::{ActionExpert, ExpertConfig, PrefixKv};
+use hire_isr::model::FlowNoise;
+use hire_isr::nn::{linear, Linear, Mlp};
 use serde::{Deserialize, Serialize};
 
 /// Values per action (Δposition 3, Δrotation 3, gripper 1), as the ISR.
@@ -193,30 +193,12 @@ pub struct LatentPolicyConfig {
     pub seed: u64,
 }
 
-#[derive(Debug, Clone)]
-struct ExpertLayer {
-    ln1: LayerNorm,
-    self_attn: SelfAttention,
-    ln2: LayerNorm,
-    cross: MultiHeadAttention,
-    ln3: LayerNorm,
-    ffn: Mlp,
-}
-
-/// Per-layer prefix keys/values, the prefix key mask, the pooled prefix.
-type PrefixParts = (Vec<(Tensor, Tensor)>, KeyMask, Tensor);
-
 /// The slow policy: backbone prefix (vision, language, state; no force tokens) → flow expert
 /// over the latent chunk, the ISR's action expert with `D`-wide tokens instead of 7-wide actions.
 pub struct LatentPolicy {
     cfg: LatentPolicyConfig,
     backbone: Box<dyn Backbone>,
-    in_proj: Linear,
-    time_mlp: Mlp,
-    pos: Tensor,
-    layers: Vec<ExpertLayer>,
-    ln_out: LayerNorm,
-    out: Linear,
+    expert: ActionExpert,
 }
 
 impl LatentPolicy {
@@ -241,35 +223,9 @@ impl LatentPolicy {
         let bpart = hire_core::config::PartConfig::inline("small-transformer", t);
         let backbone = build_backbone(&bpart, &cfg.obs, &vb)
             .map_err(|e| candle_core::Error::msg(e.to_string()))?;
-        let vb = vb.pp("expert");
-        let layers = (0..e.layers)
-            .map(|i| {
-                let v = vb.pp(format!("layer{i}"));
-                Ok(ExpertLayer {
-                    ln1: LayerNorm::new(w, v.pp("ln1"))?,
-                    self_attn: SelfAttention::new(w, e.heads, v.pp("self_attn"))?,
-                    ln2: LayerNorm::new(w, v.pp("ln2"))?,
-                    cross: MultiHeadAttention::new(w, e.heads, v.pp("cross"))?,
-                    ln3: LayerNorm::new(w, v.pp("ln3"))?,
-                    ffn: Mlp::new(w, w * e.ffn_mult, w, v.pp("ffn"))?,
-                })
-            })
-            .collect::<Result<_>>()?;
         Ok(LatentPolicy {
             backbone,
-            in_proj: linear(cfg.latent_dim, w, vb.pp("in_proj"))?,
-            time_mlp: Mlp::new(2 * e.time_freqs, w, w, vb.pp("time_mlp"))?,
-            pos: vb.get_with_hints(
-                (e.horizon, w),
-                "pos",
-                candle_nn::Init::Randn {
-                    mean: 0.0,
-                    stdev: 0.02,
-                },
-            )?,
-            layers,
-            ln_out: LayerNorm::new(w, vb.pp("ln_out"))?,
-            out: linear(w, cfg.latent_dim, vb.pp("out"))?,
+            expert: ActionExpert::with_token_dim(e, w, cfg.latent_dim, vb.pp("expert"))?,
             cfg: cfg.clone(),
         })
     }
@@ -279,44 +235,11 @@ impl LatentPolicy {
         &self.cfg
     }
 
-    /// Per-layer prefix keys/values, the prefix key mask and the pooled prefix `[B, W]`.
-    fn prefix(&self, inputs: &PrefixInputs, train: bool) -> Result<PrefixParts> {
-        let b = inputs.state.dim(0)?;
-        let none = Tensor::zeros((b, 0, self.cfg.width), DType::F32, inputs.state.device())?;
-        let p = self.backbone.prefix(inputs, &none, train)?;
-        let kv = self
-            .layers
-            .iter()
-            .map(|l| l.cross.kv(&p.features))
-            .collect::<Result<_>>()?;
+    /// The expert's prefix keys/values and the pooled prefix `[B, W]`.
+    fn prefix(&self, inputs: &PrefixInputs, train: bool) -> Result<(PrefixKv, Tensor)> {
+        let p = force_free_prefix(self.backbone.as_ref(), inputs, train)?;
         let pooled = hire_isr::nn::masked_mean(&p.features, &p.mask)?;
-        Ok((kv, KeyMask::new(&p.mask)?, pooled))
-    }
-
-    fn time_embedding(&self, tau: &Tensor) -> Result<Tensor> {
-        let te = sinusoidal(&(tau * 100.0)?, self.cfg.expert.time_freqs, 1.0, 1000.0)?;
-        self.time_mlp.forward(&te)?.unsqueeze(1)
-    }
-
-    fn velocity(
-        &self,
-        x: &Tensor,
-        te: &Tensor,
-        kv: &[(Tensor, Tensor)],
-        mask: &KeyMask,
-    ) -> Result<Tensor> {
-        let mut h = self
-            .in_proj
-            .forward(x)?
-            .broadcast_add(&self.pos)?
-            .broadcast_add(te)?;
-        for (l, kvl) in self.layers.iter().zip(kv) {
-            let a = l.ln1.forward(&h)?;
-            h = (&h + l.self_attn.forward(&a, None)?)?;
-            h = (&h + l.cross.forward_kv(&l.ln2.forward(&h)?, kvl, Some(mask))?)?;
-            h = (&h + l.ffn.forward(&l.ln3.forward(&h)?)?)?;
-        }
-        self.out.forward(&self.ln_out.forward(&h)?)
+        Ok((self.expert.prefix_kv(&p)?, pooled))
     }
 
     /// Flow-matching loss on normalized latents `z [B, L, D]` with noise `eps [B, L, D]` and
@@ -328,28 +251,19 @@ impl LatentPolicy {
         eps: &Tensor,
         tau: &Tensor,
     ) -> Result<Tensor> {
-        let (kv, mask, _) = self.prefix(inputs, true)?;
-        let t3 = tau.reshape((tau.dim(0)?, 1, 1))?;
-        let x = (eps.broadcast_mul(&t3)? + z.broadcast_mul(&(1.0 - &t3)?)?)?;
-        let u = (eps - z)?;
-        let v = self.velocity(&x, &self.time_embedding(tau)?, &kv, &mask)?;
-        (v - u)?.sqr()?.mean_all()
+        let (kv, _) = self.prefix(inputs, true)?;
+        let noise = FlowNoise {
+            eps: eps.clone(),
+            tau: tau.clone(),
+        };
+        flow_loss(&self.expert, &kv, None, z, &noise)
     }
 
     /// Sample normalized latents `[B, L, D]` from noise `eps` (τ = 1 → 0, `flow_steps` Euler
     /// steps; the prefix and its keys/values are computed once), and the pooled prefix `[B, W]`.
     pub fn sample(&self, inputs: &PrefixInputs, eps: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (kv, mask, pooled) = self.prefix(inputs, false)?;
-        let n = self.cfg.expert.flow_steps;
-        let dt = 1.0 / n as f64;
-        let taus: Vec<f32> = (0..n).map(|s| (1.0 - s as f64 * dt) as f32).collect();
-        let te = self.time_embedding(&Tensor::from_vec(taus, n, eps.device())?)?;
-        let mut x = eps.clone();
-        for s in 0..n {
-            let v = self.velocity(&x, &te.narrow(0, s, 1)?, &kv, &mask)?;
-            x = (x - (v * dt)?)?;
-        }
-        Ok((x, pooled))
+        let (kv, pooled) = self.prefix(inputs, false)?;
+        Ok((self.expert.sample(eps, &kv)?, pooled))
     }
 }
 
