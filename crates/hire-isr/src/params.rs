@@ -15,7 +15,10 @@
 //! assert!((cfg.forecast.lambda - 0.1).abs() < 1e-12);
 //! let mut bad = reasoner.clone();
 //! bad.params.insert("forecast_wieght".into(), toml::Value::Float(0.1));
-//! assert!(isr_config(&bad, None, None, 0).unwrap_err().to_string().contains("forecast_wieght"));
+//! // A typo is named with its file, and with the keys it may have meant (own and backbone).
+//! let err = isr_config(&bad, None, None, 0).unwrap_err().to_string();
+//! assert!(err.contains("forecast_wieght") && err.contains("`forecast_weight`"), "{err}");
+//! assert!(err.contains("`expert_layers`"), "{err}");
 //! ```
 
 use crate::IsrConfig;
@@ -23,7 +26,8 @@ use hire_core::config::PartConfig;
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
-/// Keys of `[policy.reasoner]` that size the shared backbone and action expert.
+/// Keys of `[policy.reasoner]` that size the shared backbone and action expert (`window_s`
+/// first: [`BACKBONE_SIZE_KEYS`] are the rest).
 pub const BACKBONE_KEYS: [&str; 11] = [
     "window_s",
     "width",
@@ -37,6 +41,12 @@ pub const BACKBONE_KEYS: [&str; 11] = [
     "flow_steps",
     "expert_layers",
 ];
+
+/// [`BACKBONE_KEYS`] without `window_s`: the sizes of the methods whose backbone reads no
+/// wrench history (`rdp`, `force-policy`). Split with these, a `window_s` key lands among the
+/// method's own keys and is refused there as unknown; [`BackboneParams::window_s`] keeps its
+/// default.
+pub const BACKBONE_SIZE_KEYS: &[&str] = BACKBONE_KEYS.split_at(1).1;
 
 fn default_window() -> f64 {
     20.0
@@ -104,7 +114,29 @@ pub fn split_params<B: DeserializeOwned, M: DeserializeOwned>(
     let mut b = part.clone();
     a.params.retain(|k, _| base_keys.contains(&k));
     b.params.retain(|k, _| !base_keys.contains(&k));
-    Ok((a.params()?, b.params()?))
+    let base = a.params()?;
+    let own = b.params().map_err(|e| with_base_keys(e, base_keys))?;
+    Ok((base, own))
+}
+
+/// An unknown key among a method's own keys: name the shared keys too, which the method's
+/// own parameters do not list.
+fn with_base_keys(e: hire_core::Error, base_keys: &[&str]) -> hire_core::Error {
+    match e {
+        hire_core::Error::ConfigKey { file, key, message }
+            if message.starts_with("unknown field") =>
+        {
+            let keys: Vec<String> = base_keys.iter().map(|k| format!("`{k}`")).collect();
+            let keys = keys.join(", ");
+            let message = message.trim_end();
+            let message = match message.strip_suffix(", there are no fields") {
+                Some(head) => format!("{head}, expected one of {keys}"),
+                None => format!("{message}, or one of the backbone keys {keys}"),
+            };
+            hire_core::Error::ConfigKey { file, key, message }
+        }
+        other => other,
+    }
 }
 
 /// A TOML table from text (static, known-good snippets).

@@ -16,6 +16,7 @@ use std::path::Path;
 
 pub use hire_isr::params::{
     base_isr_config, split_params, table, table_of, BackboneParams, BACKBONE_KEYS,
+    BACKBONE_SIZE_KEYS,
 };
 pub use hire_isr::train::{budget_config as train_config, ISR_DIR};
 

@@ -24,7 +24,7 @@ pub mod train;
 pub use backbone::{
     base_isr_config, force_free_prefix, load_isr_reasoner, need_samples, reasoner_and_executor,
     reasoner_part, split_params, table, table_of, train_config, train_isr_model, validated,
-    BackboneParams, BACKBONE_KEYS, ISR_DIR,
+    BackboneParams, BACKBONE_KEYS, BACKBONE_SIZE_KEYS, ISR_DIR,
 };
 pub use checkpoint::{
     load_vars, optimizer_file, read_checkpoint, save_checkpoint, CheckpointMeta, CONFIG_FILE,

@@ -37,7 +37,10 @@ pub mod local;
 
 use crate::common::checkpoint as ckpt;
 use crate::common::train::{fit, Schedule};
-use crate::common::{hybrid_parts, TrainLog};
+use crate::common::{
+    base_isr_config, hybrid_parts, split_params, table, BackboneParams, TrainLog,
+    BACKBONE_SIZE_KEYS,
+};
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
 use candle_core::{DType, Device};
@@ -52,31 +55,12 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// `[policy.reasoner]` of `force-policy` (`type = "force-policy-global"`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+/// `[policy.reasoner]` of `force-policy` (`type = "force-policy-global"`) has only the
+/// backbone sizes ([`BACKBONE_SIZE_KEYS`]); every other key, `window_s` included (the global
+/// policy reads no wrench history), is refused.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct GlobalParams {
-    /// Backbone width.
-    pub width: usize,
-    /// Backbone layers.
-    pub layers: usize,
-    /// Backbone heads.
-    pub heads: usize,
-    /// View side (pixels).
-    pub image_size: usize,
-    /// Patch side (pixels).
-    pub patch: usize,
-    /// Instruction words.
-    pub max_words: usize,
-    /// Hashed vocabulary.
-    pub vocab: usize,
-    /// Actions per chunk.
-    pub chunk: usize,
-    /// Euler steps.
-    pub flow_steps: usize,
-    /// Action-expert layers.
-    pub expert_layers: usize,
-}
+struct NoGlobalKeys {}
 
 fn default_hist_hz() -> f64 {
     25.0
@@ -124,7 +108,7 @@ pub fn configs(
         "force-policy-local",
         "the local force policy",
     )?;
-    let g: GlobalParams = rp.params()?;
+    let (g, NoGlobalKeys {}): (BackboneParams, _) = split_params(rp, BACKBONE_SIZE_KEYS)?;
     let l: LocalParams = ep.params()?;
     if l.normalization != "min-max" {
         return Err(ep
@@ -139,27 +123,8 @@ pub fn configs(
             .error(format!("frame = \"{}\": expected \"tcp\"", l.frame))
             .into());
     }
-    let mut cfg = IsrConfig {
-        seed,
-        ..IsrConfig::default()
-    };
-    cfg.encoder = "type = \"none\"".parse().unwrap_or_default();
-    let mut bb = toml::Table::new();
-    bb.insert(
-        "type".into(),
-        toml::Value::String("small-transformer".into()),
-    );
-    for (k, v) in [("width", g.width), ("layers", g.layers), ("heads", g.heads)] {
-        bb.insert(k.into(), toml::Value::Integer(v as i64));
-    }
-    cfg.backbone = bb;
-    cfg.obs.image_size = g.image_size;
-    cfg.obs.patch = g.patch;
-    cfg.obs.max_words = g.max_words;
-    cfg.obs.vocab = g.vocab;
-    cfg.expert.horizon = g.chunk;
-    cfg.expert.flow_steps = g.flow_steps;
-    cfg.expert.layers = g.expert_layers;
+    let mut cfg = base_isr_config(&g, seed);
+    cfg.encoder = table("type = \"none\"");
     cfg.forecast.lambda = 0.0;
     cfg.validate()
         .map_err(|e| rp.error(format!("invalid global policy: {e}")))?;

@@ -3,30 +3,11 @@
 
 use super::*;
 
-/// `[policy.reasoner]` of `rdp` (`type = "rdp-slow"`).
+/// `[policy.reasoner]` keys of `rdp` (`type = "rdp-slow"`) beside the backbone sizes
+/// ([`BACKBONE_SIZE_KEYS`]; no `window_s`: the slow policy reads no wrench history).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
-pub struct RdpSlowParams {
-    /// Backbone width.
-    pub width: usize,
-    /// Backbone layers.
-    pub layers: usize,
-    /// Backbone heads.
-    pub heads: usize,
-    /// View side (pixels).
-    pub image_size: usize,
-    /// Patch side (pixels).
-    pub patch: usize,
-    /// Instruction words.
-    pub max_words: usize,
-    /// Hashed vocabulary.
-    pub vocab: usize,
-    /// Actions per chunk `H` (10 Hz).
-    pub chunk: usize,
-    /// Euler steps of the latent flow.
-    pub flow_steps: usize,
-    /// Flow-expert layers.
-    pub expert_layers: usize,
+pub struct RdpLatentParams {
     /// Latent tokens `L` per chunk.
     pub latent_tokens: usize,
     /// Latent token width `D`.
@@ -102,13 +83,13 @@ pub fn configs(
         "rdp-fast",
         "RDP's fast decoder, the tokenizer's GRU decoder",
     )?;
-    let s: RdpSlowParams = rp.params()?;
+    let (s, l): (BackboneParams, RdpLatentParams) = split_params(rp, BACKBONE_SIZE_KEYS)?;
     let f: RdpFastParams = ep.params()?;
     let tok = TokenizerConfig {
         chunk: s.chunk,
         chunk_dt_s: CHUNK_DT_S,
-        latent_tokens: s.latent_tokens,
-        latent_dim: s.latent_dim,
+        latent_tokens: l.latent_tokens,
+        latent_dim: l.latent_dim,
         encoder_hidden: f.encoder_hidden,
         gru_hidden: f.gru_hidden,
         rate_hz: f.rate_hz,
@@ -143,12 +124,12 @@ pub fn configs(
         expert: ExpertConfig {
             layers: s.expert_layers,
             heads: s.heads,
-            horizon: s.latent_tokens,
+            horizon: l.latent_tokens,
             flow_steps: s.flow_steps,
             chunk_dt_s: CHUNK_DT_S,
             ..ExpertConfig::default()
         },
-        latent_dim: s.latent_dim,
+        latent_dim: l.latent_dim,
         seed,
     };
     Ok((tok, slow))

@@ -39,6 +39,7 @@ pub mod net;
 use crate::common::checkpoint as ckpt;
 use crate::common::train::{fit, Schedule};
 pub use crate::common::{hybrid_parts, TrainLog};
+use crate::common::{split_params, BackboneParams, BACKBONE_SIZE_KEYS};
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
 use candle_core::{DType, Device, Tensor, Var};
