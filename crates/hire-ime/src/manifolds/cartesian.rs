@@ -2,7 +2,6 @@
 
 use super::{check_entry_pose, validate_constraints, LinearChart};
 use crate::Result;
-use hire_core::config::PartConfig;
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, Vector3};
 use serde::{Deserialize, Serialize};
@@ -80,15 +79,8 @@ impl Cartesian {
 // Every constraint of this chart is a box: per-axis clamps are its exact projection.
 super::linear_chart_manifold!(Cartesian, "cartesian", hire_core::ProjectionKind::Box);
 
-fn build(
-    part: &PartConfig,
-    entry: &ContactEntry,
-) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    super::build_part(part, entry, Cartesian::from_entry)
-}
-
 hire_core::register_manifold!(
     "cartesian",
     "no-manifold ablation: rho = entry tool-z delta, delta_perp = tool-x/y deltas (R^2, m), box clamp",
-    build
+    |part, entry| super::build_part(part, entry, Cartesian::from_entry)
 );

@@ -4,7 +4,6 @@ use super::{check_entry_pose, mean_contact_force, validate_constraints, LinearCh
 use crate::fit::AxisFit;
 use crate::geometry::{frame_from_zx, orthogonal_to, unit};
 use crate::{Error, Result};
-use hire_core::config::PartConfig;
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -155,15 +154,8 @@ impl Insertion {
 
 super::linear_chart_manifold!(Insertion, "insertion");
 
-fn build(
-    part: &PartConfig,
-    entry: &ContactEntry,
-) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    super::build_part(part, entry, Insertion::from_entry)
-}
-
 hire_core::register_manifold!(
     "insertion",
     "socket axis: rho = axial depth (m), delta_perp = lateral misalignment (R^2, m)",
-    build
+    |part, entry| super::build_part(part, entry, Insertion::from_entry)
 );

@@ -4,7 +4,6 @@ use super::{check_entry_pose, validate_constraints};
 use crate::fit::CircleFit;
 use crate::geometry::{frame_from_zx, unit};
 use crate::{Error, Result};
-use hire_core::config::PartConfig;
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -271,15 +270,8 @@ impl InteractionManifold for Rotation {
     }
 }
 
-fn build(
-    part: &PartConfig,
-    entry: &ContactEntry,
-) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    super::build_part(part, entry, Rotation::from_entry)
-}
-
 hire_core::register_manifold!(
     "rotation",
     "pivot + axis: rho = monotone angle (rad), delta_perp = radial offset (R^1, m)",
-    build
+    |part, entry| super::build_part(part, entry, Rotation::from_entry)
 );

@@ -4,7 +4,6 @@ use super::{check_entry_pose, mean_contact_force, validate_constraints, LinearCh
 use crate::fit::PlaneFit;
 use crate::geometry::{frame_from_zx, orthogonal_to, unit};
 use crate::{Error, Result};
-use hire_core::config::PartConfig;
 use hire_core::{ContactEntry, FrictionCone, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -160,15 +159,8 @@ impl Surface {
 
 super::linear_chart_manifold!(Surface, "surface");
 
-fn build(
-    part: &PartConfig,
-    entry: &ContactEntry,
-) -> hire_core::Result<Box<dyn InteractionManifold>> {
-    super::build_part(part, entry, Surface::from_entry)
-}
-
 hire_core::register_manifold!(
     "surface",
     "contact plane: rho = normal unloading (m), delta_perp = tangential (R^2, m), friction cone",
-    build
+    |part, entry| super::build_part(part, entry, Surface::from_entry)
 );
