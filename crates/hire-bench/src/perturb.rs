@@ -49,24 +49,7 @@ pub fn shuffle_window(log: &WrenchLog, now: Instant, window: Duration, seed: u64
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hire_core::{Frame, Wrench};
-    use nalgebra::Vector3;
-
-    fn log(n: u64) -> WrenchLog {
-        let mut l = WrenchLog::with_capacity(4096);
-        for i in 0..n {
-            let f = i as f64;
-            l.push(WrenchSample {
-                t: Instant::from_micros(i * 10_000),
-                wrench: Wrench::new(
-                    Frame::Tcp,
-                    Vector3::new(f, -f, 0.5 * f),
-                    Vector3::new(0.0, 0.0, 0.01 * f),
-                ),
-            });
-        }
-        l
-    }
+    use hire_core::testing::ramp_log;
 
     fn fx(l: &WrenchLog) -> Vec<f64> {
         l.iter().map(|s| s.wrench.force().x).collect()
@@ -74,7 +57,7 @@ mod tests {
 
     #[test]
     fn permutes_inside_the_window_only_and_keeps_stamps_and_values() {
-        let l = log(1000); // 0 .. 9.99 s
+        let l = ramp_log(1000); // 0 .. 9.99 s
         let now = Instant::from_micros(8_000_000);
         let w = Duration::from_secs(2);
         let s = shuffle_window(&l, now, w, 7);
@@ -101,7 +84,7 @@ mod tests {
 
     #[test]
     fn seeded_and_reproducible() {
-        let l = log(500);
+        let l = ramp_log(500);
         let now = Instant::from_micros(4_990_000);
         let w = Duration::from_secs(20);
         let a = fx(&shuffle_window(&l, now, w, 1));

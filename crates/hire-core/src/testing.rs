@@ -1,5 +1,5 @@
 //! Test support shared by the workspace's crates (feature `testing`, for dev-dependencies):
-//! corrupted copies of files, and a check that a reader survives them.
+//! corrupted copies of files, a check that a reader survives them, and a ramp wrench log.
 //!
 //! ```
 //! # let dir = tempfile::tempdir().unwrap();
@@ -101,6 +101,25 @@ pub fn check_reader<T, E: Display>(
     }
     std::fs::write(path, &original).expect("can restore the file");
     tally
+}
+
+/// A wrench log of `n` samples at 100 Hz from t = 0 whose sample `i` is the ramp force
+/// `(i, −i, i/2)` N and moment `(0, 0, i/100)` N·m (TCP frame): every sample differs, so a
+/// reordering, a shift in time or a dropped sample shows.
+pub fn ramp_log(n: u64) -> crate::WrenchLog {
+    let mut l = crate::WrenchLog::with_capacity(4096);
+    for i in 0..n {
+        let f = i as f64;
+        l.push(crate::WrenchSample {
+            t: crate::Instant::from_micros(i * 10_000),
+            wrench: crate::Wrench::new(
+                crate::Frame::Tcp,
+                nalgebra::Vector3::new(f, -f, 0.5 * f),
+                nalgebra::Vector3::new(0.0, 0.0, 0.01 * f),
+            ),
+        });
+    }
+    l
 }
 
 #[cfg(test)]

@@ -75,28 +75,12 @@ pub fn delayed_start(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use hire_core::testing::ramp_log;
     use hire_core::{Frame, Wrench};
-    use nalgebra::Vector3;
-
-    fn log(n: u64) -> WrenchLog {
-        let mut l = WrenchLog::with_capacity(4096);
-        for i in 0..n {
-            let f = i as f64;
-            l.push(WrenchSample {
-                t: Instant::from_micros(i * 10_000),
-                wrench: Wrench::new(
-                    Frame::Tcp,
-                    Vector3::new(f, -f, 0.5 * f),
-                    Vector3::new(0.0, 0.0, 0.01 * f),
-                ),
-            });
-        }
-        l
-    }
 
     #[test]
     fn a_delayed_start_shifts_everything_and_fills_the_wait_with_free_space_samples() {
-        let l = log(300); // 3 s; "contact" from 2 s on
+        let l = ramp_log(300); // 3 s; "contact" from 2 s on
         let contact = Instant::from_micros(2_000_000);
         let obs = Observation {
             t: Instant::from_micros(2_500_000),
