@@ -18,7 +18,7 @@ use hire_bench::config::Experiment;
 use hire_core::{
     BackendCommand, Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, ExecutorOutput,
 };
-use hire_robot::{ClockKind, ControlMode, RobotBackend};
+use hire_robot::RobotBackend;
 use std::sync::{Arc, Mutex};
 
 type Log = Arc<Mutex<Vec<String>>>;
@@ -134,15 +134,10 @@ struct TracedBackend {
     zero_twist: bool,
 }
 impl RobotBackend for TracedBackend {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
-    fn reset(&mut self, seed: u64) -> hire_robot::Result<hire_core::RobotState> {
-        self.inner.reset(seed)
-    }
+    hire_robot::forward_backend!(
+        inner: name, clock, reset, poll_wrench, set_mode, stop, render, instruction, task_status,
+        decision_point
+    );
     fn state(&mut self) -> hire_robot::Result<hire_core::RobotState> {
         let mut st = self.inner.state()?;
         if self.zero_twist {
@@ -151,21 +146,9 @@ impl RobotBackend for TracedBackend {
         }
         Ok(st)
     }
-    fn poll_wrench(&mut self) -> hire_robot::Result<Option<hire_core::WrenchSample>> {
-        self.inner.poll_wrench()
-    }
     fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
         self.last = Some(cmd.clone());
         self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> hire_robot::Result<()> {
-        self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
-        self.inner.render(view)
     }
     fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
         self.k += 1;
@@ -193,15 +176,6 @@ impl RobotBackend for TracedBackend {
             ));
         }
         self.inner.advance(dt)
-    }
-    fn instruction(&self) -> String {
-        self.inner.instruction()
-    }
-    fn task_status(&mut self) -> hire_robot::TaskStatus {
-        self.inner.task_status()
-    }
-    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
-        self.inner.decision_point()
     }
 }
 

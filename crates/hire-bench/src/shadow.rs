@@ -21,8 +21,8 @@ use crate::pipeline::{LabelRequest, Labeller};
 use crate::sim_pipeline::{expert_parts, load_policy};
 use crate::{Error, Result};
 use hire_core::dataset::Episode;
-use hire_core::{AuthorityArbiter, BackendCommand, Image, Policy, RobotState, WrenchSample};
-use hire_robot::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
+use hire_core::{AuthorityArbiter, Policy, RobotState, WrenchSample};
+use hire_robot::backend::RobotBackend;
 use hire_robot::sim::SimBackend;
 use hire_sim::dataset::{self as simdata, DatasetConfig, Manifest, ManifestEntry};
 use hire_sim::expert::{ExpertConfig, RecordConfig, Shadow};
@@ -87,37 +87,20 @@ impl ShadowBackend {
 }
 
 impl RobotBackend for ShadowBackend {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
+    hire_robot::forward_backend!(
+        inner: name, clock, state, send, set_mode, stop, render, instruction, task_status,
+        decision_point
+    );
     fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
         let s = self.inner.reset(seed)?;
         self.start_shadow()
             .map_err(|e| hire_robot::Error::backend(self.inner.name(), e.to_string()))?;
         Ok(s)
     }
-    fn state(&mut self) -> hire_robot::Result<RobotState> {
-        self.inner.state()
-    }
     fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
         let s = self.inner.poll_wrench()?;
         self.pending.extend(s);
         Ok(s)
-    }
-    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
-        self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> hire_robot::Result<()> {
-        self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<Image>> {
-        self.inner.render(view)
     }
     fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
         let h = self.inner.world().dt();
@@ -130,15 +113,6 @@ impl RobotBackend for ShadowBackend {
             self.inner.advance(h)?;
         }
         Ok(())
-    }
-    fn instruction(&self) -> String {
-        self.inner.instruction()
-    }
-    fn task_status(&mut self) -> TaskStatus {
-        self.inner.task_status()
-    }
-    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
-        self.inner.decision_point()
     }
 }
 

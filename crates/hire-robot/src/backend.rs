@@ -108,6 +108,101 @@ pub trait RobotBackend: Send {
     }
 }
 
+/// Inside `impl RobotBackend for W`, forwards the listed [`RobotBackend`] methods to the
+/// wrapped backend in field `inner`, for wrappers that change only some calls:
+///
+/// ```
+/// use hire_core::BackendCommand;
+/// use hire_robot::RobotBackend;
+/// /// Counts the commands it passes on.
+/// struct Counting<B> {
+///     inner: B,
+///     sent: usize,
+/// }
+/// impl<B: RobotBackend> RobotBackend for Counting<B> {
+///     hire_robot::forward_backend!(inner: name, clock, reset, state, poll_wrench, set_mode,
+///         stop, render, advance, instruction, task_status, decision_point);
+///     fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
+///         self.sent += 1;
+///         self.inner.send(cmd)
+///     }
+/// }
+/// ```
+///
+/// Only the listed methods are forwarded: a method with a default that is not listed
+/// (`advance`, `instruction`, `task_status`, `decision_point`) keeps the default.
+#[macro_export]
+macro_rules! forward_backend {
+    ($inner:ident : $($method:ident),+ $(,)?) => {
+        $($crate::forward_backend!(@one $inner $method);)+
+    };
+    (@one $inner:ident name) => {
+        fn name(&self) -> &str {
+            self.$inner.name()
+        }
+    };
+    (@one $inner:ident clock) => {
+        fn clock(&self) -> $crate::ClockKind {
+            self.$inner.clock()
+        }
+    };
+    (@one $inner:ident reset) => {
+        fn reset(&mut self, seed: u64) -> $crate::Result<::hire_core::RobotState> {
+            self.$inner.reset(seed)
+        }
+    };
+    (@one $inner:ident state) => {
+        fn state(&mut self) -> $crate::Result<::hire_core::RobotState> {
+            self.$inner.state()
+        }
+    };
+    (@one $inner:ident poll_wrench) => {
+        fn poll_wrench(&mut self) -> $crate::Result<Option<::hire_core::WrenchSample>> {
+            self.$inner.poll_wrench()
+        }
+    };
+    (@one $inner:ident send) => {
+        fn send(&mut self, cmd: &::hire_core::BackendCommand) -> $crate::Result<()> {
+            self.$inner.send(cmd)
+        }
+    };
+    (@one $inner:ident set_mode) => {
+        fn set_mode(&mut self, mode: $crate::ControlMode) -> $crate::Result<()> {
+            self.$inner.set_mode(mode)
+        }
+    };
+    (@one $inner:ident stop) => {
+        fn stop(&mut self) -> $crate::Result<()> {
+            self.$inner.stop()
+        }
+    };
+    (@one $inner:ident render) => {
+        fn render(&mut self, view: &str) -> $crate::Result<Option<::hire_core::Image>> {
+            self.$inner.render(view)
+        }
+    };
+    (@one $inner:ident advance) => {
+        fn advance(&mut self, dt: f64) -> $crate::Result<()> {
+            self.$inner.advance(dt)
+        }
+    };
+    (@one $inner:ident instruction) => {
+        fn instruction(&self) -> String {
+            self.$inner.instruction()
+        }
+    };
+    (@one $inner:ident task_status) => {
+        fn task_status(&mut self) -> $crate::TaskStatus {
+            self.$inner.task_status()
+        }
+    };
+    (@one $inner:ident decision_point) => {
+        fn decision_point(&self) -> Option<::hire_core::dataset::DecisionPoint> {
+            self.$inner.decision_point()
+        }
+    };
+}
+
 impl<B: RobotBackend + ?Sized> RobotBackend for Box<B> {
     fn name(&self) -> &str {
         (**self).name()

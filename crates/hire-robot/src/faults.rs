@@ -10,9 +10,9 @@
 //! | [`FaultKind::Spike`] | the sample plus a wrench spike |
 //! | [`FaultKind::NonFiniteState`] | a robot state with a NaN pose |
 
-use crate::backend::{ClockKind, ControlMode, RobotBackend, TaskStatus};
+use crate::backend::RobotBackend;
 use crate::Result;
-use hire_core::{BackendCommand, Image, Instant, RobotState, WrenchSample};
+use hire_core::{BackendCommand, Instant, RobotState, WrenchSample};
 use serde::{Deserialize, Serialize};
 
 /// What goes wrong.
@@ -85,12 +85,10 @@ impl<B: RobotBackend> FaultyBackend<B> {
 }
 
 impl<B: RobotBackend> RobotBackend for FaultyBackend<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
+    crate::forward_backend!(
+        inner: name, clock, set_mode, stop, render, advance, instruction, task_status,
+        decision_point
+    );
     fn reset(&mut self, seed: u64) -> Result<RobotState> {
         self.last_good = None;
         self.sent.clear();
@@ -132,26 +130,5 @@ impl<B: RobotBackend> RobotBackend for FaultyBackend<B> {
     fn send(&mut self, cmd: &BackendCommand) -> Result<()> {
         self.sent.push(cmd.clone());
         self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> Result<()> {
-        self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> Result<Option<Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> Result<()> {
-        self.inner.advance(dt)
-    }
-    fn instruction(&self) -> String {
-        self.inner.instruction()
-    }
-    fn task_status(&mut self) -> TaskStatus {
-        self.inner.task_status()
-    }
-    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
-        self.inner.decision_point()
     }
 }

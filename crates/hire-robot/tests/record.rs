@@ -6,12 +6,12 @@
 mod common;
 
 use common::*;
-use hire_core::{BackendCommand, HoldCause, Instant, Limits, RobotState, WrenchSample};
+use hire_core::{BackendCommand, HoldCause, Instant, Limits, RobotState};
 use hire_robot::sim::double::{SpringWall, SpringWallConfig};
 use hire_robot::sim::SimBackend;
 use hire_robot::{
-    run_episode, ClockKind, ControlMode, EndReason, Error, Fault, FaultKind, FaultyBackend,
-    RobotBackend, RuntimeConfig, TaskStatus,
+    run_episode, ClockKind, EndReason, Error, Fault, FaultKind, FaultyBackend, RobotBackend,
+    RuntimeConfig,
 };
 
 fn cfg(duration: f64) -> RuntimeConfig {
@@ -53,22 +53,13 @@ impl<B> Failing<B> {
 }
 
 impl<B: RobotBackend> RobotBackend for Failing<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
-    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
-        self.inner.reset(seed)
-    }
+    hire_robot::forward_backend!(
+        inner: name, clock, reset, poll_wrench, set_mode, render, advance, task_status
+    );
     fn state(&mut self) -> hire_robot::Result<RobotState> {
         let s = self.inner.state()?;
         self.last_state = Some(s.clone());
         Ok(s)
-    }
-    fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
-        self.inner.poll_wrench()
     }
     fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
         let i = self.sends;
@@ -79,23 +70,11 @@ impl<B: RobotBackend> RobotBackend for Failing<B> {
         self.accepted.push(cmd.clone());
         self.inner.send(cmd)
     }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
     fn stop(&mut self) -> hire_robot::Result<()> {
         if self.stop_fails {
             return Err(Error::backend("failing", "stop refused: connection lost"));
         }
         self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
-    }
-    fn task_status(&mut self) -> TaskStatus {
-        self.inner.task_status()
     }
 }
 

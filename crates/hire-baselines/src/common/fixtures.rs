@@ -9,7 +9,7 @@ use hire_core::{
     Action, ActionChunk, BackendCommand, ContactEntry, Frame, HybridCommand, Image, Instant,
     Limits, Observation, Pose, RobotState, Twist, Wrench, WrenchSample,
 };
-use hire_robot::backend::{ClockKind, ControlMode, RobotBackend};
+use hire_robot::backend::RobotBackend;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use std::collections::BTreeMap;
 
@@ -191,21 +191,9 @@ pub(crate) struct Checked<B> {
 }
 
 impl<B: RobotBackend> RobotBackend for Checked<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
-    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
-        self.inner.reset(seed)
-    }
-    fn state(&mut self) -> hire_robot::Result<RobotState> {
-        self.inner.state()
-    }
-    fn poll_wrench(&mut self) -> hire_robot::Result<Option<WrenchSample>> {
-        self.inner.poll_wrench()
-    }
+    hire_robot::forward_backend!(
+        inner: name, clock, reset, state, poll_wrench, set_mode, stop, render, advance
+    );
     fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
         self.sent += 1;
         let finite = cmd
@@ -218,18 +206,6 @@ impl<B: RobotBackend> RobotBackend for Checked<B> {
             self.violations += 1;
         }
         self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> hire_robot::Result<()> {
-        self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
     }
 }
 

@@ -316,15 +316,9 @@ pub struct RecordingBackend<B> {
 }
 
 impl<B: RobotBackend> RobotBackend for RecordingBackend<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> ClockKind {
-        self.inner.clock()
-    }
-    fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
-        self.inner.reset(seed)
-    }
+    hire_robot::forward_backend!(
+        inner: name, clock, reset, send, set_mode, stop, advance, instruction, decision_point
+    );
     fn state(&mut self) -> hire_robot::Result<RobotState> {
         let st = self.inner.state()?;
         self.s.set_now(st.t);
@@ -344,15 +338,6 @@ impl<B: RobotBackend> RobotBackend for RecordingBackend<B> {
         }
         Ok(w)
     }
-    fn send(&mut self, cmd: &BackendCommand) -> hire_robot::Result<()> {
-        self.inner.send(cmd)
-    }
-    fn set_mode(&mut self, mode: ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
-    fn stop(&mut self) -> hire_robot::Result<()> {
-        self.inner.stop()
-    }
     fn render(&mut self, view: &str) -> hire_robot::Result<Option<Image>> {
         let img = self.inner.render(view)?;
         if let Some(i) = &img {
@@ -360,12 +345,6 @@ impl<B: RobotBackend> RobotBackend for RecordingBackend<B> {
             self.s.keep(self.s.r.view(&self.s.p, i));
         }
         Ok(img)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
-    }
-    fn instruction(&self) -> String {
-        self.inner.instruction()
     }
     fn task_status(&mut self) -> TaskStatus {
         let st = self.inner.task_status();
@@ -382,9 +361,6 @@ impl<B: RobotBackend> RobotBackend for RecordingBackend<B> {
             }
         }
         st
-    }
-    fn decision_point(&self) -> Option<hire_core::dataset::DecisionPoint> {
-        self.inner.decision_point()
     }
 }
 

@@ -518,12 +518,7 @@ impl<B> Recorder<B> {
 }
 
 impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> hire_robot::ClockKind {
-        self.inner.clock()
-    }
+    hire_robot::forward_backend!(inner: name, clock, set_mode, render, advance, task_status);
     fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
         self.states.clear();
         self.sent.clear();
@@ -551,21 +546,9 @@ impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
         self.sent.push((self.states.len(), cmd.clone()));
         self.inner.send(cmd)
     }
-    fn set_mode(&mut self, mode: hire_robot::ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
     fn stop(&mut self) -> hire_robot::Result<()> {
         self.stops += 1;
         self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
-    }
-    fn task_status(&mut self) -> hire_robot::TaskStatus {
-        self.inner.task_status()
     }
 }
 
