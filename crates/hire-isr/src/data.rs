@@ -96,21 +96,81 @@ pub struct IsrDataset {
     items: Vec<(usize, usize)>,
 }
 
+/// The `(episode, reasoner sample)` indices of every reasoner sample with a non-empty target
+/// chunk, in episode order: the samples an [`IsrDataset`] (and the baselines' datasets) train on.
+pub fn target_samples(episodes: &[Episode]) -> Vec<(usize, usize)> {
+    episodes
+        .iter()
+        .enumerate()
+        .flat_map(|(ei, e)| {
+            e.reasoner
+                .iter()
+                .enumerate()
+                .filter(|(_, s)| !s.target.actions.is_empty())
+                .map(move |(si, _)| (ei, si))
+        })
+        .collect()
+}
+
+/// Force (N) and moment (N·m) scales of a wrench stream: the 99th percentile of |component|
+/// over the finite components, floored at 0.5 N and 0.05 N·m.
+pub fn wrench_scales<'a>(samples: impl Iterator<Item = &'a hire_core::WrenchSample>) -> (f64, f64) {
+    let mut f = Vec::new();
+    let mut m = Vec::new();
+    for s in samples {
+        let v = s.wrench.as_vector();
+        for i in 0..3 {
+            if v[i].is_finite() {
+                f.push(v[i].abs());
+            }
+            if v[i + 3].is_finite() {
+                m.push(v[i + 3].abs());
+            }
+        }
+    }
+    let p99 = |v: &mut Vec<f64>| {
+        if v.is_empty() {
+            return 0.0;
+        }
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[((v.len() - 1) as f64 * 0.99) as usize]
+    };
+    (p99(&mut f).max(0.5), p99(&mut m).max(0.05))
+}
+
+/// Per-dimension mean and std (floored at 1e-3) of the finite relative actions
+/// ([`chunk_to_actions`], the first `horizon`) of the samples' target chunks.
+pub fn action_stats<'a>(
+    samples: impl Iterator<Item = &'a ReasonerSample>,
+    horizon: usize,
+) -> (Vec<f64>, Vec<f64>) {
+    let mut sum = [0.0; ACTION_DIM];
+    let mut sq = [0.0; ACTION_DIM];
+    let mut n = 0.0;
+    for s in samples {
+        for a in chunk_to_actions(&s.obs.tcp_pose, &s.target, horizon).unwrap_or_default() {
+            if a.iter().all(|x| x.is_finite()) {
+                for k in 0..ACTION_DIM {
+                    sum[k] += a[k];
+                    sq[k] += a[k] * a[k];
+                }
+                n += 1.0;
+            }
+        }
+    }
+    let n = f64::max(n, 1.0);
+    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
+    let std = (0..ACTION_DIM)
+        .map(|k| (sq[k] / n - mean[k] * mean[k]).max(0.0).sqrt().max(1e-3))
+        .collect();
+    (mean, std)
+}
+
 impl IsrDataset {
     /// Index every reasoner sample with a non-empty target chunk.
     pub fn new(episodes: Vec<Episode>) -> Self {
         let logs = episodes.iter().map(|e| e.wrench_log()).collect();
-        let items = episodes
-            .iter()
-            .enumerate()
-            .flat_map(|(ei, e)| {
-                e.reasoner
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| !s.target.actions.is_empty())
-                    .map(move |(si, _)| (ei, si))
-            })
-            .collect();
+        let items = target_samples(&episodes);
         IsrDataset {
             episodes,
             logs,
@@ -136,60 +196,23 @@ impl IsrDataset {
         Some((&self.episodes[e].reasoner[s], &self.logs[e]))
     }
 
+    /// Where sample `i` is: `(episode, reasoner sample)` indices into [`IsrDataset::episodes`].
+    pub fn position(&self, i: usize) -> Option<(usize, usize)> {
+        self.items.get(i).copied()
+    }
+
     /// Normalization statistics: force/moment scale = 99th percentile of |component| over all
     /// wrench samples (floors 0.5 N, 0.05 N·m); action mean/std over all target actions.
     pub fn stats(&self, cfg: &IsrConfig) -> NormStats {
-        let mut f = Vec::new();
-        let mut m = Vec::new();
-        for e in &self.episodes {
-            for s in &e.wrench {
-                let v = s.wrench.as_vector();
-                for i in 0..3 {
-                    if v[i].is_finite() {
-                        f.push(v[i].abs());
-                    }
-                    if v[i + 3].is_finite() {
-                        m.push(v[i + 3].abs());
-                    }
-                }
-            }
-        }
-        let p99 = |v: &mut Vec<f64>| {
-            if v.is_empty() {
-                return 0.0;
-            }
-            v.sort_by(|a, b| a.total_cmp(b));
-            v[((v.len() - 1) as f64 * 0.99) as usize]
-        };
-        let mut sum = [0.0; ACTION_DIM];
-        let mut sq = [0.0; ACTION_DIM];
-        let mut n = 0.0;
-        for i in 0..self.len() {
-            let Some((s, _)) = self.sample(i) else {
-                continue;
-            };
-            if let Some(acts) = chunk_to_actions(&s.obs.tcp_pose, &s.target, cfg.expert.horizon) {
-                for a in acts {
-                    if a.iter().all(|x| x.is_finite()) {
-                        for k in 0..ACTION_DIM {
-                            sum[k] += a[k];
-                            sq[k] += a[k] * a[k];
-                        }
-                        n += 1.0;
-                    }
-                }
-            }
-        }
-        let n = f64::max(n, 1.0);
-        let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
-        let std: Vec<f64> = (0..ACTION_DIM)
-            .map(|k| (sq[k] / n - mean[k] * mean[k]).max(0.0).sqrt().max(1e-3))
-            .collect();
+        let (force_scale, moment_scale) =
+            wrench_scales(self.episodes.iter().flat_map(|e| e.wrench.iter()));
+        let samples = (0..self.len()).filter_map(|i| self.sample(i).map(|(s, _)| s));
+        let (action_mean, action_std) = action_stats(samples, cfg.expert.horizon);
         NormStats {
-            force_scale: p99(&mut f).max(0.5),
-            moment_scale: p99(&mut m).max(0.05),
-            action_mean: mean,
-            action_std: std,
+            force_scale,
+            moment_scale,
+            action_mean,
+            action_std,
         }
     }
 

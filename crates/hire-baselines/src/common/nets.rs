@@ -46,34 +46,6 @@ impl GruCell {
     }
 }
 
-/// Force and moment scales of a wrench stream: the 99th percentile of |component| (floors
-/// 0.5 N and 0.05 N·m), as the ISR normalizes.
-pub(crate) fn wrench_scales<'a>(
-    samples: impl Iterator<Item = &'a hire_core::WrenchSample>,
-) -> (f64, f64) {
-    let mut f = Vec::new();
-    let mut m = Vec::new();
-    for s in samples {
-        let v = s.wrench.as_vector();
-        for i in 0..3 {
-            if v[i].is_finite() {
-                f.push(v[i].abs());
-            }
-            if v[i + 3].is_finite() {
-                m.push(v[i + 3].abs());
-            }
-        }
-    }
-    let p99 = |v: &mut Vec<f64>| {
-        if v.is_empty() {
-            return 0.0;
-        }
-        v.sort_by(|a, b| a.total_cmp(b));
-        v[((v.len() - 1) as f64 * 0.99) as usize]
-    };
-    (p99(&mut f).max(0.5), p99(&mut m).max(0.05))
-}
-
 /// The relative-action representation of the ISR (`[dx, dy, dz, rx, ry, rz, g]`, m / rad in
 /// the world frame from the decision pose, gripper 0..1) at time `s` seconds after the decision,
 /// as [`hire_core::ActionChunk::sample`] runs a chunk that starts at the decision (action `k`

@@ -53,37 +53,13 @@ pub fn state_features(states: &[StateEntry], k: usize) -> Vec<f32> {
 /// [`IsrDataset`]'s indices.
 pub struct FmVlaData {
     pub(super) data: IsrDataset,
-    pub(super) items: Vec<(usize, usize)>,
 }
 
 impl FmVlaData {
     /// Index the demos (the same samples [`IsrDataset::new`] keeps).
     pub fn new(episodes: &[Episode]) -> Result<Self> {
         let data = need_samples(episodes, "fm-vla")?;
-        let items: Vec<(usize, usize)> = data
-            .episodes()
-            .iter()
-            .enumerate()
-            .flat_map(|(ei, e)| {
-                e.reasoner
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, s)| !s.target.actions.is_empty())
-                    .map(move |(si, _)| (ei, si))
-            })
-            .collect();
-        let aligned = items.len() == data.len()
-            && items.iter().enumerate().all(|(i, (ei, si))| {
-                data.sample(i)
-                    .is_some_and(|(s, _)| std::ptr::eq(s, &data.episodes()[*ei].reasoner[*si]))
-            });
-        if !aligned {
-            return Err(Error::invalid(
-                "fm-vla dataset",
-                "the state-history index does not match the ISR dataset's samples",
-            ));
-        }
-        Ok(FmVlaData { data, items })
+        Ok(FmVlaData { data })
     }
 
     /// The ISR dataset.
@@ -95,10 +71,10 @@ impl FmVlaData {
     pub fn states(&self, idx: &[usize], k: usize, device: &Device) -> Result<Tensor> {
         let mut v = Vec::with_capacity(idx.len() * k * STATE_DIM);
         for &i in idx {
-            let (ei, si) = *self.items.get(i).ok_or_else(|| {
+            let (ei, si) = self.data.position(i).ok_or_else(|| {
                 Error::invalid(
                     "batch",
-                    format!("sample {i} out of range ({})", self.items.len()),
+                    format!("sample {i} out of range ({})", self.data.len()),
                 )
             })?;
             let ep = &self.data.episodes()[ei];

@@ -4,17 +4,7 @@ use super::*;
 
 /// The reasoner samples (episode, sample) with a target chunk.
 pub(super) fn index(episodes: &[Episode]) -> Vec<(usize, usize)> {
-    episodes
-        .iter()
-        .enumerate()
-        .flat_map(|(e, ep)| {
-            ep.reasoner
-                .iter()
-                .enumerate()
-                .filter(|(_, s)| !s.target.actions.is_empty())
-                .map(move |(i, _)| (e, i))
-        })
-        .collect()
+    hire_isr::data::target_samples(episodes)
 }
 
 pub(super) fn tokenizer_stats(
@@ -22,28 +12,9 @@ pub(super) fn tokenizer_stats(
     items: &[(usize, usize)],
     h: usize,
 ) -> TokenizerStats {
-    let (fs, ms) =
-        crate::common::nets::wrench_scales(episodes.iter().flat_map(|e| e.wrench.iter()));
-    let mut sum = [0.0; ACTION_DIM];
-    let mut sq = [0.0; ACTION_DIM];
-    let mut n = 0.0;
-    for &(e, i) in items {
-        let s = &episodes[e].reasoner[i];
-        for a in chunk_to_actions(&s.obs.tcp_pose, &s.target, h).unwrap_or_default() {
-            if a.iter().all(|x| x.is_finite()) {
-                for k in 0..ACTION_DIM {
-                    sum[k] += a[k];
-                    sq[k] += a[k] * a[k];
-                }
-                n += 1.0;
-            }
-        }
-    }
-    let n = f64::max(n, 1.0);
-    let mean: Vec<f64> = sum.iter().map(|s| s / n).collect();
-    let std = (0..ACTION_DIM)
-        .map(|k| (sq[k] / n - mean[k] * mean[k]).max(0.0).sqrt().max(1e-3))
-        .collect();
+    let (fs, ms) = wrench_scales(episodes.iter().flat_map(|e| e.wrench.iter()));
+    let samples = items.iter().map(|&(e, i)| &episodes[e].reasoner[i]);
+    let (mean, std) = action_stats(samples, h);
     TokenizerStats {
         action_mean: mean,
         action_std: std,

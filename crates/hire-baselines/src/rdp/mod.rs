@@ -51,7 +51,7 @@ use hire_core::{
     ExecutorOutput, HybridCommand, Instant, Observation, Pose, Reasoner, ReasonerOutput, WrenchLog,
 };
 use hire_isr::backbone::{ObsConfig, ObsEncoding, PrefixInputs};
-use hire_isr::data::{chunk_to_actions, decision_chunk};
+use hire_isr::data::{action_stats, chunk_to_actions, decision_chunk, wrench_scales};
 use hire_isr::expert::ExpertConfig;
 use nalgebra::{Isometry3, Quaternion, Translation3, UnitQuaternion, Vector3};
 use net::{LatentPolicy, LatentPolicyConfig, Tokenizer, TokenizerConfig, ACTION_DIM};
