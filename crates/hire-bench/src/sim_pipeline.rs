@@ -24,7 +24,7 @@ use crate::{Error, Result};
 use hire_core::config::PartConfig;
 use hire_core::dataset::Episode;
 use hire_core::registry::{ArbiterPlugin, ControllerPlugin};
-use hire_core::{AuthorityArbiter, HybridController, Policy};
+use hire_core::{AuthorityArbiter, HybridController, Policy, WrenchLog};
 use hire_isr::IsrConfig;
 use hire_sim::dataset::{self as simdata, DatasetConfig};
 use hire_sim::{SimConfig, TaskKind, Variation};
@@ -371,25 +371,22 @@ impl Evaluator for SimEvaluator {
             let log = ep.wrench_log();
             for s in ep.reasoner.iter().filter(|s| !s.target.actions.is_empty()) {
                 let Some(dp) = &s.decision else { continue };
-                policy.reasoner.reset();
-                let out = policy
-                    .reasoner
-                    .reason(&s.obs, &log)
-                    .map_err(|e| step_err("eval")(e.to_string()))?;
-                let mut p = DecisionPrediction::decode(dp, &s.obs.tcp_pose, &out.chunk);
-                p.episode = Some(ep.meta.seed);
-                result.decisions.push(p);
+                // The decoded decision of a freshly reset reasoner at this state, given `log`.
+                let mut predict = |log: &WrenchLog| -> Result<DecisionPrediction> {
+                    policy.reasoner.reset();
+                    let out = policy
+                        .reasoner
+                        .reason(&s.obs, log)
+                        .map_err(|e| step_err("eval")(e.to_string()))?;
+                    let mut p = DecisionPrediction::decode(dp, &s.obs.tcp_pose, &out.chunk);
+                    p.episode = Some(ep.meta.seed);
+                    Ok(p)
+                };
+                result.decisions.push(predict(&log)?);
                 // The same state with the window's samples permuted (Fig. 3, shuffled at test).
                 let shuffled =
                     crate::perturb::shuffle_window(&log, s.obs.t, window, TEST_SHUFFLE_SEED);
-                policy.reasoner.reset();
-                let out = policy
-                    .reasoner
-                    .reason(&s.obs, &shuffled)
-                    .map_err(|e| step_err("eval")(e.to_string()))?;
-                let mut p = DecisionPrediction::decode(dp, &s.obs.tcp_pose, &out.chunk);
-                p.episode = Some(ep.meta.seed);
-                result.decisions_shuffled_at_test.push(p);
+                result.decisions_shuffled_at_test.push(predict(&shuffled)?);
             }
         }
         Ok(result)
