@@ -7,6 +7,7 @@ use hire_baselines::fm_vla::{
     StateEntry, STATE_DIM, STATE_POS_SCALE,
 };
 use hire_baselines::Budget;
+use hire_core::testing::max_abs_diff;
 use hire_core::{Frame, Reasoner, Twist};
 use hire_isr::{synthetic, TrainConfig};
 use nalgebra::{Isometry3, Translation3, UnitQuaternion};
@@ -136,14 +137,7 @@ fn save_load_identical_outputs_resume_and_mismatch() {
     let va = hire_isr::nn::named_vars(straight.varmap());
     let vb = hire_isr::nn::named_vars(resumed.varmap());
     for ((n, x), (_, y)) in va.iter().zip(&vb) {
-        let d: f32 = (x.as_tensor() - y.as_tensor())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let d: f32 = max_abs_diff(x.as_tensor(), y.as_tensor());
         assert!(d < 1e-6, "{n}: {d}");
     }
     let (back, meta) = FmVlaModel::load(a.path(), Some(&cfg), &Device::Cpu).unwrap();

@@ -6,6 +6,7 @@ use hire_baselines::common::flow_noise;
 use hire_baselines::forcevla::{
     load_balance_loss, train_forcevla, ForceVlaConfig, ForceVlaModel, ForceVlaReasoner, MoeFfn,
 };
+use hire_core::testing::max_abs_diff;
 use hire_core::Reasoner;
 use hire_isr::{synthetic, IsrDataset, TrainConfig};
 use rand::SeedableRng;
@@ -205,14 +206,7 @@ fn act_shapes_save_load_identical_and_config_mismatch() {
     model.save(dir.path(), None).unwrap();
     let (back, _) = ForceVlaModel::load(dir.path(), Some(&cfg), &Device::Cpu).unwrap();
     let (a2, _) = back.act(&b.history, &b.inputs, &eps).unwrap();
-    let diff: f32 = (a - a2)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar()
-        .unwrap();
+    let diff: f32 = max_abs_diff(&a, &a2);
     assert_eq!(diff, 0.0);
     let mut other = cfg.clone();
     other.experts = 3;
@@ -234,14 +228,7 @@ fn training_resumes_exactly_and_the_reasoner_decides() {
     let va = hire_isr::nn::named_vars(straight.varmap());
     let vb = hire_isr::nn::named_vars(resumed.varmap());
     for ((n, x), (_, y)) in va.iter().zip(&vb) {
-        let d: f32 = (x.as_tensor() - y.as_tensor())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let d: f32 = max_abs_diff(x.as_tensor(), y.as_tensor());
         assert!(d < 1e-6, "{n}: {d}");
     }
     let mut r = ForceVlaReasoner::new(resumed, 0).unwrap();

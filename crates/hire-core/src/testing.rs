@@ -1,5 +1,6 @@
 //! Test support shared by the workspace's crates (feature `testing`, for dev-dependencies):
-//! corrupted copies of files, a check that a reader survives them, and a ramp wrench log.
+//! corrupted copies of files, a check that a reader survives them, a ramp wrench log and the
+//! largest difference of two tensors.
 //!
 //! ```
 //! # let dir = tempfile::tempdir().unwrap();
@@ -120,6 +121,14 @@ pub fn ramp_log(n: u64) -> crate::WrenchLog {
         });
     }
     l
+}
+
+/// The largest `|a − b|` over all elements of two tensors of the same shape (a test's
+/// tolerance check; panics on a shape mismatch).
+pub fn max_abs_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
+    (a - b)
+        .and_then(|d| d.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>())
+        .expect("tensors of the same shape")
 }
 
 #[cfg(test)]

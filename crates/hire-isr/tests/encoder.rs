@@ -5,6 +5,7 @@ use candle_core::{DType, Device, IndexOp, Module, Tensor};
 use candle_nn::{VarBuilder, VarMap};
 use hire_core::config::PartConfig;
 use hire_core::registry::{EncoderCtx, HistoryEncoderPlugin};
+use hire_core::testing::max_abs_diff;
 use hire_core::{HistoryEncoder, HistoryTensors};
 use hire_isr::encoder::{CausalConv, ForcePerceiver, ForcePerceiverParams, WrenchNorm};
 use hire_isr::nn::{seeded_init, sinusoidal};
@@ -109,7 +110,7 @@ fn padded_bins_get_zero_attention_and_do_not_matter() {
     let h = history(2, 30, 12, 0.0);
     let (tokens, ws) = enc.forward_with_attention(&h).unwrap();
     assert_eq!(tokens.dims(), &[2, 4, 24]);
-    assert!(max_diff(&tokens, &enc.forward(&h, false).unwrap()) < 1e-5);
+    assert!(max_abs_diff(&tokens, &enc.forward(&h, false).unwrap()) < 1e-5);
     assert_eq!(ws.len(), 2);
     for w in &ws {
         assert_eq!(w.dims(), &[2, 2, 4, 30]);
@@ -140,30 +141,13 @@ fn padded_bins_get_zero_attention_and_do_not_matter() {
     )
     .unwrap();
     let t2 = enc.forward(&h2, false).unwrap();
-    let diff = (enc.forward(&h, false).unwrap() - t2)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let diff = max_abs_diff(&enc.forward(&h, false).unwrap(), &t2);
     assert_eq!(diff, 0.0);
     // ... while changing a valid bin does
     let h3 = history(2, 30, 12, 0.5);
     let t3 = enc.forward(&h3, false).unwrap();
     let t1 = enc.forward(&h, false).unwrap();
-    assert!(
-        (t1 - t3)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-            > 1e-4
-    );
+    assert!(max_abs_diff(&t1, &t3) > 1e-4);
 }
 
 #[test]
@@ -267,17 +251,7 @@ fn current_wrench_reads_only_the_newest_bin() {
     .unwrap();
     let ya = enc.forward(&a, false).unwrap();
     let yb = enc.forward(&b, false).unwrap();
-    assert_eq!(
-        (ya - yb)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap(),
-        0.0
-    );
+    assert_eq!(max_abs_diff(&ya, &yb), 0.0);
 }
 
 #[test]
@@ -307,14 +281,7 @@ fn fused_kernels_match_primitive_ops_with_gradients() {
     for (name, fused, prim) in pairs {
         let a = fused(x.as_tensor()).unwrap();
         let b = prim(x.as_tensor()).unwrap();
-        let e = (&a - &b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let e = max_abs_diff(&a, &b);
         assert!(e < 1e-5, "{name} forward differs by {e}");
         let ga = probed_grads(&a, &w);
         let gb = probed_grads(&b, &w);
@@ -322,14 +289,7 @@ fn fused_kernels_match_primitive_ops_with_gradients() {
             ga.get(x.as_tensor()).unwrap(),
             gb.get(x.as_tensor()).unwrap(),
         );
-        let e = (ga - gb)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap();
+        let e = max_abs_diff(ga, gb);
         assert!(e < 1e-4, "{name} gradient differs by {e}");
     }
 }
@@ -345,32 +305,17 @@ fn causal_taps_kernel_matches_pad_and_cat_with_gradients() {
     let taps: Vec<Tensor> = (0..4).map(|j| xp.narrow(1, j, 7).unwrap()).collect();
     let prim = Tensor::cat(&taps, D::Minus1).unwrap();
     assert_eq!(fused.dims(), &[2, 7, 12]);
-    assert_eq!(
-        (&fused - &prim)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap(),
-        0.0
-    );
+    assert_eq!(max_abs_diff(&fused, &prim), 0.0);
     let w = hire_isr::synthetic::randn(104, 0f32, 1.0, (2, 7, 12), &d).unwrap();
     let ga = probed_grads(&fused, &w);
     let gb = probed_grads(&prim, &w);
-    let e = (ga.get(x.as_tensor()).unwrap() - gb.get(x.as_tensor()).unwrap())
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap();
+    let e = max_abs_diff(
+        ga.get(x.as_tensor()).unwrap(),
+        gb.get(x.as_tensor()).unwrap(),
+    );
     assert!(e < 1e-6, "gradient differs by {e}");
 }
 
-/// Max |a − b| over all elements.
 /// The gradients of `Σ y ⊙ probe` (a random projection of `y`'s gradient).
 fn probed_grads(y: &Tensor, probe: &Tensor) -> candle_core::backprop::GradStore {
     (y * probe).unwrap().sum_all().unwrap().backward().unwrap()
@@ -382,20 +327,7 @@ fn grad_diff(
     gb: &candle_core::backprop::GradStore,
     x: &Tensor,
 ) -> f32 {
-    max_diff(ga.get(x).unwrap(), gb.get(x).unwrap())
-}
-
-fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-    (a - b)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .flatten_all()
-        .unwrap()
-        .max(0)
-        .unwrap()
-        .to_scalar::<f32>()
-        .unwrap()
+    max_abs_diff(ga.get(x).unwrap(), gb.get(x).unwrap())
 }
 
 #[test]
@@ -495,7 +427,7 @@ fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
     for (name, f, w, bias) in cases {
         let (ya, yb) = (f(true), f(false));
         assert_eq!(ya.dims(), yb.dims(), "{name}");
-        let e = max_diff(&ya, &yb);
+        let e = max_abs_diff(&ya, &yb);
         assert!(e < 1e-5, "{name} forward differs by {e}");
         let ga = probed_grads(&ya, &probe);
         let gb = probed_grads(&yb, &probe);
@@ -514,7 +446,7 @@ fn fused_linear_and_conv_match_primitive_ops_with_gradients() {
                     > 0.0,
                 "{name}: no {what} gradient"
             );
-            let e = max_diff(a, b);
+            let e = max_abs_diff(a, b);
             assert!(e < 1e-4, "{name} {what} gradient differs by {e}");
         }
     }
@@ -562,7 +494,7 @@ fn fused_attention_matches_primitive_ops_with_gradients() {
     )
     .unwrap();
     let prim = y.transpose(1, 2).unwrap().reshape((b, n, dim)).unwrap();
-    assert!(max_diff(&fused, &prim) < 1e-5);
+    assert!(max_abs_diff(&fused, &prim) < 1e-5);
     assert_eq!(
         fused
             .narrow(0, 2, 1)
@@ -587,7 +519,7 @@ fn fused_attention_matches_primitive_ops_with_gradients() {
     let sa = hire_isr::fused::self_attention(qkv.as_tensor(), Some(&mask), heads).unwrap();
     let part = |i: usize| qkv.as_tensor().narrow(2, i * dim, dim).unwrap();
     let ca = hire_isr::fused::attention(&part(0), &part(1), &part(2), Some(&mask), heads).unwrap();
-    assert!(max_diff(&sa, &ca) < 1e-6);
+    assert!(max_abs_diff(&sa, &ca) < 1e-6);
     let probe = hire_isr::synthetic::randn(125, 0f32, 1.0, (b, m, dim), &d).unwrap();
     let ga = probed_grads(&sa, &probe);
     let gb = probed_grads(&ca, &probe);
@@ -617,7 +549,7 @@ fn fused_force_perceiver_tokens_equal_the_weights_path() {
     };
     let fused = enc.tokens(&h).unwrap();
     let (prim, _) = enc.forward_with_attention(&h).unwrap();
-    let e = max_diff(&fused, &prim);
+    let e = max_abs_diff(&fused, &prim);
     assert!(e < 1e-4, "tokens differ by {e}");
 }
 
@@ -651,7 +583,7 @@ fn fused_layer_norm_matches_primitive_ops_with_gradients() {
         .unwrap()
         .broadcast_add(b.as_tensor())
         .unwrap();
-    assert!(max_diff(&fused, &prim) < 1e-5);
+    assert!(max_abs_diff(&fused, &prim) < 1e-5);
     let ga = probed_grads(&fused, &probe);
     let gb = probed_grads(&prim, &probe);
     for (what, v) in [("x", &x), ("gamma", &g), ("beta", &b)] {

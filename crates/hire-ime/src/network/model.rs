@@ -410,19 +410,7 @@ impl ImeNet {
 mod tests {
     use super::*;
     use candle_core::Device;
-
-    fn max_diff(a: &Tensor, b: &Tensor) -> f32 {
-        (a - b)
-            .unwrap()
-            .abs()
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .max(0)
-            .unwrap()
-            .to_scalar::<f32>()
-            .unwrap()
-    }
+    use hire_core::testing::max_abs_diff;
 
     #[test]
     fn fused_gru_and_conv_match_step_by_step_and_candle_with_gradients() {
@@ -451,7 +439,7 @@ mod tests {
                 .unwrap();
             state = gru.step(&x, &state).unwrap();
         }
-        assert!(max_diff(&fused, &state.h) < 1e-5);
+        assert!(max_abs_diff(&fused, &state.h) < 1e-5);
         let probe = Tensor::randn(0f32, 1.0, (3, 8), &d).unwrap();
         let ga = (&fused * &probe)
             .unwrap()
@@ -472,7 +460,7 @@ mod tests {
             .collect();
         vars.push(hist.as_tensor().clone());
         for v in &vars {
-            let e = max_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+            let e = max_abs_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
             assert!(e < 1e-4, "GRU gradient differs by {e}");
         }
         // The fused conv equals candle's conv2d + bias, gradients included (even sizes: candle's
@@ -494,7 +482,7 @@ mod tests {
                 .unwrap();
             let yb = if relu { yb.relu().unwrap() } else { yb };
             assert_eq!(ya.dims(), yb.dims());
-            assert!(max_diff(&ya, &yb) < 1e-4, "relu {relu}");
+            assert!(max_abs_diff(&ya, &yb) < 1e-4, "relu {relu}");
             let probe = Tensor::randn(0f32, 1.0, ya.dims(), &d).unwrap();
             let ga = (&ya * &probe)
                 .unwrap()
@@ -509,7 +497,7 @@ mod tests {
                 .backward()
                 .unwrap();
             for v in [xt, wt, bt] {
-                let e = max_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
+                let e = max_abs_diff(ga.get(v).unwrap(), gb.get(v).unwrap());
                 assert!(e < 1e-3, "conv (relu {relu}) gradient differs by {e}");
             }
         }
@@ -530,14 +518,7 @@ mod tests {
                 .max_pool2d_with_stride(3, 2)
                 .unwrap();
             assert_eq!(ours.dims(), reference.dims(), "{h}×{w}");
-            let d = (ours - reference)
-                .unwrap()
-                .abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap();
+            let d = max_abs_diff(&ours, &reference);
             assert_eq!(d, 0.0, "{h}×{w}");
         }
     }
