@@ -40,6 +40,11 @@ fn batch(
     (b, noise)
 }
 
+/// The values of a (reduced) routing tensor, flattened.
+fn values(t: candle_core::Result<Tensor>) -> Vec<f32> {
+    t.unwrap().flatten_all().unwrap().to_vec1().unwrap()
+}
+
 #[test]
 fn moe_routing_probabilities_and_weights() {
     let vm = VarMap::new();
@@ -51,32 +56,11 @@ fn moe_routing_probabilities_and_weights() {
         let (out, r) = moe.forward(&z).unwrap();
         assert_eq!(out.dims(), &[2, 5, 16]);
         assert_eq!(r.probs.dims(), &[2, 5, 4]);
-        let psum: Vec<f32> = r
-            .probs
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let psum = values(r.probs.sum(D::Minus1));
         assert!(psum.iter().all(|s| (s - 1.0).abs() < 1e-5), "{psum:?}");
-        let nsel: Vec<f32> = r
-            .selected
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let nsel = values(r.selected.sum(D::Minus1));
         assert!(nsel.iter().all(|n| *n == k as f32), "{nsel:?}");
-        let wsum: Vec<f32> = r
-            .weights
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let wsum = values(r.weights.sum(D::Minus1));
         if sums_to_one {
             assert!(
                 wsum.iter().all(|s| (s - 1.0).abs() < 1e-5),
@@ -84,14 +68,7 @@ fn moe_routing_probabilities_and_weights() {
             );
         } else {
             // Top-1 (Switch): the weight is the router probability of the chosen expert.
-            let pmax: Vec<f32> = r
-                .probs
-                .max(D::Minus1)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let pmax = values(r.probs.max(D::Minus1));
             for (w, p) in wsum.iter().zip(&pmax) {
                 assert!((w - p).abs() < 1e-6 && *w < 1.0);
             }
