@@ -118,3 +118,24 @@ impl HybridController for PassThroughController {
     }
     fn reset(&mut self) {}
 }
+
+/// The dataset generator's policy-side parts for tests: a default [`HysteresisArbiter`] and
+/// [`PassThroughController`] (pass `&parts` as the factory).
+pub fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
+    (
+        Box::new(HysteresisArbiter::default()),
+        Box::new(PassThroughController::default()),
+    )
+}
+
+/// A dataset config for tests: `episodes` episodes from `seed`, generated on one thread
+/// without a progress bar; everything else default.
+pub fn dataset_config(episodes: usize, seed: u64) -> crate::dataset::DatasetConfig {
+    crate::dataset::DatasetConfig {
+        episodes,
+        seed,
+        progress: false,
+        threads: Some(1),
+        ..Default::default()
+    }
+}

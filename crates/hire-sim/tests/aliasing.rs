@@ -4,29 +4,15 @@
 //! orientation, linear and angular twist, gripper) is the same within the hover tolerance.
 
 use hire_core::dataset::{DecisionPoint, Episode};
-use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::aliasing::{aliasing_report, check_aliased, check_moved};
-use hire_sim::dataset::{generate, DatasetConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::dataset::generate;
+use hire_sim::testing::{dataset_config, parts};
 use hire_sim::TaskKind;
-
-fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
-    (
-        Box::new(HysteresisArbiter::default()),
-        Box::new(PassThroughController::default()),
-    )
-}
 
 #[test]
 fn aliased_pairs_render_alike_in_every_task() {
     for task in TaskKind::ALL {
-        let cfg = DatasetConfig {
-            episodes: 2,
-            seed: 77,
-            progress: false,
-            threads: Some(1),
-            ..Default::default()
-        };
+        let cfg = dataset_config(2, 77);
         let eps = generate(task, &cfg, &parts).unwrap();
         let rows = aliasing_report(&eps);
         assert!(!rows.is_empty(), "{task}: no decision points");
@@ -58,13 +44,7 @@ fn aliased_pairs_render_alike_in_every_task() {
 #[test]
 fn decision_states_are_settled_and_both_labels_are_marked() {
     for task in TaskKind::ALL {
-        let cfg = DatasetConfig {
-            episodes: 2,
-            seed: 5,
-            progress: false,
-            threads: Some(1),
-            ..Default::default()
-        };
+        let cfg = dataset_config(2, 5);
         let eps = generate(task, &cfg, &parts).unwrap();
         let mut labels = std::collections::BTreeSet::new();
         for ep in &eps {
@@ -148,13 +128,7 @@ fn pairs(ep: &Episode) -> Vec<(String, usize, usize)> {
 #[test]
 fn aliased_pairs_match_per_pixel_and_in_the_robot_state() {
     for task in TaskKind::ALL {
-        let cfg = DatasetConfig {
-            episodes: 6,
-            seed: 91,
-            progress: false,
-            threads: Some(1),
-            ..Default::default()
-        };
+        let cfg = dataset_config(6, 91);
         let eps = generate(task, &cfg, &parts).unwrap();
         let mut n = 0;
         let mut episodes_with_pairs = 0;

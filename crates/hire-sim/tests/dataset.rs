@@ -1,18 +1,10 @@
 //! Datasets: bit-exact round trip, determinism by seed (independent of thread count).
 
-use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::dataset::{
     generate, read_dataset, read_episode, write_dataset, write_episode, DatasetConfig,
 };
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::testing::parts;
 use hire_sim::{CameraConfig, SimConfig, TaskKind};
-
-fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
-    (
-        Box::new(HysteresisArbiter::default()),
-        Box::new(PassThroughController::default()),
-    )
-}
 
 fn small(episodes: usize, threads: usize) -> DatasetConfig {
     DatasetConfig {

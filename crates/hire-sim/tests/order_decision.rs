@@ -8,20 +8,12 @@
 //! peak sensed force over it: light ≤ 4.25 N < firm (`hire_sim::expert::order::contact_events`).
 
 use hire_core::dataset::{Episode, ReasonerSample};
-use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::aliasing::{check_aliased, check_moved};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::expert::order::{contact_events, decision_name, ContactEvent, ContactKind, CLASSES};
 use hire_sim::expert::{run_episode, ExpertConfig, OrderDecision, RecordConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::testing::{dataset_config, parts, HysteresisArbiter, PassThroughController};
 use hire_sim::{SimConfig, TaskKind};
-
-fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
-    (
-        Box::new(HysteresisArbiter::default()),
-        Box::new(PassThroughController::default()),
-    )
-}
 
 /// One episode with the order forced, recorded with images.
 fn forced(task: TaskKind, seed: u64, order: OrderDecision) -> Episode {
@@ -82,10 +74,6 @@ fn completed(ep: &Episode) -> bool {
 fn classes_share_the_contact_multiset_in_a_different_order() {
     for task in TaskKind::ALL {
         let cfg = DatasetConfig {
-            episodes: 6,
-            seed: 21,
-            progress: false,
-            threads: Some(1),
             expert: ExpertConfig {
                 order_decision: OrderDecision::Random,
                 ..Default::default()
@@ -95,7 +83,7 @@ fn classes_share_the_contact_multiset_in_a_different_order() {
                 executor_image_stride: 0,
                 ..Default::default()
             },
-            ..Default::default()
+            ..dataset_config(6, 21)
         };
         let eps = generate(task, &cfg, &parts).unwrap();
         let mut orders = std::collections::BTreeMap::new();

@@ -2,21 +2,13 @@
 //! stay near chance while the ordered wrench history decodes the class; the same history
 //! shuffled in time does not.
 
-use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::dataset::{generate, DatasetConfig};
 use hire_sim::expert::order::decision_name;
 use hire_sim::expert::{ExpertConfig, OrderDecision, RecordConfig};
 use hire_sim::probe::{cross_validated_balanced_accuracy, probe_report, ProbeConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::testing::{dataset_config, parts};
 use hire_sim::TaskKind;
 use rand::{Rng, SeedableRng};
-
-fn parts() -> (Box<dyn AuthorityArbiter>, Box<dyn HybridController>) {
-    (
-        Box::new(HysteresisArbiter::default()),
-        Box::new(PassThroughController::default()),
-    )
-}
 
 /// The probe itself: a linearly separable signal in one of many noise features is found, and
 /// labels independent of the features score near chance.
@@ -51,10 +43,6 @@ fn the_probe_finds_a_linear_signal_and_not_a_missing_one() {
 fn order_decisions_are_linearly_aliased_and_the_ordered_history_is_not() {
     for task in TaskKind::ALL {
         let cfg = DatasetConfig {
-            episodes: 20,
-            seed: 33,
-            progress: false,
-            threads: Some(1),
             expert: ExpertConfig {
                 order_decision: OrderDecision::Random,
                 ..Default::default()
@@ -63,7 +51,7 @@ fn order_decisions_are_linearly_aliased_and_the_ordered_history_is_not() {
                 executor_image_stride: 0,
                 ..Default::default()
             },
-            ..Default::default()
+            ..dataset_config(20, 33)
         };
         let eps = generate(task, &cfg, &parts).unwrap();
         let rows = probe_report(&eps, &ProbeConfig::default());
