@@ -9,9 +9,7 @@ use hire_bench::config::Profile;
 use hire_bench::shadow::shadow_rollout;
 use hire_core::config::PartConfig;
 use hire_core::registry::{ArbiterPlugin, ControllerPlugin};
-use hire_core::{
-    Action, ActionChunk, Cce, Observation, Policy, Reasoner, ReasonerOutput, WrenchLog,
-};
+use hire_core::{Cce, Observation, Policy, Reasoner, ReasonerOutput, WrenchLog};
 use hire_sim::{Sim, SimConfig, TaskKind, Truth};
 
 /// Goes straight down at ≤ 8 cm/s to 6 mm below the plate (≈ 12 N at most) from wherever the tool is.
@@ -22,20 +20,13 @@ impl Reasoner for Descend {
         let mut goal = obs.tcp_pose;
         let z = goal.translation.vector.z;
         goal.translation.vector.z = (z - 0.08).max(-0.006);
-        let actions = (1..=10)
-            .map(|i| Action {
-                tcp_target: hire_core::interpolate_pose(&obs.tcp_pose, &goal, i as f64 / 10.0),
-                gripper: 0.0,
-            })
-            .collect();
-        Ok(ReasonerOutput {
-            chunk: ActionChunk {
-                t0: obs.t,
-                dt: 0.1,
-                actions,
-            },
-            cce: Cce::default(),
-        })
+        let target = |k| hire_core::interpolate_pose(&obs.tcp_pose, &goal, k as f64 / 10.0);
+        Ok(hire_core::testing::scripted_output(
+            obs,
+            0.0,
+            target,
+            Cce::default(),
+        ))
     }
 }
 

@@ -1,6 +1,6 @@
 //! Test support shared by the workspace's crates (feature `testing`, for dev-dependencies):
-//! corrupted copies of files, a check that a reader survives them, a ramp wrench log and the
-//! largest difference of two tensors.
+//! corrupted copies of files, a check that a reader survives them, a ramp wrench log, the
+//! largest difference of two tensors and a scripted reasoner's output.
 //!
 //! ```
 //! # let dir = tempfile::tempdir().unwrap();
@@ -129,6 +129,30 @@ pub fn max_abs_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
     (a - b)
         .and_then(|d| d.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>())
         .expect("tensors of the same shape")
+}
+
+/// What a scripted test reasoner returns at `obs`: a 1 s chunk of ten actions at 10 Hz from
+/// `obs.t`, action `k` (1 ..= 10) commanding `target(k)` (world ← tcp) with `gripper`, and `cce`.
+pub fn scripted_output(
+    obs: &crate::Observation,
+    gripper: f64,
+    target: impl Fn(usize) -> crate::Pose,
+    cce: crate::Cce,
+) -> crate::ReasonerOutput {
+    let actions = (1..=10)
+        .map(|k| crate::Action {
+            tcp_target: target(k),
+            gripper,
+        })
+        .collect();
+    crate::ReasonerOutput {
+        chunk: crate::ActionChunk {
+            t0: obs.t,
+            dt: 0.1,
+            actions,
+        },
+        cce,
+    }
 }
 
 #[cfg(test)]

@@ -4,8 +4,8 @@ use super::local::*;
 use super::*;
 use crate::common::fixtures::{budget, episodes, parts, spring_wall};
 use hire_core::{
-    Action, ActionChunk, Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, Instant,
-    Limits, Observation, ReasonerOutput, RobotState,
+    Cce, ContactEntry, Executor, ExecutorCommand, ExecutorInput, Instant, Limits, Observation,
+    ReasonerOutput, RobotState,
 };
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 
@@ -213,27 +213,16 @@ struct Down;
 
 impl Reasoner for Down {
     fn reason(&mut self, obs: &Observation, _: &WrenchLog) -> hire_core::Result<ReasonerOutput> {
-        let actions = (1..=10)
-            .map(|k| {
-                let mut p = obs.tcp_pose;
-                p.translation.vector.z -= 0.002 * k as f64;
-                Action {
-                    tcp_target: p,
-                    gripper: 1.0,
-                }
-            })
-            .collect();
-        Ok(ReasonerOutput {
-            chunk: ActionChunk {
-                t0: obs.t,
-                dt: 0.1,
-                actions,
-            },
-            cce: Cce {
-                t: obs.t,
-                data: vec![0.1; 16],
-            },
-        })
+        let target = |k| {
+            let mut p = obs.tcp_pose;
+            p.translation.vector.z -= 0.002 * k as f64;
+            p
+        };
+        let cce = Cce {
+            t: obs.t,
+            data: vec![0.1; 16],
+        };
+        Ok(hire_core::testing::scripted_output(obs, 1.0, target, cce))
     }
 }
 

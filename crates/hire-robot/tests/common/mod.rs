@@ -2,10 +2,10 @@
 #![allow(dead_code)]
 
 use hire_core::{
-    Action, ActionChunk, Authority, AuthorityArbiter, BackendCommand, Cce, ContactEntry, Executor,
-    ExecutorCommand, ExecutorInput, ExecutorOutput, ExecutorParts, HybridCommand, HybridController,
-    ImeCommand, Instant, InteractionManifold, Limits, ManifoldConstraints, Observation, Policy,
-    Pose, Projection, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
+    Authority, AuthorityArbiter, BackendCommand, Cce, ContactEntry, Executor, ExecutorCommand,
+    ExecutorInput, ExecutorOutput, ExecutorParts, HybridCommand, HybridController, ImeCommand,
+    Instant, InteractionManifold, Limits, ManifoldConstraints, Observation, Policy, Pose,
+    Projection, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
 };
 use hire_robot::sim::double::{SpringWall, SpringWallConfig, WrenchScript};
 use hire_robot::sim::SimBackend;
@@ -55,23 +55,12 @@ impl Reasoner for ScriptReasoner {
             cce: cce.clone(),
         });
         // 10 actions at 10 Hz moving linearly from the current pose to the goal.
-        let actions = (1..=10)
-            .map(|i| Action {
-                tcp_target: hire_core::interpolate_pose(&obs.tcp_pose, &goal, i as f64 / 10.0),
-                gripper: 1.0,
-            })
-            .collect();
-        Ok(ReasonerOutput {
-            chunk: ActionChunk {
-                t0: obs.t,
-                dt: 0.1,
-                actions,
-            },
-            cce: Cce {
-                t: obs.t,
-                data: cce,
-            },
-        })
+        let target = |k| hire_core::interpolate_pose(&obs.tcp_pose, &goal, k as f64 / 10.0);
+        let cce = Cce {
+            t: obs.t,
+            data: cce,
+        };
+        Ok(hire_core::testing::scripted_output(obs, 1.0, target, cce))
     }
 }
 
