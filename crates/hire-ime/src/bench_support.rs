@@ -12,7 +12,7 @@ use crate::projection::{BoxProjector, QpConfig, QpProjector};
 use crate::Cartesian;
 use hire_core::{
     chart_command, AuthorityArbiter, Frame, HybridCommand, HybridController, ImeCommand, Instant,
-    InteractionManifold, Limits, Projector, RobotState, Wrench, WrenchSample,
+    InteractionManifold, Limits, ProjectionKind, Projector, RobotState, Wrench, WrenchSample,
 };
 use nalgebra::{DVector, Isometry3, Vector3, Vector6};
 use std::hint::black_box;
@@ -124,7 +124,7 @@ pub fn percentiles(n: usize, mut f: impl FnMut(usize)) -> (f64, f64) {
 
 /// A projector for `m`, begun at the chart origin.
 pub fn projector(m: &dyn InteractionManifold, config: &QpConfig) -> Box<dyn Projector> {
-    let mut p: Box<dyn Projector> = if m.name() == "cartesian" {
+    let mut p: Box<dyn Projector> = if m.projection() == ProjectionKind::Box {
         Box::new(BoxProjector::new())
     } else {
         Box::new(QpProjector::new(config.clone()))
@@ -204,10 +204,10 @@ pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
             m.as_ref(),
             &m.embed(0.0, &DVector::zeros(m.transverse_dim())),
         );
-        let line = if m.name() == "cartesian" {
-            let mut p = BoxProjector::new();
+        // Warm-up and timed projections of the raw stream, from the entry command.
+        let time = |p: &mut dyn Projector| {
             p.begin(&start);
-            let (med, p99) = percentiles(n, |i| {
+            percentiles(n, |i| {
                 black_box(p.project(
                     black_box(&raws[i % raws.len()]),
                     m.as_ref(),
@@ -215,23 +215,17 @@ pub fn projection_report(n: usize, qp: &QpConfig) -> Vec<String> {
                     None,
                     0.02,
                 ));
-            });
+            })
+        };
+        let line = if m.projection() == ProjectionKind::Box {
+            let (med, p99) = time(&mut BoxProjector::new());
             format!(
                 "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, box clamp)",
                 m.name()
             )
         } else {
             let mut p = QpProjector::new(qp.clone());
-            p.begin(&start);
-            let (med, p99) = percentiles(n, |i| {
-                black_box(p.project(
-                    black_box(&raws[i % raws.len()]),
-                    m.as_ref(),
-                    &limits,
-                    None,
-                    0.02,
-                ));
-            });
+            let (med, p99) = time(&mut p);
             format!(
                 "projection/{:<10} median {med:7.2} µs  p99 {p99:7.2} µs  (n = {n}, failures {}, mean {:.1} IPM iterations)",
                 m.name(),
