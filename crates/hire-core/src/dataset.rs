@@ -163,4 +163,14 @@ impl Episode {
         }
         log
     }
+
+    /// Indices of the reasoner samples at a decision point that `pick` accepts, in time order.
+    pub fn decision_samples(&self, pick: impl Fn(&DecisionPoint) -> bool) -> Vec<usize> {
+        self.reasoner
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.decision.as_ref().is_some_and(&pick))
+            .map(|(i, _)| i)
+            .collect()
+    }
 }

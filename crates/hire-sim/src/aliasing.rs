@@ -95,18 +95,7 @@ pub fn aliasing_report(episodes: &[Episode]) -> Vec<AliasRow> {
         names.sort();
         names.dedup();
         for name in names {
-            let of = |label: usize| -> Vec<usize> {
-                ep.reasoner
-                    .iter()
-                    .enumerate()
-                    .filter(|(_, r)| {
-                        r.decision
-                            .as_ref()
-                            .is_some_and(|d| key(d) == name && d.label == label)
-                    })
-                    .map(|(i, _)| i)
-                    .collect()
-            };
+            let of = |label: usize| ep.decision_samples(|d| key(d) == name && d.label == label);
             let (l0, l1) = (of(0), of(1));
             let idx = match rows.iter().position(|r| r.decision == name) {
                 Some(i) => i,

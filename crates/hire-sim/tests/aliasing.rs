@@ -105,18 +105,7 @@ fn pairs(ep: &Episode) -> Vec<(String, usize, usize)> {
     fams.dedup();
     let mut out = Vec::new();
     for f in fams {
-        let of = |label: usize| {
-            ep.reasoner
-                .iter()
-                .enumerate()
-                .filter(|(_, r)| {
-                    r.decision
-                        .as_ref()
-                        .is_some_and(|d| family(d) == f && d.label == label)
-                })
-                .map(|(i, _)| i)
-                .collect::<Vec<_>>()
-        };
+        let of = |label: usize| ep.decision_samples(|d| family(d) == f && d.label == label);
         if let (Some(&a), Some(&b)) = (of(0).last(), of(1).first()) {
             out.push((f, a, b));
         }

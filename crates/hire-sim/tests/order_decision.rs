@@ -38,16 +38,7 @@ fn forced(task: TaskKind, seed: u64, order: OrderDecision) -> Episode {
 
 /// The reasoner samples marked with the order decision, by index.
 fn marked(ep: &Episode, task: TaskKind) -> Vec<usize> {
-    ep.reasoner
-        .iter()
-        .enumerate()
-        .filter(|(_, r)| {
-            r.decision
-                .as_ref()
-                .is_some_and(|d| d.name == decision_name(task))
-        })
-        .map(|(i, _)| i)
-        .collect()
+    ep.decision_samples(|d| d.name == decision_name(task))
 }
 
 /// The contact events that ended before `t`, in order.
