@@ -6,6 +6,7 @@ use hire_baselines::common::flow_noise;
 use hire_baselines::forcevla::{
     load_balance_loss, train_forcevla, ForceVlaConfig, ForceVlaModel, ForceVlaReasoner, MoeFfn,
 };
+use hire_core::testing::max_abs_diff;
 use hire_core::Reasoner;
 use hire_isr::{synthetic, IsrDataset, TrainConfig};
 use rand::SeedableRng;
@@ -39,6 +40,11 @@ fn batch(
     (b, noise)
 }
 
+/// The values of a (reduced) routing tensor, flattened.
+fn values(t: candle_core::Result<Tensor>) -> Vec<f32> {
+    t.unwrap().flatten_all().unwrap().to_vec1().unwrap()
+}
+
 #[test]
 fn moe_routing_probabilities_and_weights() {
     let vm = VarMap::new();
@@ -50,32 +56,11 @@ fn moe_routing_probabilities_and_weights() {
         let (out, r) = moe.forward(&z).unwrap();
         assert_eq!(out.dims(), &[2, 5, 16]);
         assert_eq!(r.probs.dims(), &[2, 5, 4]);
-        let psum: Vec<f32> = r
-            .probs
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let psum = values(r.probs.sum(D::Minus1));
         assert!(psum.iter().all(|s| (s - 1.0).abs() < 1e-5), "{psum:?}");
-        let nsel: Vec<f32> = r
-            .selected
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let nsel = values(r.selected.sum(D::Minus1));
         assert!(nsel.iter().all(|n| *n == k as f32), "{nsel:?}");
-        let wsum: Vec<f32> = r
-            .weights
-            .sum(D::Minus1)
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let wsum = values(r.weights.sum(D::Minus1));
         if sums_to_one {
             assert!(
                 wsum.iter().all(|s| (s - 1.0).abs() < 1e-5),
@@ -83,14 +68,7 @@ fn moe_routing_probabilities_and_weights() {
             );
         } else {
             // Top-1 (Switch): the weight is the router probability of the chosen expert.
-            let pmax: Vec<f32> = r
-                .probs
-                .max(D::Minus1)
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let pmax = values(r.probs.max(D::Minus1));
             for (w, p) in wsum.iter().zip(&pmax) {
                 assert!((w - p).abs() < 1e-6 && *w < 1.0);
             }
@@ -205,14 +183,7 @@ fn act_shapes_save_load_identical_and_config_mismatch() {
     model.save(dir.path(), None).unwrap();
     let (back, _) = ForceVlaModel::load(dir.path(), Some(&cfg), &Device::Cpu).unwrap();
     let (a2, _) = back.act(&b.history, &b.inputs, &eps).unwrap();
-    let diff: f32 = (a - a2)
-        .unwrap()
-        .abs()
-        .unwrap()
-        .max_all()
-        .unwrap()
-        .to_scalar()
-        .unwrap();
+    let diff: f32 = max_abs_diff(&a, &a2);
     assert_eq!(diff, 0.0);
     let mut other = cfg.clone();
     other.experts = 3;
@@ -234,14 +205,7 @@ fn training_resumes_exactly_and_the_reasoner_decides() {
     let va = hire_isr::nn::named_vars(straight.varmap());
     let vb = hire_isr::nn::named_vars(resumed.varmap());
     for ((n, x), (_, y)) in va.iter().zip(&vb) {
-        let d: f32 = (x.as_tensor() - y.as_tensor())
-            .unwrap()
-            .abs()
-            .unwrap()
-            .max_all()
-            .unwrap()
-            .to_scalar()
-            .unwrap();
+        let d: f32 = max_abs_diff(x.as_tensor(), y.as_tensor());
         assert!(d < 1e-6, "{n}: {d}");
     }
     let mut r = ForceVlaReasoner::new(resumed, 0).unwrap();

@@ -1,5 +1,6 @@
 //! Test support shared by the workspace's crates (feature `testing`, for dev-dependencies):
-//! corrupted copies of files, and a check that a reader survives them.
+//! corrupted copies of files, a check that a reader survives them, a ramp wrench log, the
+//! largest difference of two tensors and a scripted reasoner's output.
 //!
 //! ```
 //! # let dir = tempfile::tempdir().unwrap();
@@ -101,6 +102,57 @@ pub fn check_reader<T, E: Display>(
     }
     std::fs::write(path, &original).expect("can restore the file");
     tally
+}
+
+/// A wrench log of `n` samples at 100 Hz from t = 0 whose sample `i` is the ramp force
+/// `(i, −i, i/2)` N and moment `(0, 0, i/100)` N·m (TCP frame): every sample differs, so a
+/// reordering, a shift in time or a dropped sample shows.
+pub fn ramp_log(n: u64) -> crate::WrenchLog {
+    let mut l = crate::WrenchLog::with_capacity(4096);
+    for i in 0..n {
+        let f = i as f64;
+        l.push(crate::WrenchSample {
+            t: crate::Instant::from_micros(i * 10_000),
+            wrench: crate::Wrench::new(
+                crate::Frame::Tcp,
+                nalgebra::Vector3::new(f, -f, 0.5 * f),
+                nalgebra::Vector3::new(0.0, 0.0, 0.01 * f),
+            ),
+        });
+    }
+    l
+}
+
+/// The largest `|a − b|` over all elements of two tensors of the same shape (a test's
+/// tolerance check; panics on a shape mismatch).
+pub fn max_abs_diff(a: &candle_core::Tensor, b: &candle_core::Tensor) -> f32 {
+    (a - b)
+        .and_then(|d| d.abs()?.flatten_all()?.max(0)?.to_scalar::<f32>())
+        .expect("tensors of the same shape")
+}
+
+/// What a scripted test reasoner returns at `obs`: a 1 s chunk of ten actions at 10 Hz from
+/// `obs.t`, action `k` (1 ..= 10) commanding `target(k)` (world ← tcp) with `gripper`, and `cce`.
+pub fn scripted_output(
+    obs: &crate::Observation,
+    gripper: f64,
+    target: impl Fn(usize) -> crate::Pose,
+    cce: crate::Cce,
+) -> crate::ReasonerOutput {
+    let actions = (1..=10)
+        .map(|k| crate::Action {
+            tcp_target: target(k),
+            gripper,
+        })
+        .collect();
+    crate::ReasonerOutput {
+        chunk: crate::ActionChunk {
+            t0: obs.t,
+            dt: 0.1,
+            actions,
+        },
+        cce,
+    }
 }
 
 #[cfg(test)]

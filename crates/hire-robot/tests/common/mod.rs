@@ -2,10 +2,10 @@
 #![allow(dead_code)]
 
 use hire_core::{
-    Action, ActionChunk, Authority, AuthorityArbiter, BackendCommand, Cce, ContactEntry, Executor,
-    ExecutorCommand, ExecutorInput, ExecutorOutput, ExecutorParts, HybridCommand, HybridController,
-    ImeCommand, Instant, InteractionManifold, Limits, ManifoldConstraints, Observation, Policy,
-    Pose, Projection, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
+    Authority, AuthorityArbiter, BackendCommand, Cce, ContactEntry, Executor, ExecutorCommand,
+    ExecutorInput, ExecutorOutput, ExecutorParts, HybridCommand, HybridController, ImeCommand,
+    Instant, InteractionManifold, Limits, ManifoldConstraints, Observation, Policy, Pose,
+    Projection, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
 };
 use hire_robot::sim::double::{SpringWall, SpringWallConfig, WrenchScript};
 use hire_robot::sim::SimBackend;
@@ -55,23 +55,12 @@ impl Reasoner for ScriptReasoner {
             cce: cce.clone(),
         });
         // 10 actions at 10 Hz moving linearly from the current pose to the goal.
-        let actions = (1..=10)
-            .map(|i| Action {
-                tcp_target: hire_core::interpolate_pose(&obs.tcp_pose, &goal, i as f64 / 10.0),
-                gripper: 1.0,
-            })
-            .collect();
-        Ok(ReasonerOutput {
-            chunk: ActionChunk {
-                t0: obs.t,
-                dt: 0.1,
-                actions,
-            },
-            cce: Cce {
-                t: obs.t,
-                data: cce,
-            },
-        })
+        let target = |k| hire_core::interpolate_pose(&obs.tcp_pose, &goal, k as f64 / 10.0);
+        let cce = Cce {
+            t: obs.t,
+            data: cce,
+        };
+        Ok(hire_core::testing::scripted_output(obs, 1.0, target, cce))
     }
 }
 
@@ -518,12 +507,7 @@ impl<B> Recorder<B> {
 }
 
 impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
-    fn name(&self) -> &str {
-        self.inner.name()
-    }
-    fn clock(&self) -> hire_robot::ClockKind {
-        self.inner.clock()
-    }
+    hire_robot::forward_backend!(inner: name, clock, set_mode, render, advance, task_status);
     fn reset(&mut self, seed: u64) -> hire_robot::Result<RobotState> {
         self.states.clear();
         self.sent.clear();
@@ -551,21 +535,9 @@ impl<B: hire_robot::RobotBackend> hire_robot::RobotBackend for Recorder<B> {
         self.sent.push((self.states.len(), cmd.clone()));
         self.inner.send(cmd)
     }
-    fn set_mode(&mut self, mode: hire_robot::ControlMode) -> hire_robot::Result<()> {
-        self.inner.set_mode(mode)
-    }
     fn stop(&mut self) -> hire_robot::Result<()> {
         self.stops += 1;
         self.inner.stop()
-    }
-    fn render(&mut self, view: &str) -> hire_robot::Result<Option<hire_core::Image>> {
-        self.inner.render(view)
-    }
-    fn advance(&mut self, dt: f64) -> hire_robot::Result<()> {
-        self.inner.advance(dt)
-    }
-    fn task_status(&mut self) -> hire_robot::TaskStatus {
-        self.inner.task_status()
     }
 }
 
