@@ -86,7 +86,10 @@ fn train_and_roll_out(method: &str, demos: &Path, work: &Path, episode_s: f64) {
         trainer
             .train(&cfg, task, 0, 3, &demos.join(task), &ckpt)
             .unwrap_or_else(|e| panic!("{method} on {task}: {e}"));
-        let mut policy = load_policy(&cfg, task, 0, &ckpt).unwrap();
+        // Trained with seed 0, loaded as the evaluator loads a rollout: with the rollout's
+        // own seed (a method must not take it for its training seed).
+        let mut policy = load_policy(&cfg, task, 1_000_007, &ckpt)
+            .unwrap_or_else(|e| panic!("{method} on {task} loads for a rollout seed: {e}"));
         assert!(policy.executor.is_none(), "{method} has no executor");
         let kind: TaskKind = task.parse().unwrap();
         let mut backend =

@@ -96,7 +96,7 @@ fn run_cell(method: &MethodConfig, task: &str, demos: &Path, work: &Path) {
         method.meta.name
     );
     // The same checkpoint through the runtime directly: the fast part ran, nothing failed.
-    let mut policy = hire_bench::sim_pipeline::load_policy(method, task, 0, &ck).unwrap();
+    let mut policy = hire_bench::sim_pipeline::load_policy(method, task, 1_000_007, &ck).unwrap();
     let kind: hire_sim::TaskKind = task.parse().unwrap();
     let mut backend =
         hire_robot::sim::hire_sim_adapter::hire_sim_backend(kind, 7, Default::default()).unwrap();

@@ -53,7 +53,7 @@ fn one_dagger_round_of_hire_trains_labels_and_resumes() {
     assert_eq!(step(&runner.checkpoint_dir(&cell)), isr_steps(4));
     assert_eq!(step(&ckpt), isr_steps(6));
     // The round's checkpoint loads as a policy.
-    hire_bench::sim_pipeline::load_policy(&method, "latch", 0, &ckpt).unwrap();
+    hire_bench::sim_pipeline::load_policy(&method, "latch", 1_000_007, &ckpt).unwrap();
     assert!(runner.checkpoint_dir(&cell).join(".done").exists());
     assert!(ckpt.join(".done").exists());
 }

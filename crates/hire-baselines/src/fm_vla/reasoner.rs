@@ -88,8 +88,12 @@ impl BaselineMethod for FmVlaMethod {
     }
 
     fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {
-        let cfg = config_of(req.parts, req.seed)?;
-        let (model, _) = FmVlaModel::load(&req.dir.join(DIR), Some(&cfg), &Device::Cpu)?;
+        // The checkpoint's init seed is its training seed; `req.seed` seeds only the flow
+        // noise (the evaluator loads every rollout with the rollout's own seed).
+        let dir = req.dir.join(DIR);
+        let trained = read_checkpoint::<FmVlaConfig>(&dir, FORMAT, None)?;
+        let cfg = config_of(req.parts, trained.model.isr.seed)?;
+        let (model, _) = FmVlaModel::load(&dir, Some(&cfg), &Device::Cpu)?;
         Ok(LoadedPolicy {
             reasoner: Box::new(FmVlaReasoner::new(model, req.seed)?),
             executor: None,

@@ -112,8 +112,12 @@ impl BaselineMethod for ForceVlaMethod {
     }
 
     fn load(&self, req: &LoadRequest<'_>) -> hire_core::Result<LoadedPolicy> {
-        let cfg = config_of(req.parts, req.seed)?;
-        let (model, _) = ForceVlaModel::load(&req.dir.join(DIR), Some(&cfg), &Device::Cpu)?;
+        // The checkpoint's init seed is its training seed; `req.seed` seeds only the flow
+        // noise (the evaluator loads every rollout with the rollout's own seed).
+        let dir = req.dir.join(DIR);
+        let trained = read_checkpoint::<ForceVlaConfig>(&dir, FORMAT, None)?;
+        let cfg = config_of(req.parts, trained.model.isr.seed)?;
+        let (model, _) = ForceVlaModel::load(&dir, Some(&cfg), &Device::Cpu)?;
         Ok(LoadedPolicy {
             reasoner: Box::new(ForceVlaReasoner::new(model, req.seed)?),
             executor: None,
