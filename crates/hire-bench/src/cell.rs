@@ -468,7 +468,7 @@ impl CellResult {
         dropped
     }
 
-    /// This result with wall time and machine blanked: what must agree between two runs of the
+    /// This result with wall time, machine and command line blanked: what must agree between two runs of the
     /// same cell (a sharded and an unsharded matrix, a rerun).
     pub fn outcome(&self) -> CellResult {
         let mut r = self.clone();
@@ -476,6 +476,7 @@ impl CellResult {
         r.provenance.host = String::new();
         r.provenance.cores = 0;
         r.provenance.commit = String::new();
+        r.provenance.command = None;
         r
     }
 }

@@ -77,6 +77,8 @@ fn sigkill_mid_training_then_rerun_equals_an_uninterrupted_run() {
         let text = std::fs::read(dir.join("cells").join(format!("{CELL}.json"))).unwrap();
         let mut v: serde_json::Value = serde_json::from_slice(&text).unwrap();
         v["wall_time_s"] = serde_json::Value::Null;
+        // The two runs' command lines differ in their --out dir.
+        v["provenance"]["command"] = serde_json::Value::Null;
         v
     };
     let (a, b) = (read(&whole), read(&killed));
