@@ -206,11 +206,18 @@ impl std::fmt::Display for StateGap {
     }
 }
 
+/// What the measured twist may add to a settled state's speed (linear m/s, angular rad/s):
+/// four times the norm of the default sensor's twist noise (σ 2 mm/s and 0.01 rad/s per axis,
+/// [`crate::SensorConfig::twist_noise`]). Decision states are settled by the true speed; the
+/// observation's speed is that plus the noise.
+pub const MEASURED_TWIST_ALLOWANCE: [f64; 2] = [4.0 * 1.732_1 * 0.002, 4.0 * 1.732_1 * 0.01];
+
 /// Whether two states look alike to a policy: at most 1 % of the pixels of any view change
 /// visibly in either channel (a whole-image mean would let dozens of fully changed pixels
 /// through), positions within 8 mm (both at the hover, 4 mm each), orientations within 1°,
 /// both settled ([`crate::tasks::DECISION_MAX_SPEED`], [`crate::tasks::DECISION_MAX_ANGULAR_SPEED`])
-/// and grippers within 0.01. `Err` says which bound failed; `Ok` gives the gap.
+/// (plus [`MEASURED_TWIST_ALLOWANCE`] for the measured twist's noise) and grippers within
+/// 0.01. `Err` says which bound failed; `Ok` gives the gap.
 pub fn check_aliased(a: &ReasonerSample, b: &ReasonerSample) -> Result<StateGap, String> {
     let views = "the two states carry different views";
     let gap = StateGap {
@@ -228,9 +235,9 @@ pub fn check_aliased(a: &ReasonerSample, b: &ReasonerSample) -> Result<StateGap,
         Some("positions more than 8 mm apart".into())
     } else if dr > 1f64.to_radians() {
         Some("orientations more than 1° apart".into())
-    } else if w > crate::tasks::DECISION_MAX_ANGULAR_SPEED + 1e-9 {
+    } else if w > crate::tasks::DECISION_MAX_ANGULAR_SPEED + MEASURED_TWIST_ALLOWANCE[1] {
         Some("turning".into())
-    } else if v > crate::tasks::DECISION_MAX_SPEED + 1e-9 {
+    } else if v > crate::tasks::DECISION_MAX_SPEED + MEASURED_TWIST_ALLOWANCE[0] {
         Some("moving".into())
     } else if dg > 0.01 {
         Some("grippers apart".into())

@@ -108,6 +108,8 @@ impl SimConfig {
         nonneg("sensor.force_noise", self.sensor.force_noise)?;
         nonneg("sensor.moment_noise", self.sensor.moment_noise)?;
         nonneg("sensor.bias_drift", self.sensor.bias_drift)?;
+        nonneg("sensor.twist_noise[0]", self.sensor.twist_noise[0])?;
+        nonneg("sensor.twist_noise[1]", self.sensor.twist_noise[1])?;
         for (k, p) in [
             (
                 "sensor.faults.dropout_prob",
@@ -227,6 +229,13 @@ pub struct SensorConfig {
     pub moment_noise: f64,
     /// Bias random-walk intensity (N/√s on forces; moments get 1/20 of it in N·m/√s).
     pub bias_drift: f64,
+    /// White noise σ of the measured TCP twist, per axis: linear (m/s) and angular (rad/s),
+    /// as a robot's velocity estimate from differentiated joint encoders carries. Without it
+    /// the twist of a settled state (below 1 mm/s) still tells where the arm came from,
+    /// which a linear probe reads at the aliased decision states (docs/tasks.md). Settings
+    /// written before it existed read as noise-free.
+    #[serde(default)]
+    pub twist_noise: [f64; 2],
     /// Fault injection.
     pub faults: SensorFaults,
 }
@@ -238,6 +247,7 @@ impl Default for SensorConfig {
             force_noise: 0.05,
             moment_noise: 0.003,
             bias_drift: 0.01,
+            twist_noise: [0.002, 0.01],
             faults: SensorFaults::default(),
         }
     }

@@ -126,3 +126,50 @@ impl FtSensor {
         self.bias
     }
 }
+
+/// The measured TCP twist: the true one plus white noise of
+/// [`SensorConfig::twist_noise`], drawn once per physics step from its own RNG stream (so the
+/// F/T sensor's draws stay what they were).
+#[derive(Debug, Clone)]
+pub struct TwistNoise {
+    sigma: [f64; 2],
+    rng: ChaCha8Rng,
+    sample: Vector6<f64>,
+}
+
+impl TwistNoise {
+    /// Noise of σ `sigma` (linear m/s, angular rad/s) from `rng`.
+    pub fn new(sigma: [f64; 2], rng: ChaCha8Rng) -> Self {
+        TwistNoise {
+            sigma,
+            rng,
+            sample: Vector6::zeros(),
+        }
+    }
+
+    /// Draw the next step's noise (nothing is drawn while σ is 0).
+    pub fn step(&mut self) {
+        for i in 0..6 {
+            let s = self.sigma[i / 3];
+            self.sample[i] = if s > 0.0 {
+                let z: f64 = StandardNormal.sample(&mut self.rng);
+                s * z
+            } else {
+                0.0
+            };
+        }
+    }
+
+    /// The measured twist (world frame) for the true linear `v` (m/s) and angular `w` (rad/s).
+    pub fn measure(
+        &self,
+        v: nalgebra::Vector3<f64>,
+        w: nalgebra::Vector3<f64>,
+    ) -> hire_core::Twist {
+        hire_core::Twist::new(
+            Frame::World,
+            v + self.sample.fixed_rows::<3>(0),
+            w + self.sample.fixed_rows::<3>(3),
+        )
+    }
+}

@@ -11,7 +11,7 @@ use crate::Result;
 use ::nalgebra::{Isometry3, Point3, Vector3, Vector6};
 use hire_core::dataset::{DecisionPoint, StageOutcome};
 use hire_core::{
-    BackendCommand, Frame, Image, Instant, Limits, Observation, Pose, RobotState, Twist, Wrench,
+    BackendCommand, Frame, Image, Instant, Limits, Observation, Pose, RobotState, Wrench,
     WrenchSample,
 };
 use rand::SeedableRng;
@@ -55,6 +55,7 @@ pub struct Sim {
     pub(crate) scene: Box<dyn TaskScene>,
     arm: ArmController,
     sensor: FtSensor,
+    twist_noise: crate::sensor::TwistNoise,
     t_us: u64,
     ext_world: Vector6<f64>,
     ext_filt: Vector6<f64>,
@@ -149,6 +150,10 @@ impl Sim {
         let mut sim = Sim {
             arm: ArmController::new(config.controller.clone(), &home),
             sensor: FtSensor::new(config.sensor.clone(), sensor_rng),
+            twist_noise: crate::sensor::TwistNoise::new(
+                config.sensor.twist_noise,
+                ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0xD1B5_4A32_D192_ED03) ^ 0x7715),
+            ),
             cfg: config,
             task_kind: task,
             seed,
@@ -274,7 +279,9 @@ impl Sim {
         RobotState {
             t: self.time(),
             tcp_pose: self.tcp_pose(),
-            tcp_twist: Twist::new(Frame::World, v_from_g(b.linvel()), v_from_g(b.angvel())),
+            tcp_twist: self
+                .twist_noise
+                .measure(v_from_g(b.linvel()), v_from_g(b.angvel())),
             wrench_tcp: self
                 .sensor
                 .latest()
@@ -366,6 +373,7 @@ impl Sim {
             b.add_torque(v_to_g(&(tau + env.fixed_rows::<3>(3))), true);
         }
         self.world.step();
+        self.twist_noise.step();
         self.t_us += (dt * 1e6).round() as u64;
         self.steps += 1;
         let (v1, w1) = {

@@ -41,10 +41,12 @@ fn aliased_pairs_render_alike_in_every_task() {
 
 /// A marked state is one where the tool waits: the robot state (its twist included) must not
 /// show which way the expert is about to go. Both labels of every decision keep being marked.
+/// Recorded with a noise-free twist, so that the observed twist is the true one.
 #[test]
 fn decision_states_are_settled_and_both_labels_are_marked() {
     for task in TaskKind::ALL {
-        let cfg = dataset_config(2, 5);
+        let mut cfg = dataset_config(2, 5);
+        cfg.sim.sensor.twist_noise = [0.0, 0.0];
         let eps = generate(task, &cfg, &parts).unwrap();
         let mut labels = std::collections::BTreeSet::new();
         for ep in &eps {

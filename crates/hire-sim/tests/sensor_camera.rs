@@ -102,3 +102,60 @@ fn depth_sees_through_the_transparent_object_but_intensity_does_not() {
         "silhouette {inten} vs table {side}"
     );
 }
+
+/// The measured twist of an arm holding still scatters with the configured σ per axis around
+/// the true (near-zero) velocity; without noise it is the body's own velocity.
+#[test]
+fn the_measured_twist_carries_the_configured_noise() {
+    let twist_at_rest = |twist_noise: [f64; 2]| {
+        let mut sim = Sim::new(
+            TaskKind::Latch,
+            4,
+            SimConfig {
+                sensor: SensorConfig {
+                    twist_noise,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+        )
+        .unwrap();
+        let mut cmd = Limits::default().hold(&sim.home(), 0.0);
+        cmd.hold = false;
+        (0..2000)
+            .map(|_| {
+                sim.step(&cmd);
+                *sim.robot_state().tcp_twist.as_vector()
+            })
+            .collect::<Vec<_>>()
+    };
+    let rms = |v: &[nalgebra::Vector6<f64>], i: usize| {
+        (v.iter().map(|t| t[i] * t[i]).sum::<f64>() / v.len() as f64).sqrt()
+    };
+    let quiet = twist_at_rest([0.0, 0.0]);
+    let noisy = twist_at_rest([0.002, 0.01]);
+    for i in 0..6 {
+        let sigma = if i < 3 { 0.002 } else { 0.01 };
+        assert!(
+            rms(&quiet, i) < 0.05 * sigma,
+            "axis {i}: {}",
+            rms(&quiet, i)
+        );
+        let r = rms(&noisy, i);
+        assert!(
+            (r - sigma).abs() < 0.15 * sigma,
+            "axis {i}: rms {r}, σ {sigma}"
+        );
+    }
+    assert!(SimConfig {
+        sensor: SensorConfig {
+            twist_noise: [-0.001, 0.0],
+            ..Default::default()
+        },
+        ..Default::default()
+    }
+    .validate()
+    .unwrap_err()
+    .to_string()
+    .contains("sensor.twist_noise[0]"));
+}
