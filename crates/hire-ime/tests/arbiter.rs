@@ -1,4 +1,6 @@
-//! The contact-hysteresis arbiter: timing, release requests, no chattering.
+//! The contact-hysteresis arbiter: timing, release requests, no chattering, parameter
+//! validation, thresholds exactly met, a clock that goes back, reset. (The later tests were
+//! written to kill surviving mutants of `arbiter.rs`; see docs/testing.md.)
 
 use hire_core::config::PartConfig;
 use hire_core::registry::ArbiterPlugin;
@@ -185,4 +187,192 @@ fn arbiters_build_from_the_registry() {
                 .unwrap();
         assert_eq!(a.update(&sample(0, 10.0)), Authority::Reasoner);
     }
+}
+
+#[test]
+fn every_invalid_parameter_is_refused_and_the_edges_are_accepted() {
+    let d = HysteresisParams::default;
+    let with = |f: &dyn Fn(&mut HysteresisParams)| {
+        let mut p = d();
+        f(&mut p);
+        p
+    };
+    let refused = [
+        ("onset_n = inf", with(&|p| p.onset_n = f64::INFINITY)),
+        ("onset_n = NaN", with(&|p| p.onset_n = f64::NAN)),
+        ("release_n = 0", with(&|p| p.release_n = 0.0)),
+        ("release_n = -0.5", with(&|p| p.release_n = -0.5)),
+        ("release_n = inf", with(&|p| p.release_n = f64::INFINITY)),
+        (
+            "release_n = onset_n",
+            with(&|p| {
+                p.release_n = 2.0;
+                p.onset_n = 2.0
+            }),
+        ),
+        ("onset_ms = inf", with(&|p| p.onset_ms = f64::INFINITY)),
+        ("onset_ms = -1", with(&|p| p.onset_ms = -1.0)),
+        ("release_ms = inf", with(&|p| p.release_ms = f64::INFINITY)),
+        ("release_ms = NaN", with(&|p| p.release_ms = f64::NAN)),
+        ("release_ms = -1", with(&|p| p.release_ms = -1.0)),
+    ];
+    for (what, p) in refused {
+        let e = ContactHysteresis::new(p).err();
+        assert!(e.is_some(), "{what} was accepted");
+        assert!(
+            e.unwrap().to_string().contains("contact-hysteresis."),
+            "{what}: the error names the key"
+        );
+    }
+    let accepted = [
+        (
+            "zero durations",
+            with(&|p| {
+                p.onset_ms = 0.0;
+                p.release_ms = 0.0
+            }),
+        ),
+        (
+            "release_n just below onset_n",
+            with(&|p| {
+                p.release_n = 1.999;
+                p.onset_n = 2.0
+            }),
+        ),
+    ];
+    for (what, p) in accepted {
+        assert!(ContactHysteresis::new(p).is_ok(), "{what} was refused");
+    }
+}
+
+/// A sample whose force norm is exactly `f` (along z only).
+fn exact(ms: u64, f: f64) -> WrenchSample {
+    WrenchSample {
+        t: Instant::from_micros(ms * 1000),
+        wrench: Wrench::new(Frame::Tcp, Vector3::new(0.0, 0.0, f), Vector3::zeros()),
+    }
+}
+
+#[test]
+fn a_clock_that_goes_back_restarts_the_run_and_a_repeated_time_does_not() {
+    // Clock back: the run above onset restarts from the next sample.
+    let mut a = arbiter();
+    a.update(&exact(0, 5.0));
+    a.update(&exact(10, 5.0));
+    assert_eq!(a.update(&exact(5, 5.0)), Authority::Reasoner);
+    assert_eq!(
+        a.update(&exact(20, 5.0)),
+        Authority::Reasoner,
+        "the clock went back at 5 ms: the run restarted"
+    );
+    assert_eq!(a.update(&exact(30, 5.0)), Authority::Reasoner);
+    assert_eq!(a.update(&exact(40, 5.0)), Authority::Executor);
+    // A repeated timestamp is evidence like any other sample: the run goes on.
+    let mut a = arbiter();
+    a.update(&exact(0, 5.0));
+    a.update(&exact(10, 5.0));
+    assert_eq!(a.update(&exact(10, 5.0)), Authority::Reasoner);
+    assert_eq!(
+        a.update(&exact(20, 5.0)),
+        Authority::Executor,
+        "20 ms above onset despite the repeated sample"
+    );
+}
+
+#[test]
+fn only_a_force_strictly_below_release_re_arms_after_an_asked_for_release() {
+    let p = HysteresisParams {
+        onset_n: 2.0,
+        onset_ms: 20.0,
+        release_n: 1.0,
+        release_ms: 150.0,
+    };
+    let mut a = ContactHysteresis::new(p).unwrap();
+    for i in 0..3 {
+        a.update(&exact(10 * i, 5.0));
+    }
+    assert_eq!(a.authority(), Authority::Executor);
+    a.request_release();
+    assert_eq!(a.update(&exact(30, 5.0)), Authority::Reasoner);
+    // Exactly at release_n: contact is not broken, onset stays disarmed.
+    a.update(&exact(40, 1.0));
+    for i in 5..10 {
+        assert_eq!(
+            a.update(&exact(10 * i, 5.0)),
+            Authority::Reasoner,
+            "no fresh onset after a force exactly at release_n"
+        );
+    }
+    // Just below: re-armed.
+    a.update(&exact(100, 0.999));
+    for i in 11..13 {
+        a.update(&exact(10 * i, 5.0));
+    }
+    assert_eq!(a.update(&exact(130, 5.0)), Authority::Executor);
+}
+
+#[test]
+fn a_force_exactly_at_a_threshold_is_no_evidence() {
+    let p = HysteresisParams {
+        onset_n: 2.0,
+        onset_ms: 20.0,
+        release_n: 1.0,
+        release_ms: 50.0,
+    };
+    let mut a = ContactHysteresis::new(p).unwrap();
+    for i in 0..10 {
+        assert_eq!(
+            a.update(&exact(10 * i, 2.0)),
+            Authority::Reasoner,
+            "exactly onset_n is not above it"
+        );
+    }
+    for i in 10..13 {
+        a.update(&exact(10 * i, 2.001));
+    }
+    assert_eq!(a.authority(), Authority::Executor);
+    for i in 13..30 {
+        assert_eq!(
+            a.update(&exact(10 * i, 1.0)),
+            Authority::Executor,
+            "exactly release_n is not below it"
+        );
+    }
+    for i in 30..35 {
+        a.update(&exact(10 * i, 0.999));
+    }
+    assert_eq!(a.update(&exact(350, 0.999)), Authority::Reasoner);
+}
+
+#[test]
+fn reset_forgets_authority_runs_clock_and_requests() {
+    let mut a = arbiter();
+    for i in 0..3 {
+        a.update(&exact(10 * i, 5.0));
+    }
+    assert_eq!(a.authority(), Authority::Executor);
+    a.request_release();
+    a.update(&exact(30, 5.0));
+    a.update(&exact(40, 5.0));
+    assert_eq!(a.transitions(), 2);
+    // Released and disarmed, with a release request pending and a clock at 1 s.
+    a.update(&exact(1000, 5.0));
+    a.request_release();
+    a.reset();
+    assert_eq!(a.authority(), Authority::Reasoner);
+    assert_eq!(a.transitions(), 0);
+    // A new episode's clock starts at 0 again, onset is armed, the old request is gone.
+    assert_eq!(a.update(&exact(0, 5.0)), Authority::Reasoner);
+    a.update(&exact(10, 5.0));
+    assert_eq!(
+        a.update(&exact(20, 5.0)),
+        Authority::Executor,
+        "a fresh onset right after reset"
+    );
+    assert_eq!(
+        a.update(&exact(30, 5.0)),
+        Authority::Executor,
+        "no release request survived the reset"
+    );
+    assert_eq!(a.transitions(), 1);
 }
