@@ -361,3 +361,31 @@ fn a_dead_reasoner_thread_is_a_policy_hold_not_a_backend_fault() {
         rec.end
     );
 }
+
+#[test]
+fn a_decision_in_flight_at_an_onset_is_discarded_on_the_wall_clock() {
+    // A slow reasoner thread (150 ms): the decision requested at 0.2 s is still in flight at
+    // the onset (contact from 0.22 s, onset after 20 ms), so it was planned without the
+    // contact trace and is discarded, not pushed into the blender.
+    let limits = Limits::default();
+    let mut reasoner = ScriptReasoner::new(hover);
+    reasoner.latency = std::time::Duration::from_millis(150);
+    let calls = reasoner.calls.clone();
+    let mut p = policy(reasoner, Some(executor_parts(RecExecutor::new())), &limits);
+    let mut b = scripted_backend(|t| if t >= 0.22 { 6.0 } else { 0.0 });
+    let mut c = cfg(0.6);
+    c.episode.clock = hire_robot::ClockMode::Wall;
+    // This test is about the discard, not deadlines: a loaded machine may miss some.
+    c.safety.deadline_misses_to_hold = u32::MAX;
+    let rec = run_episode(&mut p, &mut b, &c, 3).unwrap();
+    assert!(rec.holds.is_empty(), "{:?}", rec.holds);
+    let t = &rec.telemetry;
+    assert!(!t.intervals.is_empty(), "no onset");
+    let n = calls.lock().unwrap().len() as u64;
+    let discarded = t.reasoner_results_discarded;
+    assert!(
+        (1..=n).contains(&discarded),
+        "{discarded} results discarded of {n} decisions"
+    );
+    assert!(t.reasoner_decisions + discarded <= n);
+}
