@@ -32,17 +32,25 @@ fn run_with(seed: u64, cfg: ExpertConfig) -> hire_core::dataset::Episode {
     .unwrap()
 }
 
+/// Every stage of `ep` completed, without an overload.
+fn assert_completes(ep: &hire_core::dataset::Episode, seed: u64) {
+    assert!(
+        ep.meta.stages.iter().all(|s| s.success),
+        "seed {seed}: {:?}",
+        ep.meta.stages
+    );
+    assert!(
+        ep.meta.metrics["peak_force_n"] < 15.0,
+        "seed {seed}: overload"
+    );
+}
+
 #[test]
 fn expert_mates_and_demates() {
     for seed in [21, 22] {
         let ep = run(seed, None);
-        assert!(
-            ep.meta.stages.iter().all(|s| s.success),
-            "seed {seed}: {:?}",
-            ep.meta.stages
-        );
+        assert_completes(&ep, seed);
         assert_eq!(ep.meta.metrics["connector.clicked"], 1.0);
-        assert!(ep.meta.metrics["peak_force_n"] < 15.0);
         assert!(ep.intervals.iter().all(|i| i.manifold == "insertion"));
         let names: Vec<&str> = ep
             .reasoner
@@ -60,11 +68,7 @@ fn expert_mates_and_demates() {
 #[test]
 fn failed_acquisition_is_recovered_and_marked() {
     let ep = run(23, Some(Fault::ConnectorMissedAcquisition));
-    assert!(
-        ep.meta.stages.iter().all(|s| s.success),
-        "{:?}",
-        ep.meta.stages
-    );
+    assert_completes(&ep, 23);
     assert!(ep.meta.metrics["connector.failed_acquisitions"] >= 1.0);
     let names: Vec<&str> = ep
         .reasoner
@@ -101,13 +105,8 @@ fn an_aim_off_the_opening_is_found_by_the_spiral_search() {
                 ..Default::default()
             },
         );
-        assert!(
-            ep.meta.stages.iter().all(|s| s.success),
-            "seed {seed}: {:?}",
-            ep.meta.stages
-        );
+        assert_completes(&ep, seed);
         assert_eq!(ep.meta.metrics["connector.failed_acquisitions"], 0.0);
-        assert!(ep.meta.metrics["peak_force_n"] < 15.0);
         let r = first_interval_search_radius(&ep);
         assert!(
             r <= 0.0037,
