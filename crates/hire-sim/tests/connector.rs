@@ -16,6 +16,18 @@ fn run(seed: u64, fault: Option<Fault>) -> hire_core::dataset::Episode {
     )
 }
 
+/// An unperturbed episode whose first descent drifts beyond the chamfer's capture.
+fn run_search_demo(seed: u64) -> hire_core::dataset::Episode {
+    run_with(
+        seed,
+        ExpertConfig {
+            recovery_prob: 0.0,
+            search_offset_prob: 1.0,
+            ..Default::default()
+        },
+    )
+}
+
 fn run_with(seed: u64, cfg: ExpertConfig) -> hire_core::dataset::Episode {
     run_episode(
         TaskKind::Connector,
@@ -97,14 +109,7 @@ fn first_interval_search_radius(ep: &hire_core::dataset::Episode) -> f64 {
 fn an_aim_off_the_opening_is_found_by_the_spiral_search() {
     let mut widest: f64 = 0.0;
     for seed in [31, 32, 33, 34] {
-        let ep = run_with(
-            seed,
-            ExpertConfig {
-                recovery_prob: 0.0,
-                search_offset_prob: 1.0,
-                ..Default::default()
-            },
-        );
+        let ep = run_search_demo(seed);
         assert_completes(&ep, seed);
         assert_eq!(ep.meta.metrics["connector.failed_acquisitions"], 0.0);
         let r = first_interval_search_radius(&ep);
@@ -139,14 +144,7 @@ fn the_descent_drift_is_executed_but_not_labelled() {
         hire_sim::Truth::Connector(t) => t.socket_xy,
         _ => unreachable!(),
     };
-    let ep = run_with(
-        seed,
-        ExpertConfig {
-            recovery_prob: 0.0,
-            search_offset_prob: 1.0,
-            ..Default::default()
-        },
-    );
+    let ep = run_search_demo(seed);
     let entry = ep.intervals[0].entry.tcp_pose.translation.vector;
     let landed = ((entry.x - socket[0]).powi(2) + (entry.y - socket[1]).powi(2)).sqrt();
     assert!(landed > 0.002, "landed {landed} m off the axis");

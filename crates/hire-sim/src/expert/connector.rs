@@ -71,7 +71,6 @@ pub struct ConnectorExpert {
     path: Path,
     now: f64,
     t_ph: f64,
-    aim: [f64; 2],
     yaw_est: f64,
     target_xy: [f64; 2],
     /// Spiral search: the plug is on the face and has not dropped into the chamfer yet.
@@ -126,7 +125,6 @@ impl ConnectorExpert {
             path: Path::start(t0, sim.tcp_pose(), GRIP),
             now: t0,
             t_ph: t0,
-            aim: t.socket_xy,
             yaw_est: t.socket_yaw,
             target_xy: t.socket_xy,
             searching: false,
@@ -153,7 +151,7 @@ impl ConnectorExpert {
     /// A new approach from `from` at `t0` (s): the hover above the socket, then the descent,
     /// which drifts sideways by the attempt's [`Self::drift_for_attempt`].
     fn start_approach(&mut self, t0: f64, from: Pose) {
-        self.new_aim();
+        self.new_yaw_estimate();
         let (path, descent) = self.approach_path(t0, from);
         self.path = path;
         self.drift = Some((self.drift_for_attempt(), descent));
@@ -181,19 +179,19 @@ impl ConnectorExpert {
         [r * a.cos(), r * a.sin()]
     }
 
-    fn new_aim(&mut self) {
-        let t = &self.truth;
+    /// A fresh estimate of the socket's yaw for this attempt (the position error is the
+    /// descent's drift, [`Self::drift_for_attempt`]).
+    fn new_yaw_estimate(&mut self) {
         let n = self.noise;
-        self.aim = t.socket_xy;
-        self.yaw_est = t.socket_yaw + n * self.rng.random_range(-0.008..0.008);
+        self.yaw_est = self.truth.socket_yaw + n * self.rng.random_range(-0.008..0.008);
     }
 
-    /// The path to the hover above the aim and down into contact, and when its descent starts
-    /// (s).
+    /// The path to the hover above the socket and down into contact, and when its descent
+    /// starts (s).
     fn approach_path(&self, t0: f64, from: Pose) -> (Path, f64) {
         let hover = tool_down(
-            self.aim[0],
-            self.aim[1],
+            self.truth.socket_xy[0],
+            self.truth.socket_xy[1],
             SOCKET_TOP + HOVER_ABOVE,
             self.yaw_est,
         );
