@@ -45,13 +45,13 @@ pub(crate) fn expert_parts(
 }
 
 /// `ExpertConfig` from keyword arguments (`noise`, `recovery_prob`, `fault`,
-/// `approach_offset_prob`, `search_offset_prob`); unknown keys are errors naming them.
+/// `approach_offset_prob`); unknown keys are errors naming them.
 pub(crate) fn expert_config(kw: Option<&Bound<'_, PyDict>>) -> PyResult<ExpertConfig> {
     let t = toml_table(kw, "expert setting")?;
     let text = toml::to_string(&t).map_err(|e| err(format!("expert settings: {e}")))?;
     toml::from_str::<ExpertConfig>(&text).map_err(|e| {
         err(format!(
-            "expert settings: {} (keys: noise, recovery_prob, fault, approach_offset_prob, search_offset_prob)",
+            "expert settings: {} (keys: noise, recovery_prob, fault, approach_offset_prob)",
             e.message()
         ))
     })
@@ -90,7 +90,7 @@ pub struct Expert {
 #[pymethods]
 impl Expert {
     /// `Expert(env, controller="arm", **settings)`: settings are hire-sim's `ExpertConfig`
-    /// keys (`noise`, `recovery_prob`, `fault`, `approach_offset_prob`, `search_offset_prob`; defaults as in
+    /// keys (`noise`, `recovery_prob`, `fault`, `approach_offset_prob`; defaults as in
     /// hire-bench's demos). `controller`: `"arm"` (the hybrid command as the arm's command,
     /// shaped by the arm's own 1 kHz interpolator and force loop) or `"selection-hybrid"`
     /// (hire-ime's controller stepped once per 20 ms).
@@ -177,8 +177,7 @@ impl Expert {
                     let next =
                         Instant::from_micros(t.as_micros() + (CONTROL_DT * 1e6).round() as u64);
                     let a = st.chunk.as_ref().and_then(|c| c.sample(next));
-                    a.map(|a| script.execute(a, next.as_secs_f64()))
-                        .map(|a| HybridCommand::motion(a.tcp_target, a.gripper))
+                    a.map(|a| HybridCommand::motion(a.tcp_target, a.gripper))
                 }
                 Authority::Executor => Some(script.contact(sim)),
             }

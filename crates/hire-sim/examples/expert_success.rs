@@ -5,8 +5,7 @@
 //! Runs `episodes` expert demonstrations per task (default 40) on `threads` workers (default
 //! 2) and prints, per task: per-stage success k/n, the share of episodes with an injected
 //! perturbation, mean episode length, and wall time. With `images = 1` and an `out_dir` it
-//! writes the full dataset (safetensors + JSON) and reports its size. `SEARCH_OFFSET_PROB`
-//! overrides the connector expert's share of first aims beyond the chamfer's capture.
+//! writes the full dataset (safetensors + JSON) and reports its size.
 
 use hire_core::{AuthorityArbiter, HybridController};
 use hire_sim::dataset::{generate, write_dataset, DatasetConfig};
@@ -38,13 +37,8 @@ fn main() -> anyhow::Result<()> {
     let threads: usize = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(2);
     let images = args.get(3).map(|s| s == "1").unwrap_or(false);
     let out = args.get(4).cloned();
-    let mut expert = hire_sim::expert::ExpertConfig::default();
-    if let Ok(v) = std::env::var("SEARCH_OFFSET_PROB") {
-        expert.search_offset_prob = v.parse()?;
-    }
     for task in TaskKind::ALL {
         let cfg = DatasetConfig {
-            expert: expert.clone(),
             episodes: n,
             seed: 1,
             threads: Some(threads),

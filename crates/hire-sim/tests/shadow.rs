@@ -127,7 +127,6 @@ fn shadowing_the_nominal_expert_records_the_nominal_experts_own_episode() {
         recovery_prob: 0.0,
         fault: None,
         approach_offset_prob: 0.0,
-        search_offset_prob: 0.0,
         ..ExpertConfig::default()
     };
     let task = TaskKind::Latch;

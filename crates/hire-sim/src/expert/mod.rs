@@ -54,13 +54,13 @@ pub enum Fault {
 /// 2: hire-ime's `selection-hybrid` controller, which executes the experts' contact commands,
 ///    keeps its motion setpoint on the measured pose along force axes (bumpless switch): the
 ///    connector expert's backoff after a missed acquisition no longer overloads.
-/// 3: the connector expert no longer slides toward the true hole axis (which nothing the
-///    policy sees gives on the flat socket face): on the face it searches on a spiral about the
-///    contact point until the plug drops into the chamfer ([`connector`]); a share of its first
-///    descents drift beyond the chamfer's capture (`search_offset_prob`), and the missed
-///    acquisition drifts beyond the spiral's reach (10 mm), both executed but not labelled
-///    ([`Script::execute`]; the missed acquisition's aim was labelled 6.5 mm off before).
-pub const EXPERT_REVISION: u32 = 3;
+/// 3: (commit 87fc5aa) the connector expert searched on a spiral on the socket face instead of
+///    sliding toward the true hole axis, with an executed but unlabelled descent drift; over
+///    three `standard` training seeds HIRE completed 22 of 60 cycles on its demos against 32 of
+///    60 on revision 2's (results/standard-sweep/README.md, session 12).
+/// 4: revision 2's connector expert again (the same episodes as revision 2 for the same
+///    settings; the number moves on so that revision 3's caches are refused).
+pub const EXPERT_REVISION: u32 = 4;
 
 /// Expert behaviour settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -84,12 +84,6 @@ pub struct ExpertConfig {
     /// it stays an option until measured over three seeds.
     #[serde(default)]
     pub approach_offset_prob: f64,
-    /// Connector: probability that the first descent of an unperturbed episode drifts
-    /// 2.8–4.8 mm sideways, beyond the chamfer's capture, so that the demonstration shows the
-    /// spiral search on the socket face finding the opening (the search a policy whose aim is
-    /// off needs). The drift is executed, not labelled: the reasoner's labels stay on the aim. 0.25 by default (expert revision 3); 0 = every first aim within the
-    /// ±1.2 mm estimate noise.
-    pub search_offset_prob: f64,
     /// The order-only aliased decision ([`order`], docs/tasks.md#order-decisions): before the
     /// task, the expert taps two spots beside the task's first hover, a light tap and a firm
     /// press, in an order drawn per episode (or forced), settles at the hover and marks a
@@ -129,7 +123,6 @@ impl Default for ExpertConfig {
             recovery_prob: 0.2,
             fault: None,
             approach_offset_prob: 0.0,
-            search_offset_prob: 0.25,
             order_decision: OrderDecision::Off,
         }
     }
@@ -246,14 +239,8 @@ pub struct Tick {
 pub trait Script: Send {
     /// Advance the state machine at 1 kHz (after reading the sim).
     fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick;
-    /// The free-space target the expert plans for time `t` (s): its label.
+    /// The free-space target the expert plans for time `t` (s).
     fn plan(&self, t: f64) -> Action;
-    /// What the expert executes of the planned `action` at time `t` (s): the action itself,
-    /// unless the script injects a disturbance that it executes but does not label (DART-style
-    /// noise: the labels recorded from the disturbed states lead back to the plan).
-    fn execute(&self, action: Action, _t: f64) -> Action {
-        action
-    }
     /// The contact command now.
     fn contact(&mut self, sim: &Sim) -> HybridCommand;
     /// Whether the script has nothing left to do.
@@ -341,7 +328,6 @@ pub fn run_episode(
                     chunk = Some(make_chunk(script.as_ref(), t, rec));
                 }
                 if let Some(a) = chunk.as_ref().and_then(|c| c.sample(t)) {
-                    let a = script.execute(a, t.as_secs_f64());
                     hybrid = HybridCommand::motion(a.tcp_target, a.gripper);
                 }
             }

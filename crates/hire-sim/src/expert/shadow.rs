@@ -80,7 +80,6 @@ impl Shadow {
             recovery_prob: 0.0,
             fault: None,
             approach_offset_prob: 0.0,
-            search_offset_prob: 0.0,
             ..ExpertConfig::default()
         };
         arbiter.reset();
