@@ -7,7 +7,8 @@
 //!    the lower-cased word, modulo `vocab`); the robot state → one vector (TCP position (m),
 //!    rotation as axis-angle (rad), gripper (0..1), twist (m/s, rad/s), world frame).
 //! 2. The backbone embeds patches (linear + position), words (table + position) and the state
-//!    (linear), appends the `K` force-event tokens (+ a type embedding), and runs pre-LN
+//!    (linear), with `keypoints > 0` one spatial-softmax keypoint token per view
+//!    ([`crate::keypoints`]), appends the `K` force-event tokens (+ a type embedding), and runs pre-LN
 //!    transformer blocks with a key mask over the whole prefix (missing views and padded words
 //!    are masked), then a final LN.
 //! 3. CCE = masked mean of the final prefix features (see [`crate::nn::masked_mean`]).
@@ -15,6 +16,7 @@
 //! A larger (pretrained) backbone implements [`Backbone`] and registers with
 //! [`register_backbone!`](crate::register_backbone).
 
+use crate::keypoints::KeypointStem;
 use crate::nn::{linear, Block, LayerNorm, Linear};
 use crate::{Error, Result};
 use candle_core::{DType, Device, Module, Tensor};
@@ -42,6 +44,9 @@ pub struct ObsConfig {
     /// Append the current wrench to the state vector (forces × 0.1 N⁻¹, moments × 1 (N·m)⁻¹),
     /// for the `naive-force` baseline.
     pub state_wrench: bool,
+    /// Spatial-softmax keypoints per view (0 = none): one more token per view, the expected
+    /// image positions of `keypoints` learned feature maps ([`crate::keypoints`]).
+    pub keypoints: usize,
 }
 
 impl Default for ObsConfig {
@@ -54,6 +59,7 @@ impl Default for ObsConfig {
             max_words: 8,
             vocab: 1024,
             state_wrench: false,
+            keypoints: 0,
         }
     }
 }
@@ -80,6 +86,15 @@ impl ObsConfig {
                 format!(
                     "image_size = {} must be a positive multiple of patch = {}",
                     self.image_size, self.patch
+                ),
+            ));
+        }
+        if self.keypoints > 0 && !self.image_size.is_multiple_of(2) {
+            return Err(Error::invalid(
+                "obs",
+                format!(
+                    "keypoints = {} need an even image_size (got {}); set keypoints = 0",
+                    self.keypoints, self.image_size
                 ),
             ));
         }
@@ -321,8 +336,9 @@ impl Default for SmallTransformerParams {
     }
 }
 
-/// The default backbone: linear patch embedding, hashed word embedding, a state token, the
-/// force tokens, pre-LN transformer blocks.
+/// The default backbone: linear patch embedding, (with `obs.keypoints > 0`) one spatial-softmax
+/// keypoint token per view, hashed word embedding, a state token, the force tokens, pre-LN
+/// transformer blocks.
 #[derive(Debug, Clone)]
 pub struct SmallTransformer {
     width: usize,
@@ -332,6 +348,7 @@ pub struct SmallTransformer {
     word_pos: Tensor,
     state_embed: Linear,
     force_type: Tensor,
+    keypoints: Option<KeypointStem>,
     blocks: Vec<Block>,
     ln_f: LayerNorm,
 }
@@ -364,6 +381,9 @@ impl SmallTransformer {
             word_pos: vb.get_with_hints((obs.max_words, d), "word_pos", init)?,
             state_embed: linear(obs.state_dim(), d, vb.pp("state_embed"))?,
             force_type: vb.get_with_hints((1, d), "force_type", init)?,
+            keypoints: (obs.keypoints > 0)
+                .then(|| KeypointStem::new(obs, d, vb.pp("keypoints")))
+                .transpose()?,
             blocks: (0..p.layers)
                 .map(|i| Block::new(d, p.heads, p.ffn_mult, vb.pp(format!("block{i}"))))
                 .collect::<candle_core::Result<_>>()?,
@@ -395,8 +415,15 @@ impl Backbone for SmallTransformer {
             .broadcast_add(&self.word_pos)?;
         let state = self.state_embed.forward(&inp.state)?.unsqueeze(1)?;
         let ones = Tensor::ones((b, 1), DType::F32, inp.state.device())?;
-        let mut toks = vec![patches, words, state];
-        let mut masks = vec![inp.patch_mask.clone(), inp.word_mask.clone(), ones];
+        let mut toks = vec![patches];
+        let mut masks = vec![inp.patch_mask.clone()];
+        if let Some(kp) = &self.keypoints {
+            let (t, m) = kp.tokens(&inp.patches, &inp.patch_mask)?;
+            toks.push(t);
+            masks.push(m);
+        }
+        toks.extend([words, state]);
+        masks.extend([inp.word_mask.clone(), ones]);
         let k = force.dim(1)?;
         if k > 0 {
             toks.push(force.broadcast_add(&self.force_type)?);

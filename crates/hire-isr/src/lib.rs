@@ -55,6 +55,7 @@ pub mod encoder;
 pub mod error;
 pub mod expert;
 pub mod fused;
+pub mod keypoints;
 pub mod model;
 pub mod nn;
 pub mod params;

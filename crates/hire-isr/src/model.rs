@@ -136,6 +136,7 @@ impl IsrConfig {
                 max_words: 4,
                 vocab: 64,
                 state_wrench: false,
+                keypoints: 0,
             },
             expert: ExpertConfig {
                 layers: 1,

@@ -13,6 +13,10 @@
 //! let cfg = isr_config(&reasoner, None, None, 7).unwrap();
 //! assert_eq!((cfg.expert.horizon, cfg.seed), (10, 7));
 //! assert!((cfg.forecast.lambda - 0.1).abs() < 1e-12);
+//! assert_eq!(cfg.obs.keypoints, 0); // the default: no keypoint tokens
+//! let mut kp = reasoner.clone();
+//! kp.params.insert("keypoints".into(), toml::Value::Integer(16));
+//! assert_eq!(isr_config(&kp, None, None, 7).unwrap().obs.keypoints, 16);
 //! let mut bad = reasoner.clone();
 //! bad.params.insert("forecast_wieght".into(), toml::Value::Float(0.1));
 //! // A typo is named with its file, and with the keys it may have meant (own and backbone).
@@ -28,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 /// Keys of `[policy.reasoner]` that size the shared backbone and action expert (`window_s`
 /// first: [`BACKBONE_SIZE_KEYS`] are the rest).
-pub const BACKBONE_KEYS: [&str; 11] = [
+pub const BACKBONE_KEYS: [&str; 12] = [
     "window_s",
     "width",
     "layers",
@@ -40,6 +44,7 @@ pub const BACKBONE_KEYS: [&str; 11] = [
     "chunk",
     "flow_steps",
     "expert_layers",
+    "keypoints",
 ];
 
 /// [`BACKBONE_KEYS`] without `window_s`: the sizes of the methods whose backbone reads no
@@ -80,6 +85,10 @@ pub struct BackboneParams {
     pub flow_steps: usize,
     /// Action-expert layers.
     pub expert_layers: usize,
+    /// Spatial-softmax keypoints per camera view ([`crate::keypoints`]; 0 = none, the
+    /// default).
+    #[serde(default)]
+    pub keypoints: usize,
 }
 
 /// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head.
@@ -168,6 +177,7 @@ pub fn base_isr_config(p: &BackboneParams, seed: u64) -> IsrConfig {
     cfg.obs.patch = p.patch;
     cfg.obs.max_words = p.max_words;
     cfg.obs.vocab = p.vocab;
+    cfg.obs.keypoints = p.keypoints;
     cfg.expert.horizon = p.chunk;
     cfg.expert.flow_steps = p.flow_steps;
     cfg.expert.layers = p.expert_layers;

@@ -54,16 +54,24 @@ fn forecast_loss_matches_hand_computation() {
 
 #[test]
 fn one_backward_reaches_every_parameter() {
+    // With and without the spatial-softmax keypoint tokens (hire_isr::keypoints).
+    for keypoints in [0, 2] {
+        let mut cfg = IsrConfig::tiny();
+        cfg.obs.keypoints = keypoints;
+        backward_reaches_every_parameter(&cfg);
+    }
+}
+
+fn backward_reaches_every_parameter(cfg: &IsrConfig) {
     let ds = data(6, 0);
-    let cfg = IsrConfig::tiny();
-    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let model = IsrModel::new(cfg, &ds.stats(cfg), &Device::Cpu).unwrap();
     assert!(model.has_forecast());
     let t = Trainer::new(model, tiny_train(1)).unwrap();
     let r = t.model().config().build_resampler().unwrap();
     let batch = ds
         .batch(
             &[0, 1, 2, 3, 4, 5],
-            &cfg,
+            cfg,
             r.as_ref(),
             t.model().norm(),
             &Device::Cpu,

@@ -102,6 +102,7 @@ pub fn configs(
         patch: s.patch,
         max_words: s.max_words,
         vocab: s.vocab,
+        keypoints: s.keypoints,
         ..ObsConfig::default()
     };
     obs.validate().map_err(|e| rp.error(e.to_string()))?;
