@@ -58,6 +58,11 @@ fn expert_passes_every_stage_with_sane_metrics() {
         assert!(m["latch.normal_force_rmse_n"] < 0.5, "{m:?}");
         assert!(m["latch.radial_rmse_mm"] < 2.0, "{m:?}");
         assert!(m["latch.angular_rmse_deg"] < 3.0, "{m:?}");
+        // The handle ends on its stop, on its pivot and upright: after the quarter turn the
+        // cross looks as it did (the aliased return-home state relies on it).
+        assert!((m["latch.final_angle_deg"] - 90.0).abs() < 0.1, "{m:?}");
+        assert!(m["latch.final_drift_mm"] < 0.01, "{m:?}");
+        assert!(m["latch.final_tilt_deg"] < 0.01, "{m:?}");
         assert!(m["latch.radial_force_p95_n"].is_finite());
         assert!((m["latch.final_angle_deg"] - 90.0).abs() < 1.0);
         // One contact interval, rotation manifold with its pivot.

@@ -15,7 +15,8 @@
 //! radius [`contact_polar_radius`] of the scene's contact radius),
 //! `latch.normal_force_rmse_n` (plate normal force vs 3 N), `latch.radial_force_p95_n` (|radial
 //! force|, 95th percentile), `latch.contact_retention_pct` (steps with plate normal > 0.5 N and
-//! the arm touched, %).
+//! the arm touched, %). At the end: `latch.final_angle_deg`, and the joint's error,
+//! `latch.final_drift_mm` (the handle off its pivot) and `latch.final_tilt_deg`.
 
 use super::{mat, tool_down, GripperGeom, SceneCtx, Stages, TaskKind, TaskScene, Truth};
 use crate::config::Variation;
@@ -126,6 +127,10 @@ pub struct LatchScene {
     arms: Vec<ColliderHandle>,
     tool: Vec<ColliderHandle>,
     angle: f64,
+    /// The handle body's displacement from its pivot (m) and its tilt off the vertical (rad),
+    /// now: the joint's error.
+    drift: f64,
+    tilt: f64,
     arm_contact: bool,
     hub_contact: bool,
     stages: Stages,
@@ -182,6 +187,8 @@ impl LatchScene {
             arms: vec![],
             tool: vec![],
             angle: 0.0,
+            drift: 0.0,
+            tilt: 0.0,
             arm_contact: false,
             hub_contact: false,
             stages: Stages::new(TaskKind::Latch.stage_names()),
@@ -350,6 +357,10 @@ impl TaskScene for LatchScene {
         let q = q_from_g(*world.bodies[h].rotation());
         let x = q * Vector3::x();
         self.angle = x.y.atan2(x.x);
+        self.tilt = (q * Vector3::z()).angle(&Vector3::z());
+        let p = crate::convert::v_from_g(world.bodies[h].translation());
+        let zc = (HANDLE_Z[0] + HANDLE_Z[1]) / 2.0;
+        self.drift = (p - Vector3::new(self.pivot.x, self.pivot.y, zc)).norm();
         let mut arms = self.arms.clone();
         if let Some(hub) = self.hub {
             arms.push(hub);
@@ -428,6 +439,8 @@ impl TaskScene for LatchScene {
         };
         m.insert("latch.contact_retention_pct".into(), keep);
         m.insert("latch.final_angle_deg".into(), self.angle.to_degrees());
+        m.insert("latch.final_drift_mm".into(), self.drift * 1e3);
+        m.insert("latch.final_tilt_deg".into(), self.tilt.to_degrees());
         m.insert("peak_force_n".into(), self.peak_force);
         m
     }
