@@ -337,6 +337,29 @@ fn resnet18_branch_has_its_shape_and_trains_every_parameter() {
     every_parameter_gets_a_gradient(&cfg);
 }
 
+#[test]
+fn keypoint_branch_has_its_shape_and_trains_every_parameter() {
+    let cfg = ImeNetConfig {
+        visual: net::VisualEncoder::Keypoints,
+        ..tiny_cfg()
+    };
+    let m = net::train::build(&cfg, 1, &Device::Cpu).unwrap();
+    let s = cfg.image_size;
+    let img = Tensor::ones((3, 2, s, s), DType::F32, &Device::Cpu).unwrap();
+    assert_eq!(m.net.visual(&img).unwrap().dims(), &[3, cfg.visual_dim]);
+    let names: Vec<String> = m.varmap.data().lock().unwrap().keys().cloned().collect();
+    for want in [
+        "keypoints.conv0.weight",
+        "keypoints.maps.weight",
+        "keypoints.proj.weight",
+    ] {
+        assert!(names.iter().any(|n| n == want), "{want} not in {names:?}");
+    }
+    assert!(!names.iter().any(|n| n.starts_with("cnn.")), "{names:?}");
+    every_parameter_gets_a_gradient(&cfg);
+    executor_matches_training(&cfg);
+}
+
 fn every_parameter_gets_a_gradient(cfg: &ImeNetConfig) {
     let cfg = cfg.clone();
     let ds = dataset(&cfg, 4);

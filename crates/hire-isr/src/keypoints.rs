@@ -23,18 +23,83 @@ use crate::nn::{linear, Linear};
 use candle_core::{Device, Module, Result, Tensor, D};
 use candle_nn::{conv2d, Conv2d, Conv2dConfig, VarBuilder};
 
-/// Channels of the stem's two 3 × 3 convolutions.
+/// Channels of the ISR stem's two 3 × 3 convolutions.
 pub const STEM_CHANNELS: [usize; 2] = [16, 32];
 
-/// The keypoint stem (parameters under `vb`: `conv0`, `conv1`, `maps`, `proj`, `view_embed`).
+/// A spatial softmax over a small conv stem: images `[N, C, S, S]` → `K` keypoints
+/// `[N, K, 2]`, the expected (x, y) position in [−1, 1] of each of `K` learned feature maps
+/// (parameters under `vb`: `conv0`, `conv1`, `maps`). Steps 1–2 of the module docs; also the
+/// IME's `keypoints` visual encoder.
 #[derive(Debug, Clone)]
-pub struct KeypointStem {
+pub struct SpatialSoftmax {
     convs: [Conv2d; 2],
     maps: Conv2d,
-    proj: Linear,
-    view_embed: Tensor,
     /// `[(S/2)², 2]`: each feature-map pixel's (x, y) in [−1, 1].
     grid: Tensor,
+}
+
+impl SpatialSoftmax {
+    /// `channels` input channels, `stem` the two convolutions' channels, `keypoints` ≥ 1 maps,
+    /// images `image_size` pixels square (even).
+    pub fn new(
+        channels: usize,
+        stem: [usize; 2],
+        keypoints: usize,
+        image_size: usize,
+        vb: VarBuilder,
+    ) -> Result<Self> {
+        if keypoints == 0 || image_size < 2 || !image_size.is_multiple_of(2) {
+            candle_core::bail!(
+                "keypoints = {keypoints} needs ≥ 1 keypoint and an even image size (got {image_size})"
+            );
+        }
+        let pad1 = Conv2dConfig {
+            padding: 1,
+            ..Default::default()
+        };
+        let m = image_size / 2;
+        let mut grid = Vec::with_capacity(m * m * 2);
+        let coord = |i: usize| (2.0 * i as f32 + 1.0) / m as f32 - 1.0;
+        for y in 0..m {
+            for x in 0..m {
+                grid.push(coord(x));
+                grid.push(coord(y));
+            }
+        }
+        Ok(SpatialSoftmax {
+            convs: [
+                conv2d(channels, stem[0], 3, pad1, vb.pp("conv0"))?,
+                conv2d(stem[0], stem[1], 3, pad1, vb.pp("conv1"))?,
+            ],
+            maps: conv2d(
+                stem[1],
+                keypoints,
+                1,
+                Conv2dConfig::default(),
+                vb.pp("maps"),
+            )?,
+            grid: Tensor::from_vec(grid, (m * m, 2), &Device::Cpu)?,
+        })
+    }
+
+    /// The keypoints `[N, K, 2]` (x, y in [−1, 1]) of images `[N, C, S, S]`.
+    pub fn forward(&self, images: &Tensor) -> Result<Tensor> {
+        let x = conv(&self.convs[0], images, 2, 1, true)?;
+        let x = conv(&self.convs[1], &x, 1, 1, true)?;
+        let x = conv(&self.maps, &x, 1, 0, false)?;
+        let (n, k, h, w) = x.dims4()?;
+        let att = crate::fused::softmax(&x.reshape((n, k, h * w))?)?;
+        att.broadcast_matmul(&self.grid.to_device(att.device())?)
+    }
+}
+
+/// The ISR's keypoint tokens (parameters under `vb`: the [`SpatialSoftmax`]'s, `proj`,
+/// `view_embed`).
+#[derive(Debug, Clone)]
+pub struct KeypointStem {
+    softmax: SpatialSoftmax,
+    proj: Linear,
+    view_embed: Tensor,
     keypoints: usize,
     views: usize,
     image_size: usize,
@@ -59,32 +124,14 @@ impl KeypointStem {
     /// Build for `obs` (`obs.keypoints ≥ 1`, an even `obs.image_size`) with token width `d`.
     pub fn new(obs: &ObsConfig, d: usize, vb: VarBuilder) -> Result<Self> {
         let k = obs.keypoints;
-        if k == 0 || obs.image_size < 2 || !obs.image_size.is_multiple_of(2) {
-            candle_core::bail!(
-                "keypoints = {k} needs ≥ 1 keypoint and an even image_size (got {})",
-                obs.image_size
-            );
-        }
-        let pad1 = Conv2dConfig {
-            padding: 1,
-            ..Default::default()
-        };
-        let [c0, c1] = STEM_CHANNELS;
-        let m = obs.image_size / 2;
-        let mut grid = Vec::with_capacity(m * m * 2);
-        let coord = |i: usize| (2.0 * i as f32 + 1.0) / m as f32 - 1.0;
-        for y in 0..m {
-            for x in 0..m {
-                grid.push(coord(x));
-                grid.push(coord(y));
-            }
-        }
         Ok(KeypointStem {
-            convs: [
-                conv2d(obs.channels, c0, 3, pad1, vb.pp("conv0"))?,
-                conv2d(c0, c1, 3, pad1, vb.pp("conv1"))?,
-            ],
-            maps: conv2d(c1, k, 1, Conv2dConfig::default(), vb.pp("maps"))?,
+            softmax: SpatialSoftmax::new(
+                obs.channels,
+                STEM_CHANNELS,
+                k,
+                obs.image_size,
+                vb.clone(),
+            )?,
             proj: linear(2 * k, d, vb.pp("proj"))?,
             view_embed: vb.get_with_hints(
                 (obs.views.len(), d),
@@ -94,7 +141,6 @@ impl KeypointStem {
                     stdev: 0.02,
                 },
             )?,
-            grid: Tensor::from_vec(grid, (m * m, 2), &Device::Cpu)?,
             keypoints: k,
             views: obs.views.len(),
             image_size: obs.image_size,
@@ -119,12 +165,7 @@ impl KeypointStem {
 
     /// The keypoints `[B·V, K, 2]` (x, y in [−1, 1]) of images `[B·V, C, S, S]`.
     pub fn keypoints(&self, images: &Tensor) -> Result<Tensor> {
-        let x = conv(&self.convs[0], images, 2, 1, true)?;
-        let x = conv(&self.convs[1], &x, 1, 1, true)?;
-        let x = conv(&self.maps, &x, 1, 0, false)?;
-        let (bv, k, h, w) = x.dims4()?;
-        let att = crate::fused::softmax(&x.reshape((bv, k, h * w))?)?;
-        att.broadcast_matmul(&self.grid.to_device(att.device())?)
+        self.softmax.forward(images)
     }
 
     /// One token per view `[B, V, D]` and its mask `[B, V]` (a view is present where its first

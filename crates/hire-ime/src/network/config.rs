@@ -15,6 +15,12 @@ pub enum VisualEncoder {
     /// initialized (no ImageNet weights exist for the 2-channel depth + intensity view),
     /// global average pool, linear to `visual_dim`.
     Resnet18,
+    /// Spatial-softmax keypoints (`hire_isr::keypoints::SpatialSoftmax`): two 3×3
+    /// convolutions (`channels[0]`, stride 2; `channels[1]`, stride 1), a 1×1 convolution to
+    /// `channels[2]` feature maps, each map's softmax-expected image position (x, y), the
+    /// `2 · channels[2]` coordinates → linear + ReLU to `visual_dim`. Where things are in the
+    /// wrist view, which a global average pool discards.
+    Keypoints,
     /// No visual input (an ablation; the visual feature is zero).
     None,
 }

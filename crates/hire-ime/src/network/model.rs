@@ -270,10 +270,38 @@ impl Gru {
     }
 }
 
+/// See [`VisualEncoder::Keypoints`].
+struct Keypoints {
+    softmax: hire_isr::keypoints::SpatialSoftmax,
+    proj: Linear,
+}
+
+impl Keypoints {
+    fn new(cfg: &ImeNetConfig, vb: VarBuilder) -> Result<Self> {
+        let ch = cfg.channels;
+        Ok(Keypoints {
+            softmax: hire_isr::keypoints::SpatialSoftmax::new(
+                cfg.image_channels,
+                [ch[0], ch[1]],
+                ch[2],
+                cfg.image_size,
+                vb.clone(),
+            )?,
+            proj: linear(2 * ch[2], cfg.visual_dim, vb.pp("proj"))?,
+        })
+    }
+
+    fn forward(&self, img: &Tensor) -> Result<Tensor> {
+        let kp = self.softmax.forward(img)?;
+        self.proj.forward(&kp.flatten_from(1)?)?.relu()
+    }
+}
+
 /// The visual branch.
 enum Visual {
     SmallCnn(SmallCnn),
     Resnet18(Box<Resnet18>),
+    Keypoints(Keypoints),
 }
 
 impl Visual {
@@ -281,6 +309,7 @@ impl Visual {
         match self {
             Visual::SmallCnn(c) => c.forward(img),
             Visual::Resnet18(r) => r.forward(img),
+            Visual::Keypoints(k) => k.forward(img),
         }
     }
 }
@@ -310,6 +339,9 @@ impl ImeNet {
                 cfg,
                 vb.pp("resnet18"),
             )?))),
+            VisualEncoder::Keypoints => {
+                Some(Visual::Keypoints(Keypoints::new(cfg, vb.pp("keypoints"))?))
+            }
             VisualEncoder::None => None,
         };
         let gru = Gru::new(PHYS_FEATURES, cfg.gru_hidden, vb.pp("gru"))?;
