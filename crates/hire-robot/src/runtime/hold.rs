@@ -11,7 +11,7 @@ impl<'a> Runtime<'a> {
         // The last finite *measured* pose, never a commanded one: holding at a commanded pose
         // that the robot has not reached would move it.
         let pose = self.measured_pose;
-        self.last_transition = t;
+        self.transitions += 1;
         self.holds.push(HoldRecord {
             t,
             cause,

@@ -121,10 +121,11 @@ struct Runtime<'a> {
     /// The decision state (time, observed pose, ground truth) of the pending decision.
     pending_point: Option<(Instant, Pose, hire_core::dataset::DecisionPoint)>,
     decisions: Vec<DecisionRecord>,
-    /// When the in-flight decision was requested.
-    requested_at: Instant,
-    /// The last authority change or hold: decisions requested before it are stale.
-    last_transition: Instant,
+    /// Authority changes and holds so far, counted in the order they happen within a tick.
+    transitions: u64,
+    /// `transitions` when the in-flight decision was requested: a decision requested before
+    /// the last change or hold (even one later in the same tick) is stale.
+    requested_after: u64,
     consecutive_misses: u32,
     end: Option<EndReason>,
     lat: [LatencyRecorder; 5],
@@ -197,8 +198,8 @@ impl<'a> Runtime<'a> {
             in_flight: false,
             pending_point: None,
             decisions: Vec::new(),
-            requested_at: Instant::ZERO,
-            last_transition: Instant::ZERO,
+            transitions: 0,
+            requested_after: 0,
             consecutive_misses: 0,
             end: None,
             lat,

@@ -77,7 +77,7 @@ impl<'a> Runtime<'a> {
             {
                 Ok(()) => {
                     self.in_flight = true;
-                    self.requested_at = t;
+                    self.requested_after = self.transitions;
                 }
                 Err(TrySendError::Full(_)) => {}
                 Err(TrySendError::Disconnected(_)) => {
@@ -98,9 +98,10 @@ impl<'a> Runtime<'a> {
                 Ok(r) => {
                     self.in_flight = false;
                     self.lat[Loop::Reasoner as usize].record(r.latency_us);
-                    if self.requested_at < self.last_transition {
-                        // Planned before the last onset/release/hold: it has not seen the
-                        // contact trace (or the hold); re-plan instead.
+                    if self.requested_after != self.transitions {
+                        // Planned before the last onset/release/hold (a hold that began later
+                        // in the tick that asked included): it has not seen the contact trace
+                        // (or the hold); re-plan instead.
                         self.tel.reasoner_results_discarded += 1;
                         self.pending_point = None;
                     } else {

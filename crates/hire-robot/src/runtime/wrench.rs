@@ -94,7 +94,7 @@ impl<'a> Runtime<'a> {
         }
         let k = t.as_micros() / self.periods.control_us;
         self.authority = new;
-        self.last_transition = t;
+        self.transitions += 1;
         match new {
             Authority::Executor => {
                 let window = Duration::from_secs_f64(self.cfg.episode.onset_trace_s);
