@@ -16,7 +16,8 @@
 //! C-ABI shim (feature `flexiv`, or `flexiv-test-double` for a C model of the same ABI).
 
 //! # Public API
-//! - [`run_episode`]`(&mut Policy, &mut dyn RobotBackend, &RuntimeConfig, seed) -> EpisodeRecord`
+//! - [`run_episode`]`(&mut Policy, &mut dyn RobotBackend, &RuntimeConfig, seed) -> EpisodeRecord`;
+//!   [`run_episode_with_clock`] runs the wall-clock loop on a [`WallClock`] (a scripted one in tests).
 //! - [`RuntimeConfig`] (`[runtime]` TOML: [`Rates`], [`Blending`], [`SafetyConfig`], `Limits`,
 //!   [`EpisodeConfig`], [`RealtimeConfig`]) with [`RuntimeConfig::from_doc`] and `validate`.
 //! - [`RobotBackend`] (state, poll_wrench, send, set_mode, stop, render, advance, task_status,
@@ -59,7 +60,7 @@ pub use config::{
 };
 pub use error::{Error, Result};
 pub use faults::{Fault, FaultKind, FaultyBackend};
-pub use runtime::run_episode;
+pub use runtime::{run_episode, run_episode_with_clock, SystemClock, WallClock};
 pub use spec::BackendSpec;
 pub use telemetry::{
     write_json_atomic, AuthorityInterval, DecisionRecord, EndReason, EpisodeRecord, HoldRecord,

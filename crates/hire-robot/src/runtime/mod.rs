@@ -60,6 +60,7 @@ mod wrench;
 
 use reasoner::{reasoner_worker, FromReasoner, ReasonerLink, ToReasoner};
 use wall::drive_wall;
+pub use wall::{SystemClock, WallClock};
 
 /// Loops whose latency is recorded.
 #[derive(Debug, Clone, Copy)]
@@ -469,6 +470,19 @@ pub fn run_episode(
     cfg: &RuntimeConfig,
     seed: u64,
 ) -> Result<EpisodeRecord> {
+    run_episode_with_clock(policy, backend, cfg, seed, &mut SystemClock::new())
+}
+
+/// [`run_episode`] with the wall-clock loop on `wall_clock` (used only when the episode runs on the
+/// wall clock): a scripted [`WallClock`] tests the loop's waits, deadline accounting and
+/// catch-up without real time.
+pub fn run_episode_with_clock(
+    policy: &mut Policy,
+    backend: &mut dyn RobotBackend,
+    cfg: &RuntimeConfig,
+    seed: u64,
+    wall_clock: &mut dyn WallClock,
+) -> Result<EpisodeRecord> {
     cfg.validate()?;
     let clock = match cfg.episode.clock {
         ClockMode::Auto => backend.clock(),
@@ -534,7 +548,7 @@ pub fn run_episode(
             let ticks = std::thread::scope(|s| {
                 let worker = s.spawn(move || reasoner_worker(reasoner, wrx, wtx));
                 let mut link = ReasonerLink::Thread { tx, rx };
-                let ticks = drive_wall(&mut rt, backend, &mut link, cfg, max_ticks);
+                let ticks = drive_wall(&mut rt, backend, &mut link, cfg, max_ticks, wall_clock);
                 drop(link);
                 if worker.join().is_err() && rt.end.is_none() {
                     rt.end = Some(EndReason::BackendError {
