@@ -47,9 +47,10 @@ impl Clock {
     }
 }
 
-/// Waits (a hang guard, not a timing check: a test double must not block a test forever).
+/// Waits (with a hang guard, not a timing check: if the control loop dies, as under a
+/// mutant that panics in it, the reasoner thread must still end for the test to fail).
 fn wait_for(mut done: impl FnMut() -> bool) {
-    let give_up = std::time::Instant::now() + Duration::from_secs(60);
+    let give_up = std::time::Instant::now() + Duration::from_secs(10);
     while !done() && std::time::Instant::now() < give_up {
         std::thread::sleep(Duration::from_micros(200));
     }
