@@ -60,6 +60,7 @@ mod wrench;
 
 use reasoner::{reasoner_worker, FromReasoner, ReasonerLink, ToReasoner};
 use wall::drive_wall;
+pub use wall::{SystemClock, WallClock};
 
 /// Loops whose latency is recorded.
 #[derive(Debug, Clone, Copy)]
@@ -121,10 +122,11 @@ struct Runtime<'a> {
     /// The decision state (time, observed pose, ground truth) of the pending decision.
     pending_point: Option<(Instant, Pose, hire_core::dataset::DecisionPoint)>,
     decisions: Vec<DecisionRecord>,
-    /// When the in-flight decision was requested.
-    requested_at: Instant,
-    /// The last authority change or hold: decisions requested before it are stale.
-    last_transition: Instant,
+    /// Authority changes and holds so far, counted in the order they happen within a tick.
+    transitions: u64,
+    /// `transitions` when the in-flight decision was requested: a decision requested before
+    /// the last change or hold (even one later in the same tick) is stale.
+    requested_after: u64,
     consecutive_misses: u32,
     end: Option<EndReason>,
     lat: [LatencyRecorder; 5],
@@ -197,8 +199,8 @@ impl<'a> Runtime<'a> {
             in_flight: false,
             pending_point: None,
             decisions: Vec::new(),
-            requested_at: Instant::ZERO,
-            last_transition: Instant::ZERO,
+            transitions: 0,
+            requested_after: 0,
             consecutive_misses: 0,
             end: None,
             lat,
@@ -468,6 +470,19 @@ pub fn run_episode(
     cfg: &RuntimeConfig,
     seed: u64,
 ) -> Result<EpisodeRecord> {
+    run_episode_with_clock(policy, backend, cfg, seed, &mut SystemClock::new())
+}
+
+/// [`run_episode`] with the wall-clock loop on `wall_clock` (used only when the episode runs on the
+/// wall clock): a scripted [`WallClock`] tests the loop's waits, deadline accounting and
+/// catch-up without real time.
+pub fn run_episode_with_clock(
+    policy: &mut Policy,
+    backend: &mut dyn RobotBackend,
+    cfg: &RuntimeConfig,
+    seed: u64,
+    wall_clock: &mut dyn WallClock,
+) -> Result<EpisodeRecord> {
     cfg.validate()?;
     let clock = match cfg.episode.clock {
         ClockMode::Auto => backend.clock(),
@@ -533,7 +548,7 @@ pub fn run_episode(
             let ticks = std::thread::scope(|s| {
                 let worker = s.spawn(move || reasoner_worker(reasoner, wrx, wtx));
                 let mut link = ReasonerLink::Thread { tx, rx };
-                let ticks = drive_wall(&mut rt, backend, &mut link, cfg, max_ticks);
+                let ticks = drive_wall(&mut rt, backend, &mut link, cfg, max_ticks, wall_clock);
                 drop(link);
                 if worker.join().is_err() && rt.end.is_none() {
                     rt.end = Some(EndReason::BackendError {
