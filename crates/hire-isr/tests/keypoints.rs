@@ -134,15 +134,8 @@ fn every_stem_parameter_gets_a_gradient() {
     let vars = vm.data().lock().unwrap();
     assert_eq!(vars.len(), 9, "{:?}", vars.keys().collect::<Vec<_>>());
     for (name, v) in vars.iter() {
-        let g = grads.get(v.as_tensor()).map(|g| {
-            g.abs()
-                .unwrap()
-                .max_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        });
-        assert!(g.unwrap_or(0.0) > 0.0, "no gradient for {name}");
+        let g = hire_isr::train::grad_norm(&grads, &[(name.clone(), v.clone())]).unwrap();
+        assert!(g > 0.0, "no gradient for {name}");
     }
 }
 
