@@ -7,6 +7,7 @@
 //! name and shape against the model the config builds; a mismatch names the file and what
 //! failed.
 
+use crate::expert::ExpertConfig;
 use crate::model::{IsrConfig, IsrModel, NormStats};
 use crate::train::TrainConfig;
 use crate::{Error, Result};
@@ -91,8 +92,9 @@ pub fn read_meta(dir: &Path) -> Result<CheckpointMeta> {
 }
 
 /// Load a model from checkpoint directory `dir`. With `expected`, the stored model config
-/// must equal it (the initialization `seed` excepted: it does not change what the weights
-/// mean); otherwise the error lists every differing key.
+/// must equal it (the initialization `seed` and the inference noise scale excepted: they do
+/// not change what the weights mean; the model takes the expected noise scale); otherwise the
+/// error lists every differing key.
 pub fn load(
     dir: &Path,
     expected: Option<&IsrConfig>,
@@ -103,6 +105,10 @@ pub fn load(
     if let Some(exp) = expected {
         let exp = &IsrConfig {
             seed: meta.model.seed,
+            expert: ExpertConfig {
+                noise_scale: meta.model.expert.noise_scale,
+                ..exp.expert.clone()
+            },
             ..exp.clone()
         };
         if exp != &meta.model {
@@ -116,12 +122,18 @@ pub fn load(
             ));
         }
     }
-    let model = IsrModel::build(
-        &meta.model,
-        &meta.norm,
-        device,
-        &cfg_path.display().to_string(),
-    )?;
+    // Inference settings come from the expected config, the weights' meaning from the stored.
+    let built = match expected {
+        Some(exp) => IsrConfig {
+            expert: ExpertConfig {
+                noise_scale: exp.expert.noise_scale,
+                ..meta.model.expert.clone()
+            },
+            ..meta.model.clone()
+        },
+        None => meta.model.clone(),
+    };
+    let model = IsrModel::build(&built, &meta.norm, device, &cfg_path.display().to_string())?;
     LAYOUT.load_weights(dir, &crate::nn::named_vars(model.varmap()), Extra::Reject)?;
     Ok((model, meta))
 }

@@ -39,6 +39,10 @@ pub struct ExpertConfig {
     pub beta_beta: f64,
     /// Sinusoidal frequencies of the flow-time embedding.
     pub time_freqs: usize,
+    /// σ of the noise the inference integrates from (1: the training distribution; below 1
+    /// the samples move toward the conditional mode, 0 integrates from the noise's mean). An
+    /// inference setting: a checkpoint loads under any value.
+    pub noise_scale: f64,
 }
 
 impl Default for ExpertConfig {
@@ -53,6 +57,7 @@ impl Default for ExpertConfig {
             beta_alpha: 1.5,
             beta_beta: 1.0,
             time_freqs: 16,
+            noise_scale: 1.0,
         }
     }
 }
@@ -112,6 +117,12 @@ impl ActionExpert {
             candle_core::bail!(
                 "expert: heads = {} must divide width = {width}; horizon and flow_steps ≥ 1",
                 cfg.heads
+            );
+        }
+        if !(cfg.noise_scale >= 0.0 && cfg.noise_scale.is_finite()) {
+            candle_core::bail!(
+                "expert: noise_scale = {} must be a finite number ≥ 0",
+                cfg.noise_scale
             );
         }
         let layers = (0..cfg.layers)

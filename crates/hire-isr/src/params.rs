@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 /// Keys of `[policy.reasoner]` that size the shared backbone and action expert (`window_s`
 /// first: [`BACKBONE_SIZE_KEYS`] are the rest).
-pub const BACKBONE_KEYS: [&str; 12] = [
+pub const BACKBONE_KEYS: [&str; 13] = [
     "window_s",
     "width",
     "layers",
@@ -45,6 +45,7 @@ pub const BACKBONE_KEYS: [&str; 12] = [
     "flow_steps",
     "expert_layers",
     "keypoints",
+    "noise_scale",
 ];
 
 /// [`BACKBONE_KEYS`] without `window_s`: the sizes of the methods whose backbone reads no
@@ -89,6 +90,14 @@ pub struct BackboneParams {
     /// default).
     #[serde(default)]
     pub keypoints: usize,
+    /// σ of the flow noise at inference ([`crate::expert::ExpertConfig::noise_scale`];
+    /// default 1).
+    #[serde(default = "default_noise_scale")]
+    pub noise_scale: f64,
+}
+
+fn default_noise_scale() -> f64 {
+    1.0
 }
 
 /// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head.
@@ -180,6 +189,7 @@ pub fn base_isr_config(p: &BackboneParams, seed: u64) -> IsrConfig {
     cfg.obs.keypoints = p.keypoints;
     cfg.expert.horizon = p.chunk;
     cfg.expert.flow_steps = p.flow_steps;
+    cfg.expert.noise_scale = p.noise_scale;
     cfg.expert.layers = p.expert_layers;
     cfg
 }

@@ -89,11 +89,13 @@ pub fn decision_inputs(
     Ok((hist, PrefixInputs::from_encodings(&[&enc], device)?))
 }
 
-/// Standard-normal flow noise `[1, H, 7]` for one decision, drawn from `rng` in row order.
+/// Normal flow noise `[1, H, 7]` of σ = `e.noise_scale` for one decision, drawn from `rng` in
+/// row order (the same draws whatever the scale).
 pub fn decision_noise(rng: &mut ChaCha8Rng, e: &ExpertConfig, device: &Device) -> Result<Tensor> {
     let n = e.horizon * ACTION_DIM;
+    let scale = e.noise_scale as f32;
     let eps: Vec<f32> = (0..n)
-        .map(|_| rng.sample::<f32, _>(StandardNormal))
+        .map(|_| scale * rng.sample::<f32, _>(StandardNormal))
         .collect();
     Ok(Tensor::from_vec(eps, (1, e.horizon, ACTION_DIM), device)?)
 }

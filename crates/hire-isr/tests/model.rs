@@ -339,3 +339,37 @@ fn corrupted_checkpoint_files_give_errors_naming_the_file_never_a_panic() {
     }
     assert!(read().is_ok(), "the originals are restored");
 }
+
+#[test]
+fn noise_scale_is_an_inference_setting_and_zero_makes_decisions_seed_free() {
+    let ds = data(3, 6);
+    let cfg = IsrConfig::tiny();
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    checkpoint::save(dir.path(), &model, None, None).unwrap();
+    let (s, log) = ds.sample(1).unwrap();
+    let decide = |cfg: &IsrConfig, seed: u64| {
+        let mut r = IsrReasoner::load(dir.path(), Some(cfg), &Device::Cpu, seed).unwrap();
+        r.reason(&s.obs, log).unwrap()
+    };
+    // Trained (saved) at scale 1, it loads under scale 0, and the loaded model uses 0: two
+    // noise seeds then give the same chunk, which they do not at scale 1.
+    let mut zero = cfg.clone();
+    zero.expert.noise_scale = 0.0;
+    assert_eq!(decide(&zero, 1), decide(&zero, 2));
+    assert_ne!(decide(&cfg, 1).chunk, decide(&cfg, 2).chunk);
+    // A scale between: the same draws, scaled, so the chunk differs from both ends.
+    let mut half = cfg.clone();
+    half.expert.noise_scale = 0.5;
+    let h = decide(&half, 1).chunk;
+    assert_ne!(h, decide(&zero, 1).chunk);
+    assert_ne!(h, decide(&cfg, 1).chunk);
+    // A negative scale is refused with the key's name.
+    let mut bad = cfg.clone();
+    bad.expert.noise_scale = -1.0;
+    let err = IsrModel::new(&bad, &ds.stats(&bad), &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("noise_scale"), "{err}");
+}

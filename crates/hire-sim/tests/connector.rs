@@ -44,12 +44,26 @@ fn assert_completes(ep: &hire_core::dataset::Episode, seed: u64) {
     );
 }
 
+/// The plug first touched between `lo` and `hi` mm from the hole axis, and the share of that
+/// offset toward the socket's nominal position is no larger than the offset.
+fn assert_touch_within(ep: &hire_core::dataset::Episode, lo: f64, hi: f64) {
+    let m = &ep.meta.metrics;
+    let lateral = m["connector.touch_lateral_mm"];
+    assert!(
+        (lo..hi).contains(&lateral),
+        "first touch {lateral} mm off the axis"
+    );
+    let toward = m["connector.touch_toward_nominal_mm"];
+    assert!(toward.abs() <= lateral + 1e-9, "{toward} of {lateral} mm");
+}
+
 #[test]
 fn expert_mates_and_demates() {
     for seed in [21, 22] {
         let ep = run(seed, None);
         assert_completes(&ep, seed);
         assert_eq!(ep.meta.metrics["connector.clicked"], 1.0);
+        assert_touch_within(&ep, 0.0, 2.0);
         assert!(ep.intervals.iter().all(|i| i.manifold == "insertion"));
         let names: Vec<&str> = ep
             .reasoner
@@ -69,6 +83,8 @@ fn failed_acquisition_is_recovered_and_marked() {
     let ep = run(23, Some(Fault::ConnectorMissedAcquisition));
     assert_completes(&ep, 23);
     assert!(ep.meta.metrics["connector.failed_acquisitions"] >= 1.0);
+    // The fault aims 6.5 mm beside the socket: the first touch is that far off the axis.
+    assert_touch_within(&ep, 4.0, 9.0);
     let names: Vec<&str> = ep
         .reasoner
         .iter()

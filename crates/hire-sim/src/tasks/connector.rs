@@ -80,6 +80,10 @@ pub struct ConnectorScene {
     overload: bool,
     peak: f64,
     max_depth: f64,
+    /// The middle of the socket position's range (world x, y; m).
+    nominal: [f64; 2],
+    /// The plug tip relative to the hole axis at the first touch (world x, y; m).
+    first_touch: Option<::nalgebra::Vector2<f64>>,
 }
 
 impl ConnectorScene {
@@ -106,6 +110,7 @@ impl ConnectorScene {
             }
         };
         ConnectorScene {
+            nominal: [0.5 * (rx[0] + rx[1]), 0.5 * (ry[0] + ry[1])],
             xy: [draw(rng, rx), draw(rng, ry)],
             yaw: draw(rng, ryaw),
             wall_friction: overlay.wall_friction,
@@ -122,6 +127,7 @@ impl ConnectorScene {
             overload: false,
             peak: 0.0,
             max_depth: -1.0,
+            first_touch: None,
         }
     }
 
@@ -303,6 +309,9 @@ impl TaskScene for ConnectorScene {
                     .is_some_and(|c| c.has_any_active_contact())
             })
         });
+        if self.touching && self.first_touch.is_none() {
+            self.first_touch = Some(p.xy() - ::nalgebra::Vector2::new(self.xy[0], self.xy[1]));
+        }
         let f = ctx.ext_world.fixed_rows::<3>(0).norm();
         self.peak = self.peak.max(f);
         if f > 15.0 {
@@ -339,7 +348,7 @@ impl TaskScene for ConnectorScene {
     }
 
     fn metrics(&self) -> BTreeMap<String, f64> {
-        BTreeMap::from([
+        let mut m = BTreeMap::from([
             ("connector.max_depth_mm".into(), self.max_depth * 1000.0),
             ("connector.failed_acquisitions".into(), self.failed as f64),
             (
@@ -347,7 +356,24 @@ impl TaskScene for ConnectorScene {
                 f64::from(u8::from(self.clicked)),
             ),
             ("peak_force_n".into(), self.peak),
-        ])
+        ]);
+        if let Some(d) = self.first_touch {
+            // Where the plug first touched, from the hole axis, and how much of that lies
+            // toward the middle of the socket's range: a policy that aims at where the socket
+            // usually is lands with a positive share.
+            m.insert("connector.touch_lateral_mm".into(), d.norm() * 1000.0);
+            let to_nominal = ::nalgebra::Vector2::new(
+                self.nominal[0] - self.xy[0],
+                self.nominal[1] - self.xy[1],
+            );
+            if to_nominal.norm() > 1e-6 {
+                m.insert(
+                    "connector.touch_toward_nominal_mm".into(),
+                    d.dot(&to_nominal.normalize()) * 1000.0,
+                );
+            }
+        }
+        m
     }
 
     fn finished(&self) -> bool {

@@ -1,0 +1,183 @@
+//! How precisely the connector's wrist view tells where the socket is: a kernel ridge
+//! regression from the view's pixels (depth and intensity) to the socket's position, fitted
+//! on expert demos and scored by 5-fold cross-validation grouped by episode.
+//!
+//! Two targets, each against the constant predictor (the spread of the target itself):
+//! - **home**: the socket's offset from its nominal position, from the first frame (the TCP
+//!   at the task's home pose in every episode), the view the policy's first chunk aims from;
+//! - **approach**: the socket relative to the TCP (world x, y), from every free-space frame
+//!   before the first contact.
+//!
+//! A policy cannot aim better than the information its view carries: if the probe's error is
+//! near the constant predictor's, the pixels do not resolve the socket's ±3 mm.
+//!
+//! `SUPERSAMPLE=s IMAGE=px cargo run --release -p hire-sim --example aim_probe -- [episodes] [seed]`
+//! (defaults: 150 episodes, seed 0; rays per pixel side 1, 48 px).
+
+use hire_sim::dataset::generate;
+use hire_sim::expert::RecordConfig;
+use hire_sim::testing::{dataset_config, parts};
+use hire_sim::{Sim, TaskKind, Truth};
+use nalgebra::{DMatrix, DVector};
+
+fn env_usize(key: &str, default: usize) -> anyhow::Result<usize> {
+    match std::env::var(key) {
+        Ok(v) => v
+            .parse()
+            .map_err(|e| anyhow::anyhow!("{key}={v}: not a whole number ({e})")),
+        Err(_) => Ok(default),
+    }
+}
+
+/// Kernel ridge (linear kernel on centred features) with `folds` episode-grouped folds: the
+/// RMS error (per target column) of the held-out predictions for each ridge strength `alpha`
+/// (relative to the mean diagonal of the training kernel).
+fn cv_rmse(x: &DMatrix<f64>, y: &DMatrix<f64>, groups: &[usize], alphas: &[f64]) -> Vec<Vec<f64>> {
+    let folds = 5;
+    let n = x.nrows();
+    let mut sq = vec![vec![0.0; y.ncols()]; alphas.len()];
+    for f in 0..folds {
+        let test: Vec<usize> = (0..n).filter(|&i| groups[i] % folds == f).collect();
+        let train: Vec<usize> = (0..n).filter(|&i| groups[i] % folds != f).collect();
+        if test.is_empty() || train.is_empty() {
+            continue;
+        }
+        let xt = x.select_rows(&train);
+        let mean = xt.row_mean();
+        let center = |m: DMatrix<f64>| {
+            let mut m = m;
+            for mut r in m.row_iter_mut() {
+                r -= &mean;
+            }
+            m
+        };
+        let xt = center(xt);
+        let xs = center(x.select_rows(&test));
+        let yt = y.select_rows(&train);
+        let ymean = yt.row_mean();
+        let mut ytc = yt.clone();
+        for mut r in ytc.row_iter_mut() {
+            r -= &ymean;
+        }
+        let k = &xt * xt.transpose();
+        let ks = &xs * xt.transpose();
+        let scale = k.trace() / train.len() as f64;
+        for (a, &alpha) in alphas.iter().enumerate() {
+            let mut reg = k.clone();
+            for i in 0..train.len() {
+                reg[(i, i)] += alpha * scale;
+            }
+            let Some(ch) = reg.cholesky() else { continue };
+            let coef = ch.solve(&ytc);
+            let pred = &ks * coef;
+            for (r, &i) in test.iter().enumerate() {
+                for c in 0..y.ncols() {
+                    let e = pred[(r, c)] + ymean[c] - y[(i, c)];
+                    sq[a][c] += e * e;
+                }
+            }
+        }
+    }
+    sq.into_iter()
+        .map(|s| s.into_iter().map(|v| (v / n as f64).sqrt()).collect())
+        .collect()
+}
+
+fn report(name: &str, rows: &[(Vec<f64>, [f64; 2], usize)]) {
+    let n = rows.len();
+    if n < 10 {
+        println!("{name}: {n} frames, too few");
+        return;
+    }
+    let p = rows[0].0.len();
+    let x = DMatrix::from_fn(n, p, |i, j| rows[i].0[j]);
+    let y = DMatrix::from_fn(n, 2, |i, j| rows[i].1[j] * 1e3);
+    let groups: Vec<usize> = rows.iter().map(|r| r.2).collect();
+    let spread: Vec<f64> = (0..2)
+        .map(|c| {
+            let col: DVector<f64> = y.column(c).into();
+            let m = col.mean();
+            (col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt()
+        })
+        .collect();
+    let alphas = [1e-4, 1e-3, 1e-2, 1e-1, 1.0];
+    let rmse = cv_rmse(&x, &y, &groups, &alphas);
+    let best = rmse
+        .iter()
+        .enumerate()
+        .min_by(|a, b| (a.1[0] + a.1[1]).total_cmp(&(b.1[0] + b.1[1])))
+        .map(|(i, r)| (alphas[i], r.clone()));
+    println!(
+        "{name}: {n} frames; constant predictor x {:.2} y {:.2} mm",
+        spread[0], spread[1]
+    );
+    for (a, r) in alphas.iter().zip(&rmse) {
+        println!("  alpha {a:<7} x {:.2} y {:.2} mm", r[0], r[1]);
+    }
+    if let Some((a, r)) = best {
+        println!("  best alpha {a}: x {:.2} y {:.2} mm", r[0], r[1]);
+    }
+}
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).map(|s| s.parse()).transpose()?.unwrap_or(150);
+    let seed: u64 = args.get(2).map(|s| s.parse()).transpose()?.unwrap_or(0);
+    let mut cfg = hire_sim::dataset::DatasetConfig {
+        record: RecordConfig {
+            executor_image_stride: 0,
+            ..Default::default()
+        },
+        ..dataset_config(n, seed)
+    };
+    cfg.sim.camera.supersample = env_usize("SUPERSAMPLE", 1)?;
+    let px = env_usize("IMAGE", cfg.sim.camera.width)?;
+    cfg.sim.camera.width = px;
+    cfg.sim.camera.height = px;
+    println!(
+        "connector, {n} demos from seed {seed}, wrist view {px}×{px}, {}² rays per pixel",
+        cfg.sim.camera.supersample
+    );
+    let eps = generate(TaskKind::Connector, &cfg, &parts)?;
+    let nominal = {
+        // The socket's nominal position: the mean over many scenes of its randomized pose.
+        let mut s = [0.0; 2];
+        let k = 400;
+        for i in 0..k {
+            let sim = Sim::new(TaskKind::Connector, 7_000_000 + i, cfg.sim.clone())?;
+            if let Truth::Connector(t) = sim.truth() {
+                s[0] += t.socket_xy[0] / k as f64;
+                s[1] += t.socket_xy[1] / k as f64;
+            }
+        }
+        s
+    };
+    let (mut home, mut approach) = (vec![], vec![]);
+    for (e, ep) in eps.iter().enumerate() {
+        let sim = Sim::new(TaskKind::Connector, ep.meta.seed, cfg.sim.clone())?;
+        let Truth::Connector(t) = sim.truth() else {
+            anyhow::bail!("episode {e}: not a connector scene")
+        };
+        for (i, r) in ep.reasoner.iter().enumerate() {
+            if r.in_contact {
+                break;
+            }
+            let Some(view) = r.obs.view("wrist") else {
+                continue;
+            };
+            let feat: Vec<f64> = view.data.iter().map(|&v| v as f64).collect();
+            let tcp = r.obs.tcp_pose.translation.vector;
+            if i == 0 {
+                home.push((
+                    feat.clone(),
+                    [t.socket_xy[0] - nominal[0], t.socket_xy[1] - nominal[1]],
+                    e,
+                ));
+            }
+            approach.push((feat, [t.socket_xy[0] - tcp.x, t.socket_xy[1] - tcp.y], e));
+        }
+    }
+    report("home frame → socket offset from nominal", &home);
+    report("approach frames → socket relative to the TCP", &approach);
+    Ok(())
+}
