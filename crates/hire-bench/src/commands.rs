@@ -75,16 +75,30 @@ pub(crate) fn train(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
 /// `eval`: run one cell (training it if needed), print its counts.
 pub(crate) fn eval(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
     let (cell, _, runner) = one_cell(g, exp, one)?;
+    let out = out_dir(g, &load_profile(g, exp)?);
     let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
     let c = hire_bench::cell::CellRunner::conditions(&runner);
+    // Beside the matrix's cells, not among them: an evaluation under other settings (another
+    // configs dir, an overlay) must not pass for the matrix's own result of the cell.
+    let name = match &c.sim_overlay {
+        Some(o) => format!("{}.overlay-{}.json", cell.id(), o.name),
+        None => format!("{}.json", cell.id()),
+    };
+    let path = out.join("eval").join(name);
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("cannot create {}", dir.display()))?;
+    }
+    let json = serde_json::to_vec_pretty(&r).context("cannot serialize the cell result")?;
+    matrix::write_atomic(&path, &json)?;
     println!(
-        "{}: {} rollouts, {} decisions (protocol {}, sim overlay {})",
+        "{}: {} rollouts, {} decisions (protocol {}, sim overlay {}) → {}",
         cell.id(),
         r.episodes.len(),
         r.decisions.len(),
         c.protocol,
         c.sim_overlay
-            .map_or("none".to_string(), |o| format!("{} ({})", o.name, o.hash))
+            .map_or("none".to_string(), |o| format!("{} ({})", o.name, o.hash)),
+        path.display()
     );
     Ok(())
 }

@@ -64,7 +64,8 @@ enum Command {
     },
     /// Train one method (with an optional ablation) on one task.
     Train(One),
-    /// Evaluate one trained method on one task.
+    /// Evaluate one trained method on one task; writes the result to `<out>/eval/<cell>.json`
+    /// (beside the matrix's `cells/`, which it never overwrites).
     Eval(One),
     /// Run the experiment matrix (methods × tasks × ablations × seeds), resumable and sharded.
     Matrix(MatrixArgs),

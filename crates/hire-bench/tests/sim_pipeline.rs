@@ -68,6 +68,31 @@ fn tiny_hire_cell_trains_rolls_out_and_reports() {
         String::from_utf8_lossy(&again.stdout).contains("0 ran, 1 already done")
             || String::from_utf8_lossy(&again.stderr).contains("0 ran, 1 already done")
     );
+    // `eval` of the trained cell writes beside the matrix's cells, never over them: the same
+    // seeds give the same episodes.
+    let before = std::fs::read(&cell).unwrap();
+    let ev = bench(&[
+        "--profile",
+        &p,
+        "--out",
+        &o,
+        "eval",
+        "--method",
+        "hire",
+        "--task",
+        "latch",
+    ]);
+    assert!(
+        ev.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ev.stderr)
+    );
+    let again: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(out.join("eval").join("hire__latch__s0.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(again["episodes"], v["episodes"]);
+    assert_eq!(std::fs::read(&cell).unwrap(), before);
     let rep = bench(&["--profile", &p, "--out", &o, "report"]);
     assert!(
         rep.status.success(),

@@ -5,7 +5,10 @@
 //! - target: the expert chunk as actions relative to `obs.tcp_pose` (Δposition m and
 //!   Δrotation axis-angle rad in the world frame, gripper 0..1), padded with its last action
 //!   or cut to `H`;
-//! - forecast target: the same resampler over `(t, t + H_F / rate]` (mask = bins with data).
+//! - forecast target: the same resampler over `(t, t + H_F / rate]` (mask = bins with data);
+//! - next-contact target: the TCP position at the episode's next contact onset after `t`
+//!   relative to `obs.tcp_pose` (world, m / `contact.scale_m`), on free-space samples with a
+//!   contact ahead (mask 1), else 0 (mask 0).
 
 use crate::backbone::{ObsEncoding, PrefixInputs};
 use crate::expert::ACTION_DIM;
@@ -86,6 +89,17 @@ pub fn decision_chunk(
     acts: &[[f64; ACTION_DIM]],
 ) -> ActionChunk {
     actions_to_chunk(&obs.tcp_pose, obs.t, dt, acts, obs.gripper)
+}
+
+/// The TCP position at `episode`'s first contact onset after `s.obs.t`, relative to
+/// `s.obs.tcp_pose` (world, m); `None` in contact or with no contact ahead, or if not finite.
+pub fn next_contact(episode: &Episode, s: &ReasonerSample) -> Option<[f64; 3]> {
+    if s.in_contact {
+        return None;
+    }
+    let c = episode.intervals.iter().find(|c| c.start > s.obs.t)?;
+    let d = c.entry.tcp_pose.translation.vector - s.obs.tcp_pose.translation.vector;
+    d.iter().all(|x| x.is_finite()).then(|| [d.x, d.y, d.z])
 }
 
 /// Reasoner samples of a set of episodes, with their wrench logs.
@@ -234,6 +248,8 @@ impl IsrDataset {
         let mut acts = Vec::with_capacity(idx.len() * h * ACTION_DIM);
         let mut fut = Vec::with_capacity(idx.len() * hf * 6);
         let mut fmask = Vec::with_capacity(idx.len() * hf);
+        let mut contact = Vec::with_capacity(idx.len() * 3);
+        let mut cmask = Vec::with_capacity(idx.len());
         let fs = 1.0 / norm.force_scale;
         let ms = 1.0 / norm.moment_scale;
         for &i in idx {
@@ -261,6 +277,17 @@ impl IsrDataset {
                 }
                 fmask.push(if ok { 1.0f32 } else { 0.0 });
             }
+            let (e, _) = self.items[i];
+            match next_contact(&self.episodes[e], s) {
+                Some(d) => {
+                    contact.extend(d.iter().map(|x| (x / cfg.contact.scale_m) as f32));
+                    cmask.push(1.0f32);
+                }
+                None => {
+                    contact.extend([0.0f32; 3]);
+                    cmask.push(0.0);
+                }
+            }
         }
         let b = idx.len();
         let href: Vec<_> = hists.iter().collect();
@@ -271,6 +298,8 @@ impl IsrDataset {
             actions: Tensor::from_vec(acts, (b, h, ACTION_DIM), device)?,
             future: Tensor::from_vec(fut, (b, hf, 6), device)?,
             future_mask: Tensor::from_vec(fmask, (b, hf), device)?,
+            contact: Tensor::from_vec(contact, (b, 3), device)?,
+            contact_mask: Tensor::from_vec(cmask, b, device)?,
         })
     }
 }

@@ -69,7 +69,7 @@ pub use backbone::{Backbone, BackbonePlugin, ObsConfig, SmallTransformer};
 pub use data::IsrDataset;
 pub use encoder::{CurrentWrench, ForcePerceiver, ForcePerceiverParams, NoHistory};
 pub use error::{Error, Result};
-pub use model::{forecast_loss, IsrConfig, IsrModel, NormStats};
+pub use model::{contact_loss, forecast_loss, ContactConfig, IsrConfig, IsrModel, NormStats};
 pub use reasoner::{evaluate_decisions, DecisionReport, IsrReasoner};
 pub use resample::{Decimate, MeanPool, PeakPreserving, Shuffled};
 pub use train::{TrainConfig, Trainer};

@@ -1,11 +1,14 @@
 //! The ISR model: history encoder → backbone prefix → flow-matching expert, plus the CCE and
 //! the future-wrench forecast head; [`IsrConfig`] names its parts and sizes.
 //!
-//! Loss: `L_ISR = L_flow + λ_F L_forecast` with `L_flow` the MSE between the expert's
+//! Loss: `L_ISR = L_flow + λ_F L_forecast + λ_C L_contact` with `L_flow` the MSE between the expert's
 //! velocity and `ε − A` (normalized actions) and
 //! `L_forecast = Σ m_h ‖ŵ_h − w_h‖² / (6 Σ m_h + ε)` over the next `H_F` normalized 25 Hz
 //! wrench samples ([`forecast_loss`]). With `λ_F = 0` (the `no-forecast` ablation) the head
-//! is not built.
+//! is not built. `L_contact` ([`ContactConfig`], off by default) is the MSE of a linear head
+//! on the CCE that predicts where the next contact begins: the TCP position at the next
+//! contact onset relative to the current one (world, in units of `scale_m`), on free-space
+//! samples that have a contact ahead in their episode.
 
 use crate::backbone::{build_backbone, Backbone, ObsConfig, Prefix, PrefixInputs};
 use crate::error::TensorContext;
@@ -59,6 +62,25 @@ fn default_backbone() -> toml::Table {
     table("type = \"small-transformer\"")
 }
 
+/// The auxiliary next-contact head (module docs); `lambda = 0` builds no head.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct ContactConfig {
+    /// `λ_C`; 0 disables the head.
+    pub lambda: f64,
+    /// Length unit of the head's target (m): an error of `scale_m` costs 1.
+    pub scale_m: f64,
+}
+
+impl Default for ContactConfig {
+    fn default() -> Self {
+        ContactConfig {
+            lambda: 0.0,
+            scale_m: 0.01,
+        }
+    }
+}
+
 /// Everything that defines an ISR model (stored in every checkpoint).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -84,6 +106,9 @@ pub struct IsrConfig {
     /// Forecast head.
     #[serde(default)]
     pub forecast: ForecastConfig,
+    /// Next-contact head.
+    #[serde(default)]
+    pub contact: ContactConfig,
     /// Parameter-initialization seed.
     #[serde(default)]
     pub seed: u64,
@@ -99,6 +124,7 @@ impl Default for IsrConfig {
             obs: ObsConfig::default(),
             expert: ExpertConfig::default(),
             forecast: ForecastConfig::default(),
+            contact: ContactConfig::default(),
             seed: 0,
         }
     }
@@ -214,6 +240,16 @@ impl IsrConfig {
                 "horizon and hidden must be ≥ 1 when lambda > 0",
             ));
         }
+        let c = &self.contact;
+        if !(c.lambda >= 0.0 && c.lambda.is_finite() && c.scale_m > 0.0 && c.scale_m.is_finite()) {
+            return Err(Error::invalid(
+                "contact",
+                format!(
+                    "lambda = {} must be ≥ 0 and scale_m = {} m > 0",
+                    c.lambda, c.scale_m
+                ),
+            ));
+        }
         Ok(())
     }
 }
@@ -285,6 +321,11 @@ pub struct Batch {
     pub future: Tensor,
     /// Future availability `[B, H_F]`.
     pub future_mask: Tensor,
+    /// The next contact onset's TCP position relative to the sample's, `[B, 3]` (world, in
+    /// units of [`ContactConfig::scale_m`]).
+    pub contact: Tensor,
+    /// 1 where the sample is in free space with a contact ahead, `[B]`.
+    pub contact_mask: Tensor,
 }
 
 /// Flow-matching noise for one batch: `eps [B, H, 7]`, `tau [B]`.
@@ -305,6 +346,16 @@ pub struct Losses {
     pub flow: f32,
     /// `L_forecast` (0 when disabled).
     pub forecast: f32,
+    /// `L_contact` (0 when disabled).
+    pub contact: f32,
+}
+
+/// `Σ m_b ‖pred_b − target_b‖² / (3 Σ m_b + ε)`: `pred, target [B, 3]`, `mask [B]`, `ε = 1e-6`.
+pub fn contact_loss(pred: &Tensor, target: &Tensor, mask: &Tensor) -> candle_core::Result<Tensor> {
+    let se = (pred - target)?.sqr()?.sum(D::Minus1)?; // [B]
+    let num = (se * mask)?.sum_all()?;
+    let den = ((mask.sum_all()? * 3.0)? + 1e-6)?;
+    num / den
 }
 
 /// `Σ m_h ‖pred_h − target_h‖² / (6 Σ m_h + ε)`, summed over the batch too:
@@ -326,6 +377,7 @@ pub struct IsrModel {
     backbone: Box<dyn Backbone>,
     expert: ActionExpert,
     forecast: Option<Mlp>,
+    contact: Option<candle_nn::Linear>,
 }
 
 impl std::fmt::Debug for IsrModel {
@@ -392,6 +444,10 @@ impl IsrModel {
         } else {
             None
         };
+        let contact = (cfg.contact.lambda > 0.0)
+            .then(|| candle_nn::linear(width, 3, vb.pp("contact")))
+            .transpose()
+            .ctx("build contact head")?;
         Ok(IsrModel {
             cfg: cfg.clone(),
             norm: norm.clone(),
@@ -401,6 +457,7 @@ impl IsrModel {
             backbone,
             expert,
             forecast,
+            contact,
         })
     }
 
@@ -490,9 +547,17 @@ impl IsrModel {
             fc = l.to_scalar::<f32>()?;
             total = (total + (l * self.cfg.forecast.lambda)?)?;
         }
+        let mut ct = 0.0;
+        if let Some(head) = &self.contact {
+            let pred = head.forward(&Self::cce(&prefix)?).ctx("contact head")?;
+            let l = contact_loss(&pred, &batch.contact, &batch.contact_mask).ctx("contact loss")?;
+            ct = l.to_scalar::<f32>()?;
+            total = (total + (l * self.cfg.contact.lambda)?)?;
+        }
         Ok(Losses {
             flow: flow.to_scalar::<f32>()?,
             forecast: fc,
+            contact: ct,
             total,
         })
     }

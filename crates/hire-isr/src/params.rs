@@ -100,7 +100,8 @@ fn default_noise_scale() -> f64 {
     1.0
 }
 
-/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head.
+/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head and the
+/// next-contact head.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForecastParams {
@@ -113,6 +114,10 @@ pub struct ForecastParams {
     /// `λ_F`; 0 disables the head.
     #[serde(default)]
     pub forecast_weight: f64,
+    /// `λ_C` of the next-contact head ([`crate::model::ContactConfig`]); 0 (the default)
+    /// disables it.
+    #[serde(default)]
+    pub contact_weight: f64,
 }
 
 fn default_forecast_horizon() -> usize {
@@ -214,6 +219,7 @@ pub fn isr_config(
     cfg.forecast.horizon = p.forecast_horizon;
     cfg.forecast.hidden = p.forecast_hidden;
     cfg.forecast.lambda = p.forecast_weight;
+    cfg.contact.lambda = p.contact_weight;
     cfg.validate()
         .map_err(|e| reasoner.error(format!("gives an invalid ISR: {e}")))?;
     Ok(cfg)

@@ -98,6 +98,8 @@ pub struct StepLog {
     pub flow: f32,
     /// Forecast loss.
     pub forecast: f32,
+    /// Next-contact loss (0 without the head).
+    pub contact: f32,
     /// Gradient norm before clipping.
     pub grad_norm: f64,
     /// Factor the gradients were multiplied by (1 = not clipped).
@@ -236,6 +238,7 @@ impl Trainer {
             loss: s.loss,
             flow: losses.flow,
             forecast: losses.forecast,
+            contact: losses.contact,
             grad_norm: s.grad_norm,
             clip_scale: s.clip_scale,
             lr: s.lr,
@@ -259,8 +262,8 @@ impl Trainer {
             let e = ema.map_or(l.loss, |e| 0.95 * e + 0.05 * l.loss);
             ema = Some(e);
             bar.set_message(format!(
-                "loss {e:.4} (flow {:.4}, forecast {:.4})",
-                l.flow, l.forecast
+                "loss {e:.4} (flow {:.4}, forecast {:.4}, contact {:.4})",
+                l.flow, l.forecast, l.contact
             ));
             bar.inc(1);
             logs.push(l);
