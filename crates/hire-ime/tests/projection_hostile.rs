@@ -501,6 +501,17 @@ fn run_sequence(
     Ok(())
 }
 
+/// How far `(p − y)·(z − y)` may rise above 0 for a feasible `z` when `y` is the computed
+/// projection of `p` (`gn = ‖p − y‖`, `dzn = ‖z − y‖`, `scale` the block's scale): 1e-9
+/// relative to the two lengths, plus rounding. `friction_box` rescales the block by its scale
+/// and back, so `y` is known only to a few ulps of `scale` per component, an error `e` with
+/// `(p − y)·(z − y) ≤ ‖e‖ (gn + dzn) + ‖e‖²` even for the exact projection (issue 20: `y_n`
+/// 2 ulps off `p_n` with `scale` = 310 broke an absolute slack of 8e-16 by 1.4e-15).
+fn vi_slack(gn: f64, dzn: f64, scale: f64) -> f64 {
+    let rounding = 8.0 * f64::EPSILON * scale;
+    1e-9 * gn * dzn.max(1e-9 * scale) + rounding * (gn + dzn + rounding)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(1024))]
 
@@ -538,7 +549,7 @@ proptest! {
             let dz = [z[0] - y[0], z[1] - y[1], z[2] - y[2]];
             let dzn = dz.iter().map(|v| v * v).sum::<f64>().sqrt();
             let ip: f64 = (0..3).map(|i| g[i] * dz[i]).sum();
-            prop_assert!(ip <= 1e-9 * gn * dzn.max(1e-9 * scale), "VI broken: {} for z {:?}, y {:?}, p {:?}", ip, z, y, p);
+            prop_assert!(ip <= vi_slack(gn, dzn, scale), "VI broken: {} for z {:?}, y {:?}, p {:?}", ip, z, y, p);
         }
     }
 
@@ -629,6 +640,40 @@ proptest! {
         prop_assert!(d(q) <= best + 1e-12, "{:?} at {} vs grid {}", q, d(q), best);
         prop_assert!(best <= d(q) + 2.0 * h[0].hypot(h[1]) + 1e-12);
     }
+}
+
+/// Issue 20's case: the tangential force clamped to a 3 nN box and the normal force kept, 2 ulps
+/// off p's (the block is rescaled by 310 and back). A feasible `z` 0.77 N below breaks the VI
+/// by 1.4e-15, above the relative slack alone (7.6e-16) but within the rounding term; the same
+/// `y` moved by 1e-10 of the block's scale along the normal is still rejected.
+#[test]
+fn friction_rounding_is_within_the_vi_slack_and_a_real_error_is_not() {
+    let (p, mu, b) = (
+        [0.0, 6.027e-7, 13.038999999999653],
+        1.0,
+        [1.0, 3.088e-9, 310.19],
+    );
+    let scale = 310.19;
+    let y = friction_box(p, mu, b);
+    assert_eq!([y[0], y[1]], [0.0, b[1]]);
+    assert!((y[2] - p[2]).abs() <= 4.0 * f64::EPSILON * scale, "{y:?}");
+    let vi = |y: [f64; 3], z: [f64; 3]| {
+        let (g, dz) = (
+            [0, 1, 2].map(|i| p[i] - y[i]),
+            [0, 1, 2].map(|i| z[i] - y[i]),
+        );
+        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let ip: f64 = (0..3).map(|i| g[i] * dz[i]).sum();
+        (ip, vi_slack(norm(g), norm(dz), scale))
+    };
+    let (ip, slack) = vi(y, [-1.0, b[1], 12.27]);
+    assert!(ip <= slack, "{ip} > {slack}");
+    let off = [y[0], y[1], y[2] - 1e-10 * scale];
+    let (ip, slack) = vi(off, [0.0, b[1], b[2]]);
+    assert!(
+        ip > slack,
+        "an error of 1e-10 · scale passes: {ip} ≤ {slack}"
+    );
 }
 
 // ---------------------------------------------------------------------------------------------
