@@ -371,22 +371,7 @@ fn box_projector_clamps_per_axis() {
 /// without it the monotone bound keeps the lead, and the tool keeps pushing the stop.
 #[test]
 fn monotone_target_falls_back_to_the_measured_rho_never_below() {
-    use hire_ime::manifolds::{Rotation, RotationParams, Turn};
-    use nalgebra::{Isometry3, Vector3};
-    let entry = Isometry3::translation(0.03, 0.0, 0.0);
-    let m = Rotation::new(
-        Vector3::zeros(),
-        Vector3::z(),
-        Turn::Ccw,
-        &entry,
-        &RotationParams::default(),
-    )
-    .unwrap();
-    assert!(m.constraints().monotone);
-    let limits = Limits {
-        max_rho_rate: 0.5,
-        ..Limits::default()
-    };
+    let (m, limits) = monotone_rotation();
     let dt = 0.02;
     let (held, lead) = (1.0, 0.08);
     let measured = m.embed(held, &DVector::zeros(1));

@@ -4,12 +4,13 @@
 //! entries, the measured ρ as the monotone floor, the previous command of the wrong dimension,
 //! and `ManifoldProjector`'s dispatch, `begin` and failure count.
 
+mod common;
+
+use common::monotone_rotation;
 use hire_core::{
     FrictionCone, ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector,
 };
-use hire_ime::manifolds::{
-    Cartesian, CartesianParams, Rotation, RotationParams, Surface, SurfaceParams, Turn,
-};
+use hire_ime::manifolds::{Cartesian, CartesianParams, Surface, SurfaceParams};
 use hire_ime::projection::{
     polish, satisfies, BoxProjector, ManifoldProjector, QpConfig, QpProjector, TickBounds,
 };
@@ -295,21 +296,10 @@ fn box_projector_begin_keeps_finite_entries_and_zeroes_the_others() {
 
 #[test]
 fn the_measured_rho_is_the_monotone_floor() {
-    let entry = Isometry3::translation(0.05, 0.0, 0.0);
-    let m = Rotation::new(
-        Vector3::zeros(),
-        Vector3::z(),
-        Turn::Ccw,
-        &entry,
-        &RotationParams::default(),
-    )
-    .unwrap();
-    let limits = Limits {
-        max_rho_rate: 0.6,
-        ..Limits::default()
-    };
+    let (m, limits) = monotone_rotation();
+    assert_eq!(limits.max_rho_rate, 0.5);
     // The target leads the handle (0.7 vs 0.65) and the network asks for ρ = 0: the target
-    // comes back to the handle, not to the rate bound (0.7 − 0.6·0.2 = 0.58) nor to 0.
+    // comes back to the handle, not to the rate bound (0.7 − 0.5·0.2 = 0.6) nor to 0.
     let measured = m.embed(0.65, &DVector::zeros(1));
     let floor = m.chart(&measured).0;
     assert!((floor - 0.65).abs() < 1e-9);

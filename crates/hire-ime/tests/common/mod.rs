@@ -1,7 +1,7 @@
 //! Shared test helpers (included with `mod common;`).
 #![allow(dead_code)]
 
-use hire_core::{ContactEntry, Frame, Instant, Wrench, WrenchSample};
+use hire_core::{ContactEntry, Frame, Instant, InteractionManifold, Limits, Wrench, WrenchSample};
 use hire_ime::manifolds::*;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
@@ -114,4 +114,25 @@ pub fn hire_ime_test_orth(n: &Vector3<f64>) -> Vector3<f64> {
         Vector3::y()
     };
     (h - n * n.dot(&h)).normalize()
+}
+
+/// The measured-floor tests' set-up: a monotone rotation (a counter-clockwise turn about z
+/// through the origin, entered 3 cm out on x, default parameters) and limits with
+/// `max_rho_rate` = 0.5.
+pub fn monotone_rotation() -> (Rotation, Limits) {
+    let entry = Isometry3::translation(0.03, 0.0, 0.0);
+    let m = Rotation::new(
+        Vector3::zeros(),
+        Vector3::z(),
+        Turn::Ccw,
+        &entry,
+        &RotationParams::default(),
+    )
+    .unwrap();
+    assert!(m.constraints().monotone);
+    let limits = Limits {
+        max_rho_rate: 0.5,
+        ..Limits::default()
+    };
+    (m, limits)
 }
