@@ -9,12 +9,11 @@
 use hire_sim::dataset::generate;
 use hire_sim::expert::RecordConfig;
 use hire_sim::probe::{
-    cross_validated_balanced_accuracy, family, vision_state_blocks, vision_state_features,
-    ProbeConfig,
+    cross_validated_balanced_accuracy, states_by_family, vision_state_blocks,
+    vision_state_features, ProbeConfig,
 };
 use hire_sim::testing::{dataset_config, parts};
 use hire_sim::TaskKind;
-use std::collections::BTreeMap;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
@@ -29,16 +28,7 @@ fn main() -> anyhow::Result<()> {
         ..dataset_config(n, seed)
     };
     let eps = generate(task, &cfg, &parts)?;
-    let mut by_family: BTreeMap<String, Vec<(usize, usize)>> = BTreeMap::new();
-    for (e, ep) in eps.iter().enumerate() {
-        for (i, r) in ep.reasoner.iter().enumerate() {
-            if let Some(d) = &r.decision {
-                if d.classes.len() == 2 && !r.obs.views.is_empty() {
-                    by_family.entry(family(d)).or_default().push((e, i));
-                }
-            }
-        }
-    }
+    let by_family = states_by_family(&eps);
     for key in [
         "latch.final_angle_deg",
         "latch.final_drift_mm",

@@ -357,9 +357,10 @@ fn fit(
     }
 }
 
-/// The probe on every decision family of `episodes` with both classes in at least two
-/// episodes' states (families of more than two classes are skipped).
-pub fn probe_report(episodes: &[Episode], cfg: &ProbeConfig) -> Vec<ProbeRow> {
+/// The decision states of `episodes` by [`family`]: for each family, the `(episode, reasoner
+/// sample)` indices of its samples with a two-class decision and at least one view, in episode
+/// then sample order (families of more than two classes have none, and are left out).
+pub fn states_by_family(episodes: &[Episode]) -> BTreeMap<String, Vec<(usize, usize)>> {
     let mut by_family: BTreeMap<String, Vec<(usize, usize)>> = BTreeMap::new();
     for (e, ep) in episodes.iter().enumerate() {
         for (i, r) in ep.reasoner.iter().enumerate() {
@@ -370,9 +371,15 @@ pub fn probe_report(episodes: &[Episode], cfg: &ProbeConfig) -> Vec<ProbeRow> {
             }
         }
     }
+    by_family
+}
+
+/// The probe on every decision family of `episodes` with both classes in at least two
+/// episodes' states (families of more than two classes are skipped).
+pub fn probe_report(episodes: &[Episode], cfg: &ProbeConfig) -> Vec<ProbeRow> {
     let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed ^ 0x5A0F_F1E5);
     let mut rows = vec![];
-    for (fam, states) in by_family {
+    for (fam, states) in states_by_family(episodes) {
         let y: Vec<usize> = states
             .iter()
             .map(|(e, i)| {

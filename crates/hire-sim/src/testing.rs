@@ -139,3 +139,19 @@ pub fn dataset_config(episodes: usize, seed: u64) -> crate::dataset::DatasetConf
         ..Default::default()
     }
 }
+
+/// [`dataset_config`] with the order decision ([`crate::expert::order`]) staged in every
+/// episode, its class drawn per episode, and no executor images.
+pub fn order_dataset_config(episodes: usize, seed: u64) -> crate::dataset::DatasetConfig {
+    crate::dataset::DatasetConfig {
+        expert: crate::expert::ExpertConfig {
+            order_decision: crate::expert::OrderDecision::Random,
+            ..Default::default()
+        },
+        record: crate::expert::RecordConfig {
+            executor_image_stride: 0,
+            ..Default::default()
+        },
+        ..dataset_config(episodes, seed)
+    }
+}

@@ -9,10 +9,10 @@
 
 use hire_core::dataset::{Episode, ReasonerSample};
 use hire_sim::aliasing::{check_aliased, check_moved};
-use hire_sim::dataset::{generate, DatasetConfig};
+use hire_sim::dataset::generate;
 use hire_sim::expert::order::{contact_events, decision_name, ContactEvent, ContactKind, CLASSES};
 use hire_sim::expert::{run_episode, ExpertConfig, OrderDecision, RecordConfig};
-use hire_sim::testing::{dataset_config, parts, HysteresisArbiter, PassThroughController};
+use hire_sim::testing::{order_dataset_config, parts, HysteresisArbiter, PassThroughController};
 use hire_sim::{SimConfig, TaskKind};
 
 /// One episode with the order forced, recorded with images.
@@ -64,18 +64,8 @@ fn completed(ep: &Episode) -> bool {
 #[test]
 fn classes_share_the_contact_multiset_in_a_different_order() {
     for task in TaskKind::ALL {
-        let cfg = DatasetConfig {
-            expert: ExpertConfig {
-                order_decision: OrderDecision::Random,
-                ..Default::default()
-            },
-            record: RecordConfig {
-                images: false,
-                executor_image_stride: 0,
-                ..Default::default()
-            },
-            ..dataset_config(6, 21)
-        };
+        let mut cfg = order_dataset_config(6, 21);
+        cfg.record.images = false;
         let eps = generate(task, &cfg, &parts).unwrap();
         let mut orders = std::collections::BTreeMap::new();
         let mut complete = 0;

@@ -2,11 +2,12 @@
 //! stay near chance while the ordered wrench history decodes the class; the same history
 //! shuffled in time does not.
 
-use hire_sim::dataset::{generate, DatasetConfig};
+use hire_sim::dataset::generate;
 use hire_sim::expert::order::decision_name;
-use hire_sim::expert::{ExpertConfig, OrderDecision, RecordConfig};
-use hire_sim::probe::{cross_validated_balanced_accuracy, probe_report, ProbeConfig};
-use hire_sim::testing::{dataset_config, parts};
+use hire_sim::probe::{
+    cross_validated_balanced_accuracy, probe_report, states_by_family, ProbeConfig,
+};
+use hire_sim::testing::{order_dataset_config, parts};
 use hire_sim::TaskKind;
 use rand::{Rng, SeedableRng};
 
@@ -42,17 +43,7 @@ fn the_probe_finds_a_linear_signal_and_not_a_missing_one() {
 #[test]
 fn order_decisions_are_linearly_aliased_and_the_ordered_history_is_not() {
     for task in TaskKind::ALL {
-        let cfg = DatasetConfig {
-            expert: ExpertConfig {
-                order_decision: OrderDecision::Random,
-                ..Default::default()
-            },
-            record: RecordConfig {
-                executor_image_stride: 0,
-                ..Default::default()
-            },
-            ..dataset_config(20, 33)
-        };
+        let cfg = order_dataset_config(20, 33);
         let eps = generate(task, &cfg, &parts).unwrap();
         let rows = probe_report(&eps, &ProbeConfig::default());
         for r in &rows {
@@ -76,6 +67,17 @@ fn order_decisions_are_linearly_aliased_and_the_ordered_history_is_not() {
             .find(|r| r.family == fam)
             .unwrap_or_else(|| panic!("{task}: no {fam} in {rows:?}"));
         assert!(r.per_class.iter().all(|c| *c >= 8), "{task}: {r:?}");
+        // The report's states are those `states_by_family` groups: two-class decisions with
+        // views, in episode then sample order.
+        let by_family = states_by_family(&eps);
+        assert_eq!(by_family[&fam].len(), r.states, "{task}");
+        for states in by_family.values() {
+            assert!(states.windows(2).all(|w| w[0] < w[1]), "{task}: {states:?}");
+            assert!(states.iter().all(|&(e, i)| {
+                let s = &eps[e].reasoner[i];
+                !s.obs.views.is_empty() && s.decision.as_ref().is_some_and(|d| d.classes.len() == 2)
+            }));
+        }
         assert!(
             r.vision_state < 0.75,
             "{task}: vision + state decodes the order decision: {r:?}"
