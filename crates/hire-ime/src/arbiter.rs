@@ -188,20 +188,27 @@ impl AuthorityArbiter for ContactHysteresis {
     }
 }
 
+/// `AuthorityArbiter` for a stateless arbiter whose authority is always the reasoner's.
+macro_rules! always_reasoner_arbiter {
+    ($ty:ty) => {
+        impl AuthorityArbiter for $ty {
+            fn update(&mut self, _: &WrenchSample) -> Authority {
+                Authority::Reasoner
+            }
+            fn authority(&self) -> Authority {
+                Authority::Reasoner
+            }
+            fn request_release(&mut self) {}
+            fn reset(&mut self) {}
+        }
+    };
+}
+
 /// `always-reasoner`: single-rate policies; the reasoner always commands.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct AlwaysReasoner;
 
-impl AuthorityArbiter for AlwaysReasoner {
-    fn update(&mut self, _: &WrenchSample) -> Authority {
-        Authority::Reasoner
-    }
-    fn authority(&self) -> Authority {
-        Authority::Reasoner
-    }
-    fn request_release(&mut self) {}
-    fn reset(&mut self) {}
-}
+always_reasoner_arbiter!(AlwaysReasoner);
 
 /// `always-both`: slow + fast policies (RDP) whose fast loop runs on every tick.
 ///
@@ -210,16 +217,7 @@ impl AuthorityArbiter for AlwaysReasoner {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct AlwaysBoth;
 
-impl AuthorityArbiter for AlwaysBoth {
-    fn update(&mut self, _: &WrenchSample) -> Authority {
-        Authority::Reasoner
-    }
-    fn authority(&self) -> Authority {
-        Authority::Reasoner
-    }
-    fn request_release(&mut self) {}
-    fn reset(&mut self) {}
-}
+always_reasoner_arbiter!(AlwaysBoth);
 
 fn build_hysteresis(part: &PartConfig) -> hire_core::Result<Box<dyn AuthorityArbiter>> {
     let p: HysteresisParams = part.params()?;

@@ -51,15 +51,6 @@ fn raw_cmd(dim_max: usize, rho_scale: f64, hostile_in: bool) -> impl Strategy<Va
         })
 }
 
-fn start(m: &dyn InteractionManifold) -> ImeCommand {
-    ImeCommand {
-        rho: 0.0,
-        delta_perp: DVector::zeros(m.transverse_dim()),
-        w_ref: Vector6::zeros(),
-        s: [false; 6],
-    }
-}
-
 fn projector_for(m: &dyn InteractionManifold) -> (Box<dyn Projector>, bool) {
     let boxed = m.name() == "cartesian";
     (hire_ime::projector_for(m, &QpConfig::default()), boxed)
@@ -269,14 +260,7 @@ proptest! {
 
 #[test]
 fn solver_structures_are_reused() {
-    let e = nalgebra::Isometry3::translation(0.0, 0.0, 0.1);
-    let m = hire_ime::manifolds::Surface::new(
-        e.translation.vector,
-        nalgebra::Vector3::z(),
-        e.rotation,
-        &Default::default(),
-    )
-    .unwrap();
+    let m = table(&Default::default());
     let mut p = QpProjector::new(QpConfig::default());
     p.begin(&start(&m));
     let mut raw = start(&m);
@@ -302,14 +286,7 @@ fn solver_structures_are_reused() {
 
 #[test]
 fn failed_solve_returns_last_safe_command_and_counts() {
-    let e = nalgebra::Isometry3::translation(0.0, 0.0, 0.1);
-    let m = hire_ime::manifolds::Surface::new(
-        e.translation.vector,
-        nalgebra::Vector3::z(),
-        e.rotation,
-        &Default::default(),
-    )
-    .unwrap();
+    let m = table(&Default::default());
     // One iteration cannot reach a 1e-14 gap: every solve stops at MaxIterations.
     let mut p = QpProjector::new(QpConfig {
         tol: 1e-14,

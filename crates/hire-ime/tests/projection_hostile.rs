@@ -26,12 +26,13 @@
 
 mod common;
 
+use common::{socket_below, start, table};
 use hire_core::{ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector};
 use hire_ime::manifolds::*;
 use hire_ime::projection::{
     disc_box, friction_box, sanitize, BoxProjector, QpConfig, QpProjector, TickBounds,
 };
-use nalgebra::{DVector, Isometry3, Vector3, Vector6};
+use nalgebra::{DVector, Vector6};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -370,15 +371,6 @@ fn manifold() -> impl Strategy<Value = M> {
         })
 }
 
-fn start(m: &dyn InteractionManifold) -> ImeCommand {
-    ImeCommand {
-        rho: 0.0,
-        delta_perp: DVector::zeros(m.transverse_dim()),
-        w_ref: Vector6::zeros(),
-        s: [false; 6],
-    }
-}
-
 /// The bounds a projector uses for `m` this tick (the cartesian box ignores
 /// `Limits::max_delta_perp`, see `BoxProjector`).
 fn tick_bounds(
@@ -685,12 +677,10 @@ fn friction_rounding_is_within_the_vi_slack_and_a_real_error_is_not() {
 /// (−11.569, 11.569, 15), 5.8 N away.
 #[test]
 fn regression_surface_force_is_not_rotated() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let params = SurfaceParams {
+    let m = table(&SurfaceParams {
         mu: 1.0907,
         ..SurfaceParams::default()
-    };
-    let m = Surface::new(e.translation.vector, Vector3::z(), e.rotation, &params).unwrap();
+    });
     let limits = Limits::default();
     let mut p = QpProjector::new(QpConfig::default());
     p.begin(&start(&m));
@@ -734,14 +724,7 @@ fn regression_surface_force_is_not_rotated() {
 /// (the fixed absolute acceptance test used to reject this correct solve and fall back).
 #[test]
 fn regression_insertion_feasible_raw_is_kept() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let m = Insertion::new(
-        e.translation.vector,
-        -Vector3::z(),
-        e.rotation,
-        &InsertionParams::default(),
-    )
-    .unwrap();
+    let m = socket_below();
     let limits = Limits {
         max_wrench: [27.60, 1523.25, 36.84, 4.83, 0.111, 4.65],
         ..Limits::default()
@@ -764,14 +747,7 @@ fn regression_insertion_feasible_raw_is_kept() {
 /// an axis this tick makes a motion axis, and the solver is forced to fail.
 #[test]
 fn fallback_is_feasible_this_tick() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let m = Insertion::new(
-        e.translation.vector,
-        -Vector3::z(),
-        e.rotation,
-        &InsertionParams::default(),
-    )
-    .unwrap();
+    let m = socket_below();
     let limits = Limits::default();
     // One iteration cannot reach a 1e-14 gap: every solve stops at MaxIterations.
     let mut p = QpProjector::new(QpConfig {

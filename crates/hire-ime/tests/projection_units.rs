@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::monotone_rotation;
+use common::{monotone_rotation, table};
 use hire_core::{
     FrictionCone, ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector,
 };
@@ -14,7 +14,7 @@ use hire_ime::manifolds::{Cartesian, CartesianParams, Surface, SurfaceParams};
 use hire_ime::projection::{
     polish, satisfies, BoxProjector, ManifoldProjector, QpConfig, QpProjector, TickBounds,
 };
-use nalgebra::{DVector, Isometry3, Vector3, Vector6};
+use nalgebra::{DVector, Isometry3, Vector6};
 
 const TOL: f64 = 1e-3;
 
@@ -250,14 +250,7 @@ fn cartesian() -> Cartesian {
 }
 
 fn surface() -> Surface {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    Surface::new(
-        e.translation.vector,
-        Vector3::z(),
-        e.rotation,
-        &SurfaceParams::default(),
-    )
-    .unwrap()
+    table(&SurfaceParams::default())
 }
 
 /// `Limits::max_delta_perp` (a disc for the QP) far below the manifolds' own bounds (a box for

@@ -1,9 +1,10 @@
 //! The insertion manifold: a peg or connector entering a socket along an axis.
 
-use super::{check_entry_pose, mean_contact_force, validate_constraints, LinearChart};
+use super::{
+    check_entry_pose, mean_contact_force, unit_axis_through, validate_constraints, LinearChart,
+};
 use crate::fit::AxisFit;
-use crate::geometry::{frame_from_zx, orthogonal_to, unit};
-use crate::{Error, Result};
+use crate::Result;
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -94,21 +95,14 @@ impl Insertion {
     ) -> Result<Self> {
         let constraints = params.constraints();
         validate_constraints("insertion", &constraints)?;
-        let a = unit(&direction)
-            .ok_or_else(|| Error::invalid("insertion axis", "must be a finite non-zero vector"))?;
-        if !entry_point.iter().all(|x| x.is_finite()) {
-            return Err(Error::invalid("insertion entry point", "must be finite"));
-        }
-        let x = orthogonal_to(&a, &(tool_rotation * Vector3::x()));
-        let y = a.cross(&x);
+        let a = unit_axis_through(
+            &direction,
+            &entry_point,
+            "insertion axis",
+            "insertion entry point",
+        )?;
         Ok(Insertion {
-            chart: LinearChart {
-                origin: entry_point,
-                rho_axis: a,
-                lateral: [x, y],
-                task_rot: frame_from_zx(&a, &x),
-                tool_rot: tool_rotation,
-            },
+            chart: LinearChart::tool_aligned(entry_point, a, a, tool_rotation),
             constraints,
         })
     }

@@ -35,7 +35,7 @@ pub use insertion::{AxisSource, Insertion, InsertionParams};
 pub use rotation::{Rotation, RotationParams, ToolOrientation, Turn};
 pub use surface::{NormalSource, Surface, SurfaceParams};
 
-use crate::geometry::unit;
+use crate::geometry::{frame_from_zx, orthogonal_to, unit};
 use crate::{Error, Result};
 use hire_core::config::PartConfig;
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
@@ -90,6 +90,22 @@ pub(crate) fn mean_contact_force(entry: &ContactEntry, min_force: f64) -> Option
     (n > 0)
         .then(|| sum / n as f64)
         .and_then(|m| unit(&m).map(|_| m))
+}
+
+/// The unit `axis` of a manifold through `point`, or an error naming `axis_key` (a zero or
+/// non-finite axis) or `point_key` (a non-finite point).
+pub(crate) fn unit_axis_through(
+    axis: &Vector3<f64>,
+    point: &Vector3<f64>,
+    axis_key: &str,
+    point_key: &str,
+) -> Result<Vector3<f64>> {
+    let a =
+        unit(axis).ok_or_else(|| Error::invalid(axis_key, "must be a finite non-zero vector"))?;
+    if !point.iter().all(|x| x.is_finite()) {
+        return Err(Error::invalid(point_key, "must be finite"));
+    }
+    Ok(a)
 }
 
 /// Check that the entry pose is finite.
@@ -174,6 +190,25 @@ pub(crate) struct LinearChart {
 }
 
 impl LinearChart {
+    /// The chart through `origin` with ρ along the unit `rho_axis` and the task frame's z
+    /// along the unit `task_z` (±`rho_axis`): task x = the x axis of `tool_rot` made
+    /// orthogonal to z, y = z × x, δ⊥ along the task x and y; embedded poses keep `tool_rot`.
+    pub fn tool_aligned(
+        origin: Vector3<f64>,
+        rho_axis: Vector3<f64>,
+        task_z: Vector3<f64>,
+        tool_rot: UnitQuaternion<f64>,
+    ) -> Self {
+        let x = orthogonal_to(&task_z, &(tool_rot * Vector3::x()));
+        LinearChart {
+            origin,
+            rho_axis,
+            lateral: [x, task_z.cross(&x)],
+            task_rot: frame_from_zx(&task_z, &x),
+            tool_rot,
+        }
+    }
+
     pub fn chart(&self, pose: &Pose) -> (f64, DVector<f64>) {
         let d = pose.translation.vector - self.origin;
         (

@@ -1,8 +1,8 @@
 //! The rotation manifold: turning a handle about an object-relative pivot (quarter-turn latch).
 
-use super::{check_entry_pose, validate_constraints};
+use super::{check_entry_pose, unit_axis_through, validate_constraints};
 use crate::fit::CircleFit;
-use crate::geometry::{frame_from_zx, unit};
+use crate::geometry::frame_from_zx;
 use crate::{Error, Result};
 use hire_core::{ContactEntry, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3};
@@ -129,12 +129,12 @@ impl Rotation {
                 "the range of ρ must be shorter than one full turn (2π rad)",
             ));
         }
-        let k = unit(&plate_normal).ok_or_else(|| {
-            Error::invalid("rotation.plate_normal", "must be a finite non-zero vector")
-        })?;
-        if !pivot.iter().all(|x| x.is_finite()) {
-            return Err(Error::invalid("rotation.pivot", "must be finite"));
-        }
+        let k = unit_axis_through(
+            &plate_normal,
+            &pivot,
+            "rotation.plate_normal",
+            "rotation.pivot",
+        )?;
         let d = entry_pose.translation.vector - pivot;
         let height = d.dot(&k);
         let w = d - k * height;

@@ -1,9 +1,10 @@
 //! The surface manifold: light-touch probing and unloading on a locally flat surface.
 
-use super::{check_entry_pose, mean_contact_force, validate_constraints, LinearChart};
+use super::{
+    check_entry_pose, mean_contact_force, unit_axis_through, validate_constraints, LinearChart,
+};
 use crate::fit::PlaneFit;
-use crate::geometry::{frame_from_zx, orthogonal_to, unit};
-use crate::{Error, Result};
+use crate::Result;
 use hire_core::{ContactEntry, FrictionCone, InteractionManifold, ManifoldConstraints, Pose};
 use nalgebra::{DVector, Isometry3, UnitQuaternion, Vector3};
 use serde::{Deserialize, Serialize};
@@ -97,23 +98,14 @@ impl Surface {
     ) -> Result<Self> {
         let constraints = params.constraints();
         validate_constraints("surface", &constraints)?;
-        let n = unit(&normal)
-            .ok_or_else(|| Error::invalid("surface.normal", "must be a finite non-zero vector"))?;
-        if !contact_point.iter().all(|x| x.is_finite()) {
-            return Err(Error::invalid("surface contact point", "must be finite"));
-        }
-        let z = -n;
-        let x = orthogonal_to(&z, &(tool_rotation * Vector3::x()));
-        let task_rot = frame_from_zx(&z, &x);
-        let y = z.cross(&x);
+        let n = unit_axis_through(
+            &normal,
+            &contact_point,
+            "surface.normal",
+            "surface contact point",
+        )?;
         Ok(Surface {
-            chart: LinearChart {
-                origin: contact_point,
-                rho_axis: n,
-                lateral: [x, y],
-                task_rot,
-                tool_rot: tool_rotation,
-            },
+            chart: LinearChart::tool_aligned(contact_point, n, -n, tool_rotation),
             constraints,
         })
     }

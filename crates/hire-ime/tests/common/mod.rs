@@ -1,9 +1,11 @@
 //! Shared test helpers (included with `mod common;`).
 #![allow(dead_code)]
 
-use hire_core::{ContactEntry, Frame, Instant, InteractionManifold, Limits, Wrench, WrenchSample};
+use hire_core::{
+    ContactEntry, Frame, ImeCommand, Instant, InteractionManifold, Limits, Wrench, WrenchSample,
+};
 use hire_ime::manifolds::*;
-use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
+use nalgebra::{DVector, Isometry3, Translation3, UnitQuaternion, Vector3, Vector6};
 use proptest::prelude::*;
 
 pub fn vec3(r: f64) -> impl Strategy<Value = Vector3<f64>> {
@@ -135,4 +137,33 @@ pub fn monotone_rotation() -> (Rotation, Limits) {
         ..Limits::default()
     };
     (m, limits)
+}
+
+/// The command at the chart origin of `m` with no force axis (a projector's `begin`).
+pub fn start(m: &dyn InteractionManifold) -> ImeCommand {
+    ImeCommand {
+        rho: 0.0,
+        delta_perp: DVector::zeros(m.transverse_dim()),
+        w_ref: Vector6::zeros(),
+        s: [false; 6],
+    }
+}
+
+/// A table: a surface touched 10 cm above the world origin, normal up, the tool upright.
+pub fn table(params: &SurfaceParams) -> Surface {
+    let e = Isometry3::translation(0.0, 0.0, 0.1);
+    Surface::new(e.translation.vector, Vector3::z(), e.rotation, params).unwrap()
+}
+
+/// A socket entered 10 cm above the world origin, straight down, the tool upright, default
+/// parameters.
+pub fn socket_below() -> Insertion {
+    let e = Isometry3::translation(0.0, 0.0, 0.1);
+    Insertion::new(
+        e.translation.vector,
+        -Vector3::z(),
+        e.rotation,
+        &InsertionParams::default(),
+    )
+    .unwrap()
 }
