@@ -47,8 +47,8 @@ pub use history::PooledHistory;
 pub use observation::{Image, Observation, RobotState};
 pub use policy::{
     chart_command, hold_command, ime_to_hybrid, Activation, ContextMode, Executor, ExecutorCommand,
-    ExecutorInput, ExecutorOutput, ExecutorParts, ManifoldFactory, Policy, Projection, Projector,
-    Reasoner, ReasonerOutput,
+    ExecutorInput, ExecutorOutput, ExecutorParts, ManifoldFactory, Policy, Projection,
+    ProjectionTick, Projector, Reasoner, ReasonerOutput,
 };
 pub use time::{Instant, Rate};
 pub use traits::{

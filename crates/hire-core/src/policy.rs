@@ -115,14 +115,26 @@ pub struct Projection {
     pub fell_back: bool,
 }
 
+/// What a projection makes one tick's raw command feasible against.
+#[derive(Clone, Copy)]
+pub struct ProjectionTick<'a> {
+    /// The interval's manifold.
+    pub manifold: &'a dyn InteractionManifold,
+    /// The limits.
+    pub limits: &'a Limits,
+    /// The measured TCP pose (world ← tcp) at this tick, where the caller has one. On a
+    /// monotone manifold it lets the ρ target fall back toward the measured ρ (never below
+    /// it): without it the target may never decrease, so a lead built up before a hard stop
+    /// could never be taken back and the tool would keep pushing against the stop.
+    pub measured: Option<&'a Pose>,
+    /// The executor period (s).
+    pub dt: f64,
+}
+
 /// Makes a raw executor command feasible for a manifold and the limits.
 pub trait Projector: Send {
-    /// Project `raw`; `dt` is the executor period (s).
-    ///
-    /// `measured` is the measured TCP pose (world ← tcp) at this tick, where the caller has
-    /// one. On a monotone manifold it lets the ρ target fall back toward the measured ρ (never
-    /// below it): without it the target may never decrease, so a lead built up before a hard
-    /// stop could never be taken back and the tool would keep pushing against the stop.
+    /// Project `raw` on `manifold` under `limits`, with the measured TCP pose where the caller
+    /// has one; `dt` is the executor period (s). See [`ProjectionTick`].
     fn project(
         &mut self,
         raw: &ImeCommand,
@@ -130,7 +142,18 @@ pub trait Projector: Send {
         limits: &Limits,
         measured: Option<&Pose>,
         dt: f64,
-    ) -> Projection;
+    ) -> Projection {
+        let tick = ProjectionTick {
+            manifold,
+            limits,
+            measured,
+            dt,
+        };
+        self.project_tick(raw, &tick)
+    }
+    /// [`Projector::project`] with the tick's arguments in one [`ProjectionTick`] (what an
+    /// implementation provides).
+    fn project_tick(&mut self, raw: &ImeCommand, tick: &ProjectionTick<'_>) -> Projection;
     /// Start a new interval from the chart coordinates of the entry pose.
     fn begin(&mut self, start: &ImeCommand);
     /// How many solves failed or were infeasible since construction.

@@ -205,15 +205,12 @@ fn a_hold_pauses_the_executor_and_a_resume_restarts_an_always_active_one() {
 struct DtProjector(std::sync::Arc<std::sync::Mutex<Vec<f64>>>);
 
 impl hire_core::Projector for DtProjector {
-    fn project(
+    fn project_tick(
         &mut self,
         raw: &hire_core::ImeCommand,
-        _m: &dyn hire_core::InteractionManifold,
-        _l: &Limits,
-        _measured: Option<&hire_core::Pose>,
-        dt: f64,
+        tick: &hire_core::ProjectionTick<'_>,
     ) -> hire_core::Projection {
-        self.0.lock().unwrap().push(dt);
+        self.0.lock().unwrap().push(tick.dt);
         hire_core::Projection {
             command: raw.clone(),
             fell_back: false,

@@ -405,19 +405,12 @@ fn manifold_commands_are_projected_and_failures_counted() {
 /// floor is the measured ρ: without it a lead could never be taken back at a hard stop).
 #[test]
 fn the_projector_sees_the_measured_pose_of_each_tick() {
-    use hire_core::{ImeCommand, InteractionManifold, Pose, Projection, Projector};
+    use hire_core::{ImeCommand, Pose, Projection, ProjectionTick, Projector};
     use std::sync::{Arc, Mutex};
     struct Seen(Arc<Mutex<Vec<Option<Pose>>>>);
     impl Projector for Seen {
-        fn project(
-            &mut self,
-            raw: &ImeCommand,
-            _m: &dyn InteractionManifold,
-            _l: &Limits,
-            measured: Option<&Pose>,
-            _dt: f64,
-        ) -> Projection {
-            self.0.lock().unwrap().push(measured.copied());
+        fn project_tick(&mut self, raw: &ImeCommand, tick: &ProjectionTick<'_>) -> Projection {
+            self.0.lock().unwrap().push(tick.measured.copied());
             Projection {
                 command: raw.clone(),
                 fell_back: false,

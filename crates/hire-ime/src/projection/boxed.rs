@@ -1,7 +1,7 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
 use super::{exact_projection, Tick};
-use hire_core::{ImeCommand, InteractionManifold, Limits, Pose, Projection, Projector};
+use hire_core::{ImeCommand, Projection, ProjectionTick, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
 /// into the manifold's `±max_delta_perp` (a displacement bound of the cartesian chart, so
@@ -23,17 +23,10 @@ impl BoxProjector {
 }
 
 impl Projector for BoxProjector {
-    fn project(
-        &mut self,
-        raw: &ImeCommand,
-        manifold: &dyn InteractionManifold,
-        limits: &Limits,
-        measured: Option<&Pose>,
-        dt: f64,
-    ) -> Projection {
+    fn project_tick(&mut self, raw: &ImeCommand, tick: &ProjectionTick<'_>) -> Projection {
         let Tick {
             c, x, mut bounds, ..
-        } = Tick::new(self.last.as_ref(), raw, manifold, limits, measured, dt);
+        } = Tick::new(self.last.as_ref(), raw, tick);
         // Cartesian δ⊥ is a displacement from the entry pose, not a transverse correction:
         // only the manifold's own box applies (the twist caps bound how fast it is reached).
         bounds.r_max = if c.max_delta_perp.is_finite() {

@@ -54,7 +54,8 @@ pub use qp::{QpConfig, QpProjector, QpStats, MAX_DISAGREEMENT};
 // `ManifoldProjector` (below) dispatches per tick on the manifold's `projection()`.
 
 use hire_core::{
-    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Pose, ProjectionKind, Projector,
+    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Pose, Projection, ProjectionKind,
+    ProjectionTick, Projector,
 };
 use nalgebra::{DVector, Vector6};
 
@@ -266,18 +267,11 @@ impl ManifoldProjector {
 }
 
 impl Projector for ManifoldProjector {
-    fn project(
-        &mut self,
-        raw: &ImeCommand,
-        manifold: &dyn InteractionManifold,
-        limits: &Limits,
-        measured: Option<&Pose>,
-        dt: f64,
-    ) -> hire_core::Projection {
-        if self.force_box || manifold.projection() == ProjectionKind::Box {
-            self.boxed.project(raw, manifold, limits, measured, dt)
+    fn project_tick(&mut self, raw: &ImeCommand, tick: &ProjectionTick<'_>) -> Projection {
+        if self.force_box || tick.manifold.projection() == ProjectionKind::Box {
+            self.boxed.project_tick(raw, tick)
         } else {
-            self.qp.project(raw, manifold, limits, measured, dt)
+            self.qp.project_tick(raw, tick)
         }
     }
 
@@ -306,22 +300,19 @@ impl Tick {
     pub(crate) fn new(
         last: Option<&ImeCommand>,
         raw: &ImeCommand,
-        manifold: &dyn InteractionManifold,
-        limits: &Limits,
-        measured: Option<&Pose>,
-        dt: f64,
+        tick: &ProjectionTick<'_>,
     ) -> Tick {
-        let c = manifold.constraints();
-        let dim = manifold.transverse_dim();
+        let c = tick.manifold.constraints();
+        let dim = tick.manifold.transverse_dim();
         let prev = previous_or_initial(last, &c, dim);
         let x = sanitize(raw, &prev, dim);
         let bounds = TickBounds::new(
             &c,
-            limits,
+            tick.limits,
             prev.rho,
-            measured_rho(manifold, measured),
+            measured_rho(tick.manifold, tick.measured),
             &x.s,
-            dt,
+            tick.dt,
         );
         Tick {
             c,

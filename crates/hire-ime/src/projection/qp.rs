@@ -4,9 +4,7 @@ use super::exact::{effective_mu, exact_projection, friction_axes, safe_norm};
 use super::{Tick, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use hire_core::{
-    ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Pose, Projection, Projector,
-};
+use hire_core::{ImeCommand, Limits, ManifoldConstraints, Projection, ProjectionTick, Projector};
 use serde::{Deserialize, Serialize};
 
 /// Weights of the Q-norm and solver settings of [`QpProjector`].
@@ -464,21 +462,14 @@ impl QpProjector {
 }
 
 impl Projector for QpProjector {
-    fn project(
-        &mut self,
-        raw: &ImeCommand,
-        manifold: &dyn InteractionManifold,
-        limits: &Limits,
-        measured: Option<&Pose>,
-        dt: f64,
-    ) -> Projection {
+    fn project_tick(&mut self, raw: &ImeCommand, tick: &ProjectionTick<'_>) -> Projection {
         let Tick {
             c,
             dim,
             prev,
             x,
             bounds,
-        } = Tick::new(self.last.as_ref(), raw, manifold, limits, measured, dt);
+        } = Tick::new(self.last.as_ref(), raw, tick);
         self.stats.solves += 1;
         let exact = exact_projection(&x, &bounds, &c, false);
         let (st, sig) = self.structure(&c, &bounds, dim);
@@ -511,7 +502,7 @@ impl Projector for QpProjector {
             };
         }
         self.stats.fallbacks += 1;
-        let out = fallback(&prev, &x.s, &c, limits, dt);
+        let out = fallback(&prev, &x.s, &c, tick.limits, tick.dt);
         self.last = Some(out.clone());
         Projection {
             command: out,

@@ -5,7 +5,8 @@ use hire_core::{
     Authority, AuthorityArbiter, BackendCommand, Cce, ContactEntry, Executor, ExecutorCommand,
     ExecutorInput, ExecutorOutput, ExecutorParts, HybridCommand, HybridController, ImeCommand,
     Instant, InteractionManifold, Limits, ManifoldConstraints, Observation, Policy, Pose,
-    Projection, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog, WrenchSample,
+    Projection, ProjectionTick, Projector, Reasoner, ReasonerOutput, RobotState, WrenchLog,
+    WrenchSample,
 };
 use hire_robot::sim::double::{SpringWall, SpringWallConfig, WrenchScript};
 use hire_robot::sim::SimBackend;
@@ -280,14 +281,7 @@ pub struct BoxProjector {
 }
 
 impl Projector for BoxProjector {
-    fn project(
-        &mut self,
-        raw: &ImeCommand,
-        _m: &dyn InteractionManifold,
-        _l: &Limits,
-        _measured: Option<&Pose>,
-        _dt: f64,
-    ) -> Projection {
+    fn project_tick(&mut self, raw: &ImeCommand, _tick: &ProjectionTick<'_>) -> Projection {
         let ok = raw.rho.is_finite() && raw.delta_perp.iter().all(|x| x.is_finite());
         if ok {
             self.last = Some(raw.clone());
