@@ -45,6 +45,17 @@ pub struct Fault {
     pub until: Instant,
 }
 
+impl Fault {
+    /// A sensor dropout for backend time `from <= t < until`.
+    pub fn dropout(from: Instant, until: Instant) -> Self {
+        Fault {
+            kind: FaultKind::Dropout,
+            from,
+            until,
+        }
+    }
+}
+
 /// A backend wrapper that injects [`Fault`]s and records the commands it forwards.
 pub struct FaultyBackend<B> {
     inner: B,

@@ -171,14 +171,7 @@ fn a_hold_pauses_the_executor_and_a_resume_restarts_an_always_active_one() {
         &limits,
     );
     let (from, until) = (Instant::from_secs_f64(0.2), Instant::from_secs_f64(0.3));
-    let mut b = FaultyBackend::new(
-        wall(),
-        vec![Fault {
-            kind: FaultKind::Dropout,
-            from,
-            until,
-        }],
-    );
+    let mut b = FaultyBackend::new(wall(), vec![Fault::dropout(from, until)]);
     let mut c = cfg(0.8);
     c.safety.resume_after_hold = true;
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
@@ -269,14 +262,7 @@ fn a_hold_does_not_resume_while_its_cause_persists() {
     // The sensor stays silent (last sample within the limit, but stale): no resume either.
     let mut p = policy(ScriptReasoner::new(hover), None, &limits);
     let (from, until) = (Instant::from_secs_f64(0.1), Instant::from_secs_f64(10.0));
-    let mut b = FaultyBackend::new(
-        wall(),
-        vec![Fault {
-            kind: FaultKind::Dropout,
-            from,
-            until,
-        }],
-    );
+    let mut b = FaultyBackend::new(wall(), vec![Fault::dropout(from, until)]);
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
     assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
     assert!(!rec.holds[0].resumed);

@@ -16,6 +16,21 @@ fn cfg(duration: f64) -> RuntimeConfig {
     c
 }
 
+/// A policy of a hovering [`ScriptReasoner`] and a [`RecExecutor`] under the default limits,
+/// with the reasoner's calls and the executor's log.
+fn hover_and_press() -> (
+    hire_core::Policy,
+    std::sync::Arc<std::sync::Mutex<Vec<ReasonCall>>>,
+    std::sync::Arc<std::sync::Mutex<ExecLog>>,
+) {
+    let reasoner = ScriptReasoner::new(hover);
+    let calls = reasoner.calls.clone();
+    let exec = RecExecutor::new();
+    let elog = exec.log.clone();
+    let p = policy(reasoner, Some(executor_parts(exec)), &Limits::default());
+    (p, calls, elog)
+}
+
 /// 5 N between 1.0 s and 2.0 s.
 fn one_pulse(t: f64) -> f64 {
     if (1.0..2.0).contains(&t) {
@@ -27,12 +42,7 @@ fn one_pulse(t: f64) -> f64 {
 
 #[test]
 fn authority_transitions_at_the_right_times() {
-    let limits = Limits::default();
-    let reasoner = ScriptReasoner::new(hover);
-    let calls = reasoner.calls.clone();
-    let exec = RecExecutor::new();
-    let elog = exec.log.clone();
-    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let (mut p, calls, elog) = hover_and_press();
     let mut b = scripted_backend(one_pulse);
     let rec = run_episode(&mut p, &mut b, &cfg(3.0), 1).unwrap();
     assert_eq!(rec.end, EndReason::Timeout);
@@ -74,12 +84,7 @@ fn authority_transitions_at_the_right_times() {
 
 #[test]
 fn cce_is_latched_exactly_once_per_interval() {
-    let limits = Limits::default();
-    let reasoner = ScriptReasoner::new(hover);
-    let calls = reasoner.calls.clone();
-    let exec = RecExecutor::new();
-    let elog = exec.log.clone();
-    let mut p = policy(reasoner, Some(executor_parts(exec)), &limits);
+    let (mut p, calls, elog) = hover_and_press();
     let mut b = scripted_backend(|t| {
         if (0.5..1.0).contains(&t) || (1.7..2.2).contains(&t) {
             4.0

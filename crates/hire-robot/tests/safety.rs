@@ -146,14 +146,7 @@ fn each_fault_triggers_a_recorded_hold_and_nothing_leaves_the_limits() {
 #[test]
 fn a_single_dropout_is_tolerated() {
     let (f, u) = secs(0.5, 0.515); // one 100 Hz sample lost
-    let (rec, _) = run_with(
-        vec![Fault {
-            kind: FaultKind::Dropout,
-            from: f,
-            until: u,
-        }],
-        &cfg(),
-    );
+    let (rec, _) = run_with(vec![Fault::dropout(f, u)], &cfg());
     assert!(rec.holds.is_empty(), "{:?}", rec.holds);
     assert_eq!(rec.end, EndReason::Timeout);
     assert!(rec.telemetry.wrench_misses >= 1);
@@ -164,14 +157,7 @@ fn a_hold_can_resume_when_the_cause_clears() {
     let mut c = cfg();
     c.safety.resume_after_hold = true;
     let (f, u) = secs(0.5, 0.6);
-    let (rec, sent) = run_with(
-        vec![Fault {
-            kind: FaultKind::Dropout,
-            from: f,
-            until: u,
-        }],
-        &c,
-    );
+    let (rec, sent) = run_with(vec![Fault::dropout(f, u)], &c);
     assert_eq!(rec.holds.len(), 1);
     assert!(rec.holds[0].resumed);
     assert_eq!(rec.end, EndReason::Timeout);

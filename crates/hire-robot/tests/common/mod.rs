@@ -182,6 +182,30 @@ pub struct ExecLog {
     pub steps: Vec<(Instant, Vec<f32>)>,
 }
 
+impl ExecLog {
+    /// Record an interval's start: the onset time and the CCE.
+    pub fn begin(log: &Mutex<ExecLog>, entry: &ContactEntry, cce: &Cce) {
+        log.lock().unwrap().begins.push((entry.t, cce.data.clone()));
+    }
+
+    /// Record a step: its time and the CCE it was given.
+    pub fn step(log: &Mutex<ExecLog>, input: &ExecutorInput<'_>) {
+        log.lock()
+            .unwrap()
+            .steps
+            .push((input.t, input.cce.data.clone()));
+    }
+}
+
+/// A wrench of `fz` along z alone, and z as the only force axis.
+fn z_force(fz: f64) -> (Vector6<f64>, [bool; 6]) {
+    let mut w = Vector6::zeros();
+    w[2] = fz;
+    let mut s = [false; 6];
+    s[2] = true;
+    (w, s)
+}
+
 /// Presses with `press_n` along world −z (exerted) at the entry pose; optional release request
 /// after `release_after` steps.
 pub struct RecExecutor {
@@ -206,27 +230,16 @@ impl RecExecutor {
 
 impl Executor for RecExecutor {
     fn begin(&mut self, entry: &ContactEntry, cce: &Cce) -> hire_core::Result<()> {
-        self.log
-            .lock()
-            .unwrap()
-            .begins
-            .push((entry.t, cce.data.clone()));
+        ExecLog::begin(&self.log, entry, cce);
         self.entry = Some(entry.tcp_pose);
         self.steps_in_interval = 0;
         Ok(())
     }
     fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
-        self.log
-            .lock()
-            .unwrap()
-            .steps
-            .push((input.t, input.cce.data.clone()));
+        ExecLog::step(&self.log, input);
         self.steps_in_interval += 1;
         let pose = self.entry.unwrap_or(input.state.tcp_pose);
-        let mut w = Vector6::zeros();
-        w[2] = -self.press_n;
-        let mut s = [false; 6];
-        s[2] = true;
+        let (w, s) = z_force(-self.press_n);
         Ok(ExecutorOutput {
             command: ExecutorCommand::Hybrid(HybridCommand {
                 pose_target: pose,
@@ -384,30 +397,19 @@ impl Executor for ManifoldExecutor {
         self.context
     }
     fn begin(&mut self, entry: &ContactEntry, cce: &Cce) -> hire_core::Result<()> {
-        self.log
-            .lock()
-            .unwrap()
-            .begins
-            .push((entry.t, cce.data.clone()));
+        ExecLog::begin(&self.log, entry, cce);
         self.rho0 = entry.tcp_pose.translation.z;
         Ok(())
     }
     fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
-        self.log
-            .lock()
-            .unwrap()
-            .steps
-            .push((input.t, input.cce.data.clone()));
+        ExecLog::step(&self.log, input);
         self.n += 1;
         let rho = if self.nan_every > 0 && self.n.is_multiple_of(self.nan_every) {
             f64::NAN
         } else {
             self.rho0 - 0.001
         };
-        let mut w = Vector6::zeros();
-        w[2] = 2.0;
-        let mut s = [false; 6];
-        s[2] = true;
+        let (w, s) = z_force(2.0);
         Ok(ExecutorOutput {
             command: ExecutorCommand::Manifold(ImeCommand {
                 rho,
