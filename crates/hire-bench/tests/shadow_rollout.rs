@@ -92,15 +92,7 @@ fn the_labels_of_a_descending_policy_are_the_latch_experts() {
     // The first label is the expert's approach toward the hover behind the arm: sideways,
     // where the policy went straight down.
     let first = &ep.reasoner[0];
-    let d = first
-        .target
-        .actions
-        .last()
-        .unwrap()
-        .tcp_target
-        .translation
-        .vector
-        - first.obs.tcp_pose.translation.vector;
+    let d = first.target.end_position().unwrap() - first.obs.tcp_pose.translation.vector;
     assert!(d.xy().norm() > 0.005, "lateral {d:?}");
     // The policy touched down (its own arbiter never handed over: pure motion) and the expert
     // labelled the contact, under the replica's authority, with its own 3 N press.

@@ -37,6 +37,11 @@ impl ActionChunk {
         Instant::from_secs_f64(self.t0.as_secs_f64() + n * self.dt)
     }
 
+    /// The TCP target position of the last waypoint (m, world); `None` for an empty chunk.
+    pub fn end_position(&self) -> Option<Vector3<f64>> {
+        self.actions.last().map(|a| a.tcp_target.translation.vector)
+    }
+
     /// The action at time `t`, linearly interpolated between waypoints (positions linearly,
     /// rotations by slerp), held at the ends. `None` for an empty chunk.
     pub fn sample(&self, t: Instant) -> Option<Action> {

@@ -195,14 +195,7 @@ fn an_approach_detour_is_corrected_at_hover_height_and_labelled_as_the_correctio
         );
         // The label there is the correction: its last waypoint is closer to the touch-down
         // point than the robot is, by most of the offset.
-        let goal = first
-            .target
-            .actions
-            .last()
-            .unwrap()
-            .tcp_target
-            .translation
-            .vector;
+        let goal = first.target.end_position().unwrap();
         let left = (goal - entry).xy().norm();
         assert!(
             left < 0.4 * off,

@@ -107,14 +107,7 @@ fn a_still_robot_is_labelled_with_the_experts_plan_not_its_own_actions() {
         let moved = (sim.tcp_pose().translation.vector - start.translation.vector).norm();
         assert!(moved < 1e-3, "{task}: the robot moved {moved} m");
         let last = ep.reasoner.last().unwrap();
-        let target = last
-            .target
-            .actions
-            .last()
-            .unwrap()
-            .tcp_target
-            .translation
-            .vector;
+        let target = last.target.end_position().unwrap();
         let d = (target - last.obs.tcp_pose.translation.vector).norm();
         assert!(d > 0.01, "{task}: label {d} m from the robot");
     }
@@ -248,15 +241,7 @@ fn at_the_latch_end_stop_a_policy_that_keeps_pressing_is_labelled_unload_then_li
             .filter(|r| r.obs.t > t_stop && !r.in_contact)
             .filter(|r| {
                 let z0 = r.obs.tcp_pose.translation.vector.z;
-                r.target
-                    .actions
-                    .last()
-                    .unwrap()
-                    .tcp_target
-                    .translation
-                    .vector
-                    .z
-                    > z0 + 0.01
+                r.target.end_position().unwrap().z > z0 + 0.01
             })
             .count();
         assert!(lifts >= 3, "seed {seed}: {lifts} lift labels");
