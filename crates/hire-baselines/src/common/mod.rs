@@ -7,6 +7,8 @@
 //! - [`train`]: [`StepTrainer`] for baselines with their own networks, and the
 //!   train-or-resume loop of one network of a slow–fast baseline;
 //! - [`checkpoint`]: model checkpoints and named-network checkpoints;
+//! - [`flow_model`]: the start of a flow model's structure, its checkpoint load and the flow
+//!   reasoner's resampling and noise (`fm-vla`, `forcevla`);
 //! - [`nets`]: parts of the slow–fast baselines (`rdp`, `force-policy`): a GRU cell, wrench
 //!   scales, chunk interpolation, the step split, hybrid executor parts.
 //!
@@ -18,6 +20,7 @@ pub mod checkpoint;
 #[cfg(test)]
 pub(crate) mod fixtures;
 pub mod flow;
+pub mod flow_model;
 pub mod nets;
 pub mod train;
 
@@ -34,5 +37,6 @@ pub use flow::{
     decision_inputs, decision_noise, decision_output, flow_loss, flow_noise, newest_wrench,
     normalize_wrench,
 };
+pub use flow_model::{load_model, FlowSampler, ModelStart};
 pub use nets::{hybrid_parts, TrainLog};
 pub use train::{vars_with_prefix, StepRecord, StepTrainer};

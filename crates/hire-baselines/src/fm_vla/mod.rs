@@ -26,10 +26,10 @@
 //! pad with the oldest state they have.
 
 use crate::common::{
-    base_isr_config, decision_inputs, decision_noise, decision_output, flow_loss, flow_noise,
-    force_free_prefix, load_vars, need_samples, normalize_wrench, optimizer_file, read_checkpoint,
-    reasoner_part, save_checkpoint, split_params, table, train_config, validated, vars_with_prefix,
-    BackboneParams, CheckpointMeta, StepTrainer, BACKBONE_KEYS, CONFIG_FILE,
+    base_isr_config, flow_loss, flow_noise, force_free_prefix, load_model, need_samples,
+    normalize_wrench, optimizer_file, read_checkpoint, reasoner_part, save_checkpoint,
+    split_params, table, train_config, validated, vars_with_prefix, BackboneParams, CheckpointMeta,
+    FlowSampler, ModelStart, StepTrainer, BACKBONE_KEYS, CONFIG_FILE,
 };
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
@@ -40,12 +40,12 @@ use hire_core::dataset::Episode;
 use hire_core::{
     HistoryTensors, Observation, Pose, Reasoner, ReasonerOutput, Resampler, Twist, WrenchLog,
 };
-use hire_isr::backbone::{build_backbone, Backbone, Prefix, PrefixInputs};
+use hire_isr::backbone::{Backbone, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, LayerNorm, Linear};
 use hire_isr::{IsrConfig, IsrDataset, NormStats};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
 use serde::{Deserialize, Serialize};

@@ -137,11 +137,11 @@ impl FmVlaModel {
     /// The structure (parameters unset).
     pub fn build(cfg: &FmVlaConfig, norm: &NormStats, device: &Device) -> Result<Self> {
         cfg.validate()?;
-        norm.validate()?;
-        let varmap = VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-        let bpart = cfg.isr.part("backbone", "<fm-vla config>")?;
-        let backbone = build_backbone(&bpart, &cfg.isr.obs, &vb)?;
+        let ModelStart {
+            varmap,
+            vb,
+            backbone,
+        } = ModelStart::new(&cfg.isr, norm, device, "<fm-vla config>")?;
         let d = backbone.width();
         let init = candle_nn::Init::Randn {
             mean: 0.0,
@@ -279,9 +279,6 @@ impl FmVlaModel {
         expected: Option<&FmVlaConfig>,
         device: &Device,
     ) -> Result<(Self, CheckpointMeta<FmVlaConfig>)> {
-        let meta = read_checkpoint(dir, FORMAT, expected)?;
-        let m = Self::build(&meta.model, &meta.norm, device)?;
-        load_vars(&m.varmap, dir)?;
-        Ok((m, meta))
+        load_model(dir, FORMAT, expected, device, Self::build, Self::varmap)
     }
 }

@@ -5,22 +5,17 @@ use super::*;
 /// The FM-VLA model as a [`Reasoner`]; keeps the states of its previous decisions.
 pub struct FmVlaReasoner {
     pub(super) model: FmVlaModel,
-    pub(super) resampler: Box<dyn Resampler>,
+    pub(super) sampler: FlowSampler,
     pub(super) states: VecDeque<StateEntry>,
-    pub(super) seed: u64,
-    pub(super) rng: ChaCha8Rng,
 }
 
 impl FmVlaReasoner {
     /// Wrap a model; `seed` seeds the flow noise (reset by [`Reasoner::reset`]).
     pub fn new(model: FmVlaModel, seed: u64) -> Result<Self> {
-        let resampler = model.cfg.isr.build_resampler()?;
         Ok(FmVlaReasoner {
+            sampler: FlowSampler::new(&model.cfg.isr, seed)?,
             model,
-            resampler,
             states: VecDeque::new(),
-            seed,
-            rng: ChaCha8Rng::seed_from_u64(seed),
         })
     }
 
@@ -31,20 +26,17 @@ impl FmVlaReasoner {
         while self.states.len() > k {
             self.states.pop_front();
         }
-        let cfg = &self.model.cfg.isr;
-        let dev = &self.model.device;
-        let (hist, inputs) = decision_inputs(self.resampler.as_ref(), cfg, obs, log, dev)?;
+        let m = &self.model;
         let st: Vec<StateEntry> = self.states.iter().copied().collect();
-        let states = Tensor::from_vec(state_features(&st, k), (1, k, STATE_DIM), dev)?;
-        let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
-        let (a, cce) = self.model.act(&hist, &inputs, &states, &eps)?;
-        Ok(decision_output(
+        let states = Tensor::from_vec(state_features(&st, k), (1, k, STATE_DIM), &m.device)?;
+        self.sampler.decide(
+            &m.cfg.isr,
+            &m.norm,
+            &m.device,
             obs,
-            &a,
-            &cce,
-            &self.model.norm,
-            &cfg.expert,
-        )?)
+            log,
+            |hist, inputs, eps| m.act(hist, inputs, &states, eps),
+        )
     }
 }
 
@@ -53,7 +45,7 @@ impl Reasoner for FmVlaReasoner {
         self.decide(obs, log).map_err(Into::into)
     }
     fn reset(&mut self) {
-        self.rng = ChaCha8Rng::seed_from_u64(self.seed);
+        self.sampler.reset();
         self.states.clear();
     }
 }

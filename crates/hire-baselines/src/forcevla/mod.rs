@@ -22,24 +22,22 @@
 //! Shapes: prefix `[B, P, D]`, force token `[B, 1, D]`, router probabilities `[B, P + 1, E]`.
 
 use crate::common::{
-    base_isr_config, decision_inputs, decision_noise, decision_output, flow_loss, flow_noise,
-    force_free_prefix, load_vars, need_samples, newest_wrench, optimizer_file, read_checkpoint,
-    reasoner_part, save_checkpoint, split_params, table, train_config, validated, BackboneParams,
-    CheckpointMeta, StepTrainer, BACKBONE_KEYS, CONFIG_FILE,
+    base_isr_config, flow_loss, flow_noise, force_free_prefix, load_model, need_samples,
+    newest_wrench, optimizer_file, read_checkpoint, reasoner_part, save_checkpoint, split_params,
+    table, train_config, validated, BackboneParams, CheckpointMeta, FlowSampler, ModelStart,
+    StepTrainer, BACKBONE_KEYS, CONFIG_FILE,
 };
 use crate::error::{Error, Result, TensorContext};
 use crate::method::{BaselineMethod, LoadRequest, LoadedPolicy, TrainRequest};
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{VarBuilder, VarMap};
 use hire_core::config::PartConfig;
-use hire_core::{HistoryTensors, Observation, Reasoner, ReasonerOutput, Resampler, WrenchLog};
-use hire_isr::backbone::{build_backbone, Backbone, Prefix, PrefixInputs};
+use hire_core::{HistoryTensors, Observation, Reasoner, ReasonerOutput, WrenchLog};
+use hire_isr::backbone::{Backbone, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, softmax, KeyMask, LayerNorm, Linear, Mlp, SelfAttention};
 use hire_isr::{IsrConfig, NormStats};
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;

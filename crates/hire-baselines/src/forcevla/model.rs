@@ -154,11 +154,11 @@ impl ForceVlaModel {
     /// The structure (parameters unset).
     pub fn build(cfg: &ForceVlaConfig, norm: &NormStats, device: &Device) -> Result<Self> {
         cfg.validate()?;
-        norm.validate()?;
-        let varmap = VarMap::new();
-        let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-        let bpart = cfg.isr.part("backbone", "<forcevla config>")?;
-        let backbone = build_backbone(&bpart, &cfg.isr.obs, &vb)?;
+        let ModelStart {
+            varmap,
+            vb,
+            backbone,
+        } = ModelStart::new(&cfg.isr, norm, device, "<forcevla config>")?;
         let d = backbone.width();
         let heads = cfg.isr.expert.heads;
         Ok(ForceVlaModel {
@@ -293,9 +293,6 @@ impl ForceVlaModel {
         expected: Option<&ForceVlaConfig>,
         device: &Device,
     ) -> Result<(Self, CheckpointMeta<ForceVlaConfig>)> {
-        let meta = read_checkpoint(dir, FORMAT, expected)?;
-        let m = Self::build(&meta.model, &meta.norm, device)?;
-        load_vars(&m.varmap, dir)?;
-        Ok((m, meta))
+        load_model(dir, FORMAT, expected, device, Self::build, Self::varmap)
     }
 }

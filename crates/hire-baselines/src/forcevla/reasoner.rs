@@ -5,37 +5,29 @@ use super::*;
 /// The ForceVLA model as a [`Reasoner`].
 pub struct ForceVlaReasoner {
     pub(super) model: ForceVlaModel,
-    pub(super) resampler: Box<dyn Resampler>,
-    pub(super) seed: u64,
-    pub(super) rng: ChaCha8Rng,
+    pub(super) sampler: FlowSampler,
 }
 
 impl ForceVlaReasoner {
     /// Wrap a model; `seed` seeds the flow noise (reset by [`Reasoner::reset`]).
     pub fn new(model: ForceVlaModel, seed: u64) -> Result<Self> {
-        let resampler = model.cfg.isr.build_resampler()?;
         Ok(ForceVlaReasoner {
+            sampler: FlowSampler::new(&model.cfg.isr, seed)?,
             model,
-            resampler,
-            seed,
-            rng: ChaCha8Rng::seed_from_u64(seed),
         })
     }
 
     /// One decision.
     pub fn decide(&mut self, obs: &Observation, log: &WrenchLog) -> Result<ReasonerOutput> {
-        let cfg = &self.model.cfg.isr;
-        let dev = &self.model.device;
-        let (hist, inputs) = decision_inputs(self.resampler.as_ref(), cfg, obs, log, dev)?;
-        let eps = decision_noise(&mut self.rng, &cfg.expert, dev)?;
-        let (a, cce) = self.model.act(&hist, &inputs, &eps)?;
-        Ok(decision_output(
+        let m = &self.model;
+        self.sampler.decide(
+            &m.cfg.isr,
+            &m.norm,
+            &m.device,
             obs,
-            &a,
-            &cce,
-            &self.model.norm,
-            &cfg.expert,
-        )?)
+            log,
+            |hist, inputs, eps| m.act(hist, inputs, eps),
+        )
     }
 }
 
@@ -44,7 +36,7 @@ impl Reasoner for ForceVlaReasoner {
         self.decide(obs, log).map_err(Into::into)
     }
     fn reset(&mut self) {
-        self.rng = ChaCha8Rng::seed_from_u64(self.seed);
+        self.sampler.reset();
     }
 }
 
