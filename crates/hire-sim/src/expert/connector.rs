@@ -3,10 +3,10 @@
 //! pull out, return through the pre-insertion hover pose (aliased) to home. The perturbation
 //! aims the first attempt off the opening (failed acquisition), backs off and retries.
 
-use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
+use super::{press_z, task_truth, ExpertConfig, Fault, Path, Script, TaskExpert, Tick};
 use crate::tasks::connector::{ConnectorTruth, HOVER_ABOVE, SEATED_DEPTH, SOCKET_TOP};
 use crate::tasks::tool_down;
-use crate::{Sim, Truth};
+use crate::Sim;
 use hire_core::{Action, Authority, HybridCommand, Pose};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -45,23 +45,9 @@ pub struct ConnectorExpert {
     rng: ChaCha8Rng,
 }
 
-fn truth(sim: &Sim) -> ConnectorTruth {
-    match sim.truth() {
-        Truth::Connector(t) => t,
-        _ => unreachable!("connector expert on a connector sim"),
-    }
-}
-
-impl ConnectorExpert {
-    /// A new expert for `sim`.
-    pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
-        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
-    }
-
-    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
-    /// pose until then: the order decision ([`super::order`]) hands over to it after its dwell.
-    pub fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
-        let t = truth(sim);
+impl TaskExpert for ConnectorExpert {
+    fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
+        let t: ConnectorTruth = task_truth(sim);
         let u: f64 = rng.random();
         let pert = cfg
             .fault
@@ -88,7 +74,9 @@ impl ConnectorExpert {
         e.path = e.approach_path(t0, sim.tcp_pose(), true);
         e
     }
+}
 
+impl ConnectorExpert {
     fn new_aim(&mut self) {
         let t = &self.truth;
         let n = self.noise;
@@ -142,7 +130,7 @@ impl Script for ConnectorExpert {
     fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick {
         let dt = sim.dt();
         self.now = sim.time().as_secs_f64();
-        self.truth = truth(sim);
+        self.truth = task_truth(sim);
         let t = self.truth.clone();
         let mut out = Tick::default();
         match self.ph {

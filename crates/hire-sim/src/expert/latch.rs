@@ -2,9 +2,9 @@
 //! (rotation about the pivot, yaw following the polar angle), feel the end-stop, unload, lift,
 //! return through the start hover pose (the aliased state) to home.
 
-use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
+use super::{press_z, task_truth, ExpertConfig, Fault, Path, Script, TaskExpert, Tick};
 use crate::tasks::latch::{end_stop_phi, polar_pose, LatchTruth, HOVER_Z, NORMAL_FORCE};
-use crate::{Sim, Truth};
+use crate::Sim;
 use hire_core::{Action, Authority, HybridCommand, Pose};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -45,23 +45,9 @@ pub struct LatchExpert {
     approach_offset: Option<(f64, f64)>,
 }
 
-fn truth(sim: &Sim) -> LatchTruth {
-    match sim.truth() {
-        Truth::Latch(t) => t,
-        _ => unreachable!("latch expert on a latch sim"),
-    }
-}
-
-impl LatchExpert {
-    /// A new expert for `sim`.
-    pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
-        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
-    }
-
-    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
-    /// pose until then: the order decision ([`super::order`]) hands over to it after its dwell.
-    pub fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
-        let t = truth(sim);
+impl TaskExpert for LatchExpert {
+    fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
+        let t: LatchTruth = task_truth(sim);
         let n = cfg.noise;
         let r_nom = t.polar_radius() + n * rng.random_range(-0.0008..0.0008);
         let omega = if n > 0.0 {
@@ -112,7 +98,9 @@ impl LatchExpert {
         e.path = e.approach_path(t0, sim.tcp_pose(), t.start_phi, true);
         e
     }
+}
 
+impl LatchExpert {
     /// The hover pose above polar angle `phi` with this episode's approach noise: where the
     /// tool waits on the way in and, for the start angle, on the way back (the aliased pair
     /// must not differ in where the tool waits).
@@ -166,7 +154,7 @@ impl Script for LatchExpert {
     fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick {
         let dt = sim.dt();
         self.now = sim.time().as_secs_f64();
-        self.truth = truth(sim);
+        self.truth = task_truth(sim);
         let t = self.truth.clone();
         let mut out = Tick::default();
         let w = sim.true_wrench_world();

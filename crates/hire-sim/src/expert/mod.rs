@@ -24,12 +24,14 @@ pub mod transparent;
 pub use record::{Labels, Recorder};
 pub use shadow::Shadow;
 
+use crate::tasks::TaskTruth;
 use crate::{Result, Sim, SimConfig, TaskKind};
 use hire_core::dataset::Episode;
 use hire_core::{
     interpolate_pose, Action, ActionChunk, Authority, AuthorityArbiter, HybridCommand,
     HybridController, Instant, Limits, Pose,
 };
+use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -254,6 +256,25 @@ pub trait Script: Send {
     fn decision_point(&self, _sim: &Sim) -> Option<hire_core::dataset::DecisionPoint> {
         None
     }
+}
+
+/// A task's own expert ([`task_script`] builds the one of a sim's task).
+pub trait TaskExpert: Script + Sized {
+    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
+    /// pose until then: the order decision ([`order`]) hands over to it after its dwell.
+    fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self;
+
+    /// A new expert for `sim`, its plan starting now.
+    fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
+        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
+    }
+}
+
+/// The ground truth of `sim`'s task, as that task's expert reads it (an expert runs on a sim
+/// of its own task only).
+fn task_truth<T: TaskTruth>(sim: &Sim) -> T {
+    T::from_truth(sim.truth())
+        .unwrap_or_else(|| unreachable!("{} expert on a {} sim", T::TASK, T::TASK))
 }
 
 /// Build the expert for `sim`'s task (with the order decision first where

@@ -4,10 +4,10 @@
 //! release just above the surface, retreat home. The perturbation aborts the first probe
 //! descent early and probes again.
 
-use super::{press_z, ExpertConfig, Fault, Path, Script, Tick};
+use super::{press_z, task_truth, ExpertConfig, Fault, Path, Script, TaskExpert, Tick};
 use crate::tasks::tool_down;
 use crate::tasks::transparent::{TransparentTruth, PLACE_HOVER, PROBE_HOVER};
-use crate::{Sim, Truth};
+use crate::Sim;
 use hire_core::{Action, Authority, HybridCommand, Pose};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -43,23 +43,9 @@ pub struct TransparentExpert {
     gripper: f64,
 }
 
-fn truth(sim: &Sim) -> TransparentTruth {
-    match sim.truth() {
-        Truth::Transparent(t) => t,
-        _ => unreachable!("transparent expert on a transparent sim"),
-    }
-}
-
-impl TransparentExpert {
-    /// A new expert for `sim`.
-    pub fn new(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng) -> Self {
-        Self::new_at(sim, cfg, rng, sim.time().as_secs_f64())
-    }
-
-    /// A new expert for `sim` whose plan starts at time `t0` (s; ≥ now), holding the current
-    /// pose until then: the order decision ([`super::order`]) hands over to it after its dwell.
-    pub fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
-        let t = truth(sim);
+impl TaskExpert for TransparentExpert {
+    fn new_at(sim: &Sim, cfg: &ExpertConfig, rng: &mut ChaCha8Rng, t0: f64) -> Self {
+        let t: TransparentTruth = task_truth(sim);
         let n = cfg.noise;
         let u: f64 = rng.random();
         let pert = cfg
@@ -112,7 +98,9 @@ impl TransparentExpert {
             .wait(10.0);
         e
     }
+}
 
+impl TransparentExpert {
     fn set(&mut self, ph: Ph) {
         self.ph = ph;
         self.t_ph = self.now;
@@ -136,7 +124,7 @@ impl TransparentExpert {
 impl Script for TransparentExpert {
     fn tick(&mut self, sim: &Sim, auth: Authority) -> Tick {
         self.now = sim.time().as_secs_f64();
-        self.truth = truth(sim);
+        self.truth = task_truth(sim);
         let mut out = Tick::default();
         let here = sim.tcp_pose();
         match self.ph {

@@ -143,6 +143,32 @@ pub enum Truth {
     Latch(latch::LatchTruth),
 }
 
+/// One task's ground truth, as a [`Truth`] carries it.
+pub trait TaskTruth: Sized {
+    /// The task's name.
+    const TASK: &'static str;
+    /// The task's truth, if `truth` is of this task.
+    fn from_truth(truth: Truth) -> Option<Self>;
+}
+
+macro_rules! task_truth {
+    ($variant:ident, $ty:ty, $name:literal) => {
+        impl TaskTruth for $ty {
+            const TASK: &'static str = $name;
+            fn from_truth(truth: Truth) -> Option<Self> {
+                match truth {
+                    Truth::$variant(t) => Some(t),
+                    _ => None,
+                }
+            }
+        }
+    };
+}
+
+task_truth!(Transparent, transparent::TransparentTruth, "transparent");
+task_truth!(Connector, connector::ConnectorTruth, "connector");
+task_truth!(Latch, latch::LatchTruth, "latch");
+
 /// A task scene. Implemented by the three tasks.
 pub trait TaskScene: Send {
     /// Which task.
