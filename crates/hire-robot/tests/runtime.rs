@@ -16,13 +16,11 @@ fn cfg(duration: f64) -> RuntimeConfig {
     c
 }
 
+type Shared<T> = std::sync::Arc<std::sync::Mutex<T>>;
+
 /// A policy of a hovering [`ScriptReasoner`] and a [`RecExecutor`] under the default limits,
 /// with the reasoner's calls and the executor's log.
-fn hover_and_press() -> (
-    hire_core::Policy,
-    std::sync::Arc<std::sync::Mutex<Vec<ReasonCall>>>,
-    std::sync::Arc<std::sync::Mutex<ExecLog>>,
-) {
+fn hover_and_press() -> (hire_core::Policy, Shared<Vec<ReasonCall>>, Shared<ExecLog>) {
     let reasoner = ScriptReasoner::new(hover);
     let calls = reasoner.calls.clone();
     let exec = RecExecutor::new();
