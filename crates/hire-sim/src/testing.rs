@@ -140,6 +140,28 @@ pub fn dataset_config(episodes: usize, seed: u64) -> crate::dataset::DatasetConf
     }
 }
 
+/// One expert episode of `task` from `seed` on `sim` with `expert`, under this module's
+/// arbiter and controller, recording no images (the episode of a test).
+pub fn expert_episode(
+    task: crate::TaskKind,
+    seed: u64,
+    sim: &crate::SimConfig,
+    expert: &crate::expert::ExpertConfig,
+) -> crate::Result<hire_core::dataset::Episode> {
+    crate::expert::run_episode(
+        task,
+        seed,
+        sim,
+        expert,
+        &crate::expert::RecordConfig {
+            images: false,
+            ..Default::default()
+        },
+        &mut HysteresisArbiter::default(),
+        &mut PassThroughController::default(),
+    )
+}
+
 /// [`dataset_config`] with the order decision ([`crate::expert::order`]) staged in every
 /// episode, its class drawn per episode, and no executor images.
 pub fn order_dataset_config(episodes: usize, seed: u64) -> crate::dataset::DatasetConfig {

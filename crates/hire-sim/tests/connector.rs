@@ -1,7 +1,7 @@
 //! Connector: the expert mates and demates, including a failed acquisition and retry.
 
-use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::expert::{ExpertConfig, Fault};
+use hire_sim::testing::expert_episode;
 use hire_sim::{SimConfig, TaskKind};
 
 fn run(seed: u64, fault: Option<Fault>) -> hire_core::dataset::Episode {
@@ -16,19 +16,7 @@ fn run(seed: u64, fault: Option<Fault>) -> hire_core::dataset::Episode {
 }
 
 fn run_with(seed: u64, cfg: ExpertConfig) -> hire_core::dataset::Episode {
-    run_episode(
-        TaskKind::Connector,
-        seed,
-        &SimConfig::default(),
-        &cfg,
-        &RecordConfig {
-            images: false,
-            ..Default::default()
-        },
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
-    )
-    .unwrap()
+    expert_episode(TaskKind::Connector, seed, &SimConfig::default(), &cfg).unwrap()
 }
 
 /// Every stage of `ep` completed, without an overload.

@@ -1,9 +1,9 @@
 //! Latch: expert stages, precision metrics, and the three wrench signatures of paper Fig. 5.
 
 use hire_core::dataset::Episode;
-use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
+use hire_sim::expert::{ExpertConfig, Fault};
 use hire_sim::signatures::{latch_polar_wrench, PolarWrench};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::testing::expert_episode;
 use hire_sim::{SimConfig, TaskKind};
 
 fn episode(seed: u64, fault: Option<Fault>) -> Episode {
@@ -18,20 +18,7 @@ fn episode(seed: u64, fault: Option<Fault>) -> Episode {
 }
 
 fn run(seed: u64, ecfg: &ExpertConfig) -> Episode {
-    let rec = RecordConfig {
-        images: false,
-        ..Default::default()
-    };
-    run_episode(
-        TaskKind::Latch,
-        seed,
-        &SimConfig::default(),
-        ecfg,
-        &rec,
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
-    )
-    .unwrap()
+    expert_episode(TaskKind::Latch, seed, &SimConfig::default(), ecfg).unwrap()
 }
 
 fn stage_t(ep: &Episode, name: &str) -> f64 {

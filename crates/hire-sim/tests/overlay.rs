@@ -3,8 +3,8 @@
 //! every task on them.
 
 use hire_core::dataset::Episode;
-use hire_sim::expert::{run_episode, ExpertConfig, RecordConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::expert::ExpertConfig;
+use hire_sim::testing::expert_episode;
 use hire_sim::{SceneOverlay, Sim, SimConfig, TaskKind, Truth};
 use std::path::PathBuf;
 
@@ -27,20 +27,7 @@ fn episode(task: TaskKind, seed: u64, sim: &SimConfig) -> Episode {
         recovery_prob: 0.0,
         ..Default::default()
     };
-    let rec = RecordConfig {
-        images: false,
-        ..Default::default()
-    };
-    run_episode(
-        task,
-        seed,
-        sim,
-        &expert,
-        &rec,
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
-    )
-    .unwrap()
+    expert_episode(task, seed, sim, &expert).unwrap()
 }
 
 /// Every default value written out: a different code path (parsed ranges) to the same scenes.

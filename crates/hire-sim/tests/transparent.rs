@@ -1,11 +1,11 @@
 //! Transparent pick-and-place: expert stages, unseen objects, rendering of transparency.
 
-use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::expert::{ExpertConfig, Fault};
+use hire_sim::testing::expert_episode;
 use hire_sim::{Sim, SimConfig, TaskKind, Variation, View};
 
 fn run(seed: u64, variation: Variation, fault: Option<Fault>) -> hire_core::dataset::Episode {
-    run_episode(
+    expert_episode(
         TaskKind::Transparent,
         seed,
         &SimConfig {
@@ -17,12 +17,6 @@ fn run(seed: u64, variation: Variation, fault: Option<Fault>) -> hire_core::data
             recovery_prob: 0.0,
             ..Default::default()
         },
-        &RecordConfig {
-            images: false,
-            ..Default::default()
-        },
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
     )
     .unwrap()
 }
