@@ -10,8 +10,8 @@ use hire_core::{BackendCommand, HoldCause, Instant, Limits, RobotState};
 use hire_robot::sim::double::{SpringWall, SpringWallConfig};
 use hire_robot::sim::SimBackend;
 use hire_robot::{
-    run_episode, ClockKind, EndReason, Error, Fault, FaultKind, FaultyBackend, RobotBackend,
-    RuntimeConfig,
+    run_episode, ClockKind, EndReason, EpisodeRecord, Error, Fault, FaultKind, FaultyBackend,
+    RobotBackend, RuntimeConfig,
 };
 
 fn cfg(duration: f64) -> RuntimeConfig {
@@ -242,6 +242,14 @@ fn scripted(fz: impl Fn(f64) -> f64 + Send + 'static) -> SimBackend<SpringWall> 
     SimBackend::new(world, Limits::default())
 }
 
+/// One hold, for `cause`, never resumed: the episode ends in a safe stop for it.
+fn stopped_unresumed(rec: &EpisodeRecord, cause: HoldCause) {
+    assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
+    assert_eq!(rec.holds[0].cause, cause);
+    assert!(!rec.holds[0].resumed);
+    assert_eq!(rec.end, EndReason::SafeStop { cause });
+}
+
 #[test]
 fn a_hold_does_not_resume_while_its_cause_persists() {
     let limits = Limits::default();
@@ -251,27 +259,13 @@ fn a_hold_does_not_resume_while_its_cause_persists() {
     let mut p = policy(ScriptReasoner::new(hover), None, &limits);
     let mut b = scripted(|t| if t >= 0.1 { 20.0 } else { 0.0 });
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
-    assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
-    assert!(!rec.holds[0].resumed);
-    assert_eq!(
-        rec.end,
-        EndReason::SafeStop {
-            cause: HoldCause::WrenchOverLimit
-        }
-    );
+    stopped_unresumed(&rec, HoldCause::WrenchOverLimit);
     // The sensor stays silent (last sample within the limit, but stale): no resume either.
     let mut p = policy(ScriptReasoner::new(hover), None, &limits);
     let (from, until) = (Instant::from_secs_f64(0.1), Instant::from_secs_f64(10.0));
     let mut b = FaultyBackend::new(wall(), vec![Fault::dropout(from, until)]);
     let rec = run_episode(&mut p, &mut b, &c, 1).unwrap();
-    assert_eq!(rec.holds.len(), 1, "{:?}", rec.holds);
-    assert!(!rec.holds[0].resumed);
-    assert_eq!(
-        rec.end,
-        EndReason::SafeStop {
-            cause: HoldCause::StaleSensor
-        }
-    );
+    stopped_unresumed(&rec, HoldCause::StaleSensor);
     // The first poll without a fresh sample older than stale_wrench_s = 50 ms holds: the last
     // sample came at 0.09 s, so the poll at 0.15 s (60 ms) — not the one at 0.14 s (50 ms).
     assert_eq!(rec.holds[0].t, Instant::from_micros(150_000));

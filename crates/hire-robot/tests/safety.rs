@@ -4,7 +4,10 @@
 mod common;
 
 use common::*;
-use hire_core::{BackendCommand, HoldCause, Instant, Limits};
+use hire_core::{
+    BackendCommand, Cce, ContactEntry, ExecutorInput, ExecutorOutput, HoldCause, Instant, Limits,
+    Observation, Pose, ReasonerOutput, WrenchLog,
+};
 use hire_robot::sim::double::{SpringWall, SpringWallConfig};
 use hire_robot::sim::SimBackend;
 use hire_robot::{
@@ -241,11 +244,7 @@ struct BadReasoner {
 }
 
 impl hire_core::Reasoner for BadReasoner {
-    fn reason(
-        &mut self,
-        obs: &hire_core::Observation,
-        log: &hire_core::WrenchLog,
-    ) -> hire_core::Result<hire_core::ReasonerOutput> {
+    fn reason(&mut self, obs: &Observation, log: &WrenchLog) -> hire_core::Result<ReasonerOutput> {
         let k = self.calls;
         self.calls += 1;
         let mut out = self.inner.reason(obs, log)?;
@@ -271,7 +270,7 @@ impl hire_core::Reasoner for BadReasoner {
     }
 }
 
-fn far(k: usize, obs: &hire_core::Observation) -> hire_core::Pose {
+fn far(k: usize, obs: &Observation) -> Pose {
     let s = if k.is_multiple_of(2) { 1.0 } else { -1.0 };
     obs.tcp_pose * Isometry3::translation(s, 0.5 * s, -s)
 }
@@ -404,20 +403,13 @@ struct FailingExecutor {
 }
 
 impl hire_core::Executor for FailingExecutor {
-    fn begin(
-        &mut self,
-        entry: &hire_core::ContactEntry,
-        cce: &hire_core::Cce,
-    ) -> hire_core::Result<()> {
+    fn begin(&mut self, entry: &ContactEntry, cce: &Cce) -> hire_core::Result<()> {
         if self.fail == ExecFail::Begin {
             return Err(hire_core::Error::invalid("test executor", "cannot begin"));
         }
         self.inner.begin(entry, cce)
     }
-    fn step(
-        &mut self,
-        input: &hire_core::ExecutorInput<'_>,
-    ) -> hire_core::Result<hire_core::ExecutorOutput> {
+    fn step(&mut self, input: &ExecutorInput<'_>) -> hire_core::Result<ExecutorOutput> {
         let n = self.steps;
         self.steps += 1;
         if self.fail == ExecFail::Step(n) {
@@ -446,9 +438,9 @@ fn executor_and_manifold_errors_are_recorded_policy_holds() {
         let mut parts = executor_parts(exec);
         if fail == ExecFail::Manifold {
             parts.manifold = Box::new(
-                |_e: &hire_core::ContactEntry| -> hire_core::Result<
-                    Box<dyn hire_core::InteractionManifold>,
-                > { Err(hire_core::Error::invalid("test manifold", "no chart here")) },
+                |_e: &ContactEntry| -> hire_core::Result<Box<dyn hire_core::InteractionManifold>> {
+                    Err(hire_core::Error::invalid("test manifold", "no chart here"))
+                },
             );
         }
         let ctl = WildController::new();
