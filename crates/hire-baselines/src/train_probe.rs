@@ -166,16 +166,7 @@ fn train_probe_isr() {
 fn train_probe_ime() {
     {
         let eps = episodes();
-        let cfg = hire_ime::network::ImeNetConfig {
-            image_size: 16,
-            channels: [4, 8, 8],
-            visual_dim: 8,
-            gru_hidden: 8,
-            history_steps: 5,
-            cce_dim: 6,
-            head_hidden: 16,
-            ..hire_ime::network::ImeNetConfig::default()
-        };
+        let cfg = hire_ime::network::ImeNetConfig::tiny();
         let manifold = |iv: &hire_core::dataset::ContactInterval| {
             hire_ime::Cartesian::from_entry(
                 &iv.entry,

@@ -58,16 +58,7 @@ impl InteractionManifold for Plane {
 }
 
 fn tiny_cfg() -> ImeNetConfig {
-    ImeNetConfig {
-        image_size: 16,
-        channels: [4, 8, 8],
-        visual_dim: 8,
-        gru_hidden: 8,
-        history_steps: 5,
-        cce_dim: 6,
-        head_hidden: 16,
-        ..ImeNetConfig::default()
-    }
+    ImeNetConfig::tiny()
 }
 
 fn factory() -> hire_core::ManifoldFactory {

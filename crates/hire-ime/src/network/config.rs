@@ -132,6 +132,21 @@ impl Default for ImeNetConfig {
 }
 
 impl ImeNetConfig {
+    /// A tiny network for tests and probes: 16 × 16 images, channels 4, 8, 8, visual 8, GRU 8
+    /// over 5 steps, CCE 6, heads 16; everything else default.
+    pub fn tiny() -> Self {
+        ImeNetConfig {
+            image_size: 16,
+            channels: [4, 8, 8],
+            visual_dim: 8,
+            gru_hidden: 8,
+            history_steps: 5,
+            cce_dim: 6,
+            head_hidden: 16,
+            ..ImeNetConfig::default()
+        }
+    }
+
     /// Check sizes and scales; the message says which field to fix.
     pub fn validate(&self) -> Result<(), String> {
         let sizes = [
