@@ -1,6 +1,6 @@
 //! Box clamping: the projector of the `cartesian` (no-manifold) ablation.
 
-use super::{exact_projection, Tick};
+use super::{exact_projection, remember, Tick};
 use hire_core::{ImeCommand, Projection, ProjectionTick, Projector};
 
 /// Per-axis clamping instead of the QP: ρ into its range and rate window, each δ⊥ component
@@ -34,12 +34,11 @@ impl Projector for BoxProjector {
         } else {
             0.0
         };
-        let out = exact_projection(&x, &bounds, &c, true);
-        self.last = Some(out.clone());
-        Projection {
-            command: out,
-            fell_back: false,
-        }
+        remember(
+            &mut self.last,
+            exact_projection(&x, &bounds, &c, true),
+            false,
+        )
     }
 
     fn begin(&mut self, start: &ImeCommand) {

@@ -324,6 +324,16 @@ impl Tick {
     }
 }
 
+/// A tick's projection `command`, kept in `last` as the projector's previous command.
+pub(crate) fn remember(
+    last: &mut Option<ImeCommand>,
+    command: ImeCommand,
+    fell_back: bool,
+) -> Projection {
+    *last = Some(command.clone());
+    Projection { command, fell_back }
+}
+
 /// The chart ρ of a measured pose, where there is one and it is finite.
 pub(crate) fn measured_rho(
     manifold: &dyn InteractionManifold,

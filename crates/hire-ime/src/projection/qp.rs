@@ -1,7 +1,7 @@
 //! The Clarabel projection QP.
 
 use super::exact::{effective_mu, exact_projection, friction_axes, safe_norm};
-use super::{Tick, TickBounds};
+use super::{remember, Tick, TickBounds};
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
 use hire_core::{ImeCommand, Limits, ManifoldConstraints, Projection, ProjectionTick, Projector};
@@ -495,19 +495,11 @@ impl Projector for QpProjector {
             false
         };
         if accepted {
-            self.last = Some(exact.clone());
-            return Projection {
-                command: exact,
-                fell_back: false,
-            };
+            return remember(&mut self.last, exact, false);
         }
         self.stats.fallbacks += 1;
         let out = fallback(&prev, &x.s, &c, tick.limits, tick.dt);
-        self.last = Some(out.clone());
-        Projection {
-            command: out,
-            fell_back: true,
-        }
+        remember(&mut self.last, out, true)
     }
 
     fn begin(&mut self, start: &ImeCommand) {
