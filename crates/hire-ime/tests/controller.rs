@@ -211,18 +211,14 @@ fn controllers_build_from_the_registry() {
         let part = PartConfig::parse(&format!("type = \"{name}\"")).unwrap();
         assert!(ControllerPlugin::build(&part, &limits).is_ok());
     }
-    let part = PartConfig::parse("type = \"selection-hybrid\"\nkp = -1.0").unwrap();
-    assert!(ControllerPlugin::build(&part, &limits)
-        .err()
-        .unwrap()
-        .to_string()
-        .contains("kp"));
-    let part = PartConfig::parse("type = \"impedance\"\nki = 1.0").unwrap();
-    assert!(ControllerPlugin::build(&part, &limits)
-        .err()
-        .unwrap()
-        .to_string()
-        .contains("ki"));
+    let build_error = |toml: &str| {
+        ControllerPlugin::build(&PartConfig::parse(toml).unwrap(), &limits)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    assert!(build_error("type = \"selection-hybrid\"\nkp = -1.0").contains("kp"));
+    assert!(build_error("type = \"impedance\"\nki = 1.0").contains("ki"));
 }
 
 /// A force axis whose pose target lies inside the surface (the connector: a target 11.6 mm

@@ -190,26 +190,17 @@ fn surface_normal_comes_from_the_contact_wrench() {
 #[test]
 fn bad_parameters_are_clear_errors() {
     let e = entry(Isometry3::translation(0.4, 0.0, 0.2), Vector3::zeros());
-    let err = ManifoldPlugin::build(
-        &PartConfig::parse("type = \"surface\"\nmu_typo = 1.0").unwrap(),
-        &e,
-    )
-    .err()
-    .unwrap()
-    .to_string();
+    let build_error = |toml: &str| {
+        ManifoldPlugin::build(&PartConfig::parse(toml).unwrap(), &e)
+            .err()
+            .unwrap()
+            .to_string()
+    };
+    let err = build_error("type = \"surface\"\nmu_typo = 1.0");
     assert!(err.contains("mu_typo"), "{err}");
-    let err = ManifoldPlugin::build(&PartConfig::parse("type = \"rotation\"").unwrap(), &e)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = build_error("type = \"rotation\"");
     assert!(err.contains("pivot_offset"), "{err}");
-    let err = ManifoldPlugin::build(
-        &PartConfig::parse("type = \"rotation\"\npivot_offset = [0.0, 0.0, 0.01]").unwrap(),
-        &e,
-    )
-    .err()
-    .unwrap()
-    .to_string();
+    let err = build_error("type = \"rotation\"\npivot_offset = [0.0, 0.0, 0.01]");
     assert!(err.contains("min_radius"), "{err}");
     let bad = SurfaceParams {
         rho_min: 0.1,

@@ -177,13 +177,8 @@ fn satisfies_refuses_each_violation_alone() {
     // point would be its norm.
     let x = cmd(0.3, &[0.25 + t, 0.0], [0.0; 6], ALL);
     assert!(!satisfies(&x, &b, &c, true, TOL));
-    assert!(satisfies(
-        &cmd(0.3, &[0.2, 0.2], [0.0; 6], ALL),
-        &b,
-        &c,
-        true,
-        TOL
-    ));
+    let inside_box = cmd(0.3, &[0.2, 0.2], [0.0; 6], ALL);
+    assert!(satisfies(&inside_box, &b, &c, true, TOL));
 }
 
 #[test]
@@ -219,13 +214,8 @@ fn satisfies_refuses_non_finite_entries_even_under_infinite_bounds() {
         w_max: Vector6::from_element(f64::INFINITY),
     };
     let c = constraints(false);
-    assert!(satisfies(
-        &cmd(1e300, &[1e300, 0.0], [1e300; 6], ALL),
-        &b,
-        &c,
-        false,
-        TOL
-    ));
+    let huge = cmd(1e300, &[1e300, 0.0], [1e300; 6], ALL);
+    assert!(satisfies(&huge, &b, &c, false, TOL));
     for x in [
         cmd(f64::INFINITY, &[0.0, 0.0], [0.0; 6], ALL),
         cmd(0.0, &[0.0, f64::INFINITY], [0.0; 6], ALL),
