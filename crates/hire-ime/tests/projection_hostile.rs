@@ -26,12 +26,13 @@
 
 mod common;
 
+use common::{socket_below, start, table};
 use hire_core::{ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector};
 use hire_ime::manifolds::*;
 use hire_ime::projection::{
     disc_box, friction_box, sanitize, BoxProjector, QpConfig, QpProjector, TickBounds,
 };
-use nalgebra::{DVector, Isometry3, Vector3, Vector6};
+use nalgebra::{DVector, Vector6};
 use proptest::prelude::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -370,15 +371,6 @@ fn manifold() -> impl Strategy<Value = M> {
         })
 }
 
-fn start(m: &dyn InteractionManifold) -> ImeCommand {
-    ImeCommand {
-        rho: 0.0,
-        delta_perp: DVector::zeros(m.transverse_dim()),
-        w_ref: Vector6::zeros(),
-        s: [false; 6],
-    }
-}
-
 /// The bounds a projector uses for `m` this tick (the cartesian box ignores
 /// `Limits::max_delta_perp`, see `BoxProjector`).
 fn tick_bounds(
@@ -501,6 +493,17 @@ fn run_sequence(
     Ok(())
 }
 
+/// How far `(p − y)·(z − y)` may rise above 0 for a feasible `z` when `y` is the computed
+/// projection of `p` (`gn = ‖p − y‖`, `dzn = ‖z − y‖`, `scale` the block's scale): 1e-9
+/// relative to the two lengths, plus rounding. `friction_box` rescales the block by its scale
+/// and back, so `y` is known only to a few ulps of `scale` per component, an error `e` with
+/// `(p − y)·(z − y) ≤ ‖e‖ (gn + dzn) + ‖e‖²` even for the exact projection (issue 20: `y_n`
+/// 2 ulps off `p_n` with `scale` = 310 broke an absolute slack of 8e-16 by 1.4e-15).
+fn vi_slack(gn: f64, dzn: f64, scale: f64) -> f64 {
+    let rounding = 8.0 * f64::EPSILON * scale;
+    1e-9 * gn * dzn.max(1e-9 * scale) + rounding * (gn + dzn + rounding)
+}
+
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(1024))]
 
@@ -538,7 +541,7 @@ proptest! {
             let dz = [z[0] - y[0], z[1] - y[1], z[2] - y[2]];
             let dzn = dz.iter().map(|v| v * v).sum::<f64>().sqrt();
             let ip: f64 = (0..3).map(|i| g[i] * dz[i]).sum();
-            prop_assert!(ip <= 1e-9 * gn * dzn.max(1e-9 * scale), "VI broken: {} for z {:?}, y {:?}, p {:?}", ip, z, y, p);
+            prop_assert!(ip <= vi_slack(gn, dzn, scale), "VI broken: {} for z {:?}, y {:?}, p {:?}", ip, z, y, p);
         }
     }
 
@@ -631,6 +634,40 @@ proptest! {
     }
 }
 
+/// Issue 20's case: the tangential force clamped to a 3 nN box and the normal force kept, 2 ulps
+/// off p's (the block is rescaled by 310 and back). A feasible `z` 0.77 N below breaks the VI
+/// by 1.4e-15, above the relative slack alone (7.6e-16) but within the rounding term; the same
+/// `y` moved by 1e-10 of the block's scale along the normal is still rejected.
+#[test]
+fn friction_rounding_is_within_the_vi_slack_and_a_real_error_is_not() {
+    let (p, mu, b) = (
+        [0.0, 6.027e-7, 13.038999999999653],
+        1.0,
+        [1.0, 3.088e-9, 310.19],
+    );
+    let scale = 310.19;
+    let y = friction_box(p, mu, b);
+    assert_eq!([y[0], y[1]], [0.0, b[1]]);
+    assert!((y[2] - p[2]).abs() <= 4.0 * f64::EPSILON * scale, "{y:?}");
+    let vi = |y: [f64; 3], z: [f64; 3]| {
+        let (g, dz) = (
+            [0, 1, 2].map(|i| p[i] - y[i]),
+            [0, 1, 2].map(|i| z[i] - y[i]),
+        );
+        let norm = |v: [f64; 3]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+        let ip: f64 = (0..3).map(|i| g[i] * dz[i]).sum();
+        (ip, vi_slack(norm(g), norm(dz), scale))
+    };
+    let (ip, slack) = vi(y, [-1.0, b[1], 12.27]);
+    assert!(ip <= slack, "{ip} > {slack}");
+    let off = [y[0], y[1], y[2] - 1e-10 * scale];
+    let (ip, slack) = vi(off, [0.0, b[1], b[2]]);
+    assert!(
+        ip > slack,
+        "an error of 1e-10 · scale passes: {ip} ≤ {slack}"
+    );
+}
+
 // ---------------------------------------------------------------------------------------------
 // The two examples of issue 22.
 
@@ -640,12 +677,10 @@ proptest! {
 /// (−11.569, 11.569, 15), 5.8 N away.
 #[test]
 fn regression_surface_force_is_not_rotated() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let params = SurfaceParams {
+    let m = table(&SurfaceParams {
         mu: 1.0907,
         ..SurfaceParams::default()
-    };
-    let m = Surface::new(e.translation.vector, Vector3::z(), e.rotation, &params).unwrap();
+    });
     let limits = Limits::default();
     let mut p = QpProjector::new(QpConfig::default());
     p.begin(&start(&m));
@@ -689,14 +724,7 @@ fn regression_surface_force_is_not_rotated() {
 /// (the fixed absolute acceptance test used to reject this correct solve and fall back).
 #[test]
 fn regression_insertion_feasible_raw_is_kept() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let m = Insertion::new(
-        e.translation.vector,
-        -Vector3::z(),
-        e.rotation,
-        &InsertionParams::default(),
-    )
-    .unwrap();
+    let m = socket_below();
     let limits = Limits {
         max_wrench: [27.60, 1523.25, 36.84, 4.83, 0.111, 4.65],
         ..Limits::default()
@@ -719,14 +747,7 @@ fn regression_insertion_feasible_raw_is_kept() {
 /// an axis this tick makes a motion axis, and the solver is forced to fail.
 #[test]
 fn fallback_is_feasible_this_tick() {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    let m = Insertion::new(
-        e.translation.vector,
-        -Vector3::z(),
-        e.rotation,
-        &InsertionParams::default(),
-    )
-    .unwrap();
+    let m = socket_below();
     let limits = Limits::default();
     // One iteration cannot reach a 1e-14 gap: every solve stops at MaxIterations.
     let mut p = QpProjector::new(QpConfig {

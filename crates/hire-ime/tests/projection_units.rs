@@ -4,16 +4,17 @@
 //! entries, the measured ρ as the monotone floor, the previous command of the wrong dimension,
 //! and `ManifoldProjector`'s dispatch, `begin` and failure count.
 
+mod common;
+
+use common::{monotone_rotation, table};
 use hire_core::{
     FrictionCone, ImeCommand, InteractionManifold, Limits, ManifoldConstraints, Projector,
 };
-use hire_ime::manifolds::{
-    Cartesian, CartesianParams, Rotation, RotationParams, Surface, SurfaceParams, Turn,
-};
+use hire_ime::manifolds::{Cartesian, CartesianParams, Surface, SurfaceParams};
 use hire_ime::projection::{
     polish, satisfies, BoxProjector, ManifoldProjector, QpConfig, QpProjector, TickBounds,
 };
-use nalgebra::{DVector, Isometry3, Vector3, Vector6};
+use nalgebra::{DVector, Isometry3, Vector6};
 
 const TOL: f64 = 1e-3;
 
@@ -176,13 +177,8 @@ fn satisfies_refuses_each_violation_alone() {
     // point would be its norm.
     let x = cmd(0.3, &[0.25 + t, 0.0], [0.0; 6], ALL);
     assert!(!satisfies(&x, &b, &c, true, TOL));
-    assert!(satisfies(
-        &cmd(0.3, &[0.2, 0.2], [0.0; 6], ALL),
-        &b,
-        &c,
-        true,
-        TOL
-    ));
+    let inside_box = cmd(0.3, &[0.2, 0.2], [0.0; 6], ALL);
+    assert!(satisfies(&inside_box, &b, &c, true, TOL));
 }
 
 #[test]
@@ -218,13 +214,8 @@ fn satisfies_refuses_non_finite_entries_even_under_infinite_bounds() {
         w_max: Vector6::from_element(f64::INFINITY),
     };
     let c = constraints(false);
-    assert!(satisfies(
-        &cmd(1e300, &[1e300, 0.0], [1e300; 6], ALL),
-        &b,
-        &c,
-        false,
-        TOL
-    ));
+    let huge = cmd(1e300, &[1e300, 0.0], [1e300; 6], ALL);
+    assert!(satisfies(&huge, &b, &c, false, TOL));
     for x in [
         cmd(f64::INFINITY, &[0.0, 0.0], [0.0; 6], ALL),
         cmd(0.0, &[0.0, f64::INFINITY], [0.0; 6], ALL),
@@ -249,14 +240,7 @@ fn cartesian() -> Cartesian {
 }
 
 fn surface() -> Surface {
-    let e = Isometry3::translation(0.0, 0.0, 0.1);
-    Surface::new(
-        e.translation.vector,
-        Vector3::z(),
-        e.rotation,
-        &SurfaceParams::default(),
-    )
-    .unwrap()
+    table(&SurfaceParams::default())
 }
 
 /// `Limits::max_delta_perp` (a disc for the QP) far below the manifolds' own bounds (a box for
@@ -295,21 +279,10 @@ fn box_projector_begin_keeps_finite_entries_and_zeroes_the_others() {
 
 #[test]
 fn the_measured_rho_is_the_monotone_floor() {
-    let entry = Isometry3::translation(0.05, 0.0, 0.0);
-    let m = Rotation::new(
-        Vector3::zeros(),
-        Vector3::z(),
-        Turn::Ccw,
-        &entry,
-        &RotationParams::default(),
-    )
-    .unwrap();
-    let limits = Limits {
-        max_rho_rate: 0.6,
-        ..Limits::default()
-    };
+    let (m, limits) = monotone_rotation();
+    assert_eq!(limits.max_rho_rate, 0.5);
     // The target leads the handle (0.7 vs 0.65) and the network asks for ρ = 0: the target
-    // comes back to the handle, not to the rate bound (0.7 − 0.6·0.2 = 0.58) nor to 0.
+    // comes back to the handle, not to the rate bound (0.7 − 0.5·0.2 = 0.6) nor to 0.
     let measured = m.embed(0.65, &DVector::zeros(1));
     let floor = m.chart(&measured).0;
     assert!((floor - 0.65).abs() < 1e-9);

@@ -1,9 +1,9 @@
 //! Latch: expert stages, precision metrics, and the three wrench signatures of paper Fig. 5.
 
 use hire_core::dataset::Episode;
-use hire_sim::expert::{run_episode, ExpertConfig, Fault, RecordConfig};
+use hire_sim::expert::{ExpertConfig, Fault};
 use hire_sim::signatures::{latch_polar_wrench, PolarWrench};
-use hire_sim::testing::{HysteresisArbiter, PassThroughController};
+use hire_sim::testing::expert_episode;
 use hire_sim::{SimConfig, TaskKind};
 
 fn episode(seed: u64, fault: Option<Fault>) -> Episode {
@@ -18,20 +18,7 @@ fn episode(seed: u64, fault: Option<Fault>) -> Episode {
 }
 
 fn run(seed: u64, ecfg: &ExpertConfig) -> Episode {
-    let rec = RecordConfig {
-        images: false,
-        ..Default::default()
-    };
-    run_episode(
-        TaskKind::Latch,
-        seed,
-        &SimConfig::default(),
-        ecfg,
-        &rec,
-        &mut HysteresisArbiter::default(),
-        &mut PassThroughController::default(),
-    )
-    .unwrap()
+    expert_episode(TaskKind::Latch, seed, &SimConfig::default(), ecfg).unwrap()
 }
 
 fn stage_t(ep: &Episode, name: &str) -> f64 {
@@ -195,14 +182,7 @@ fn an_approach_detour_is_corrected_at_hover_height_and_labelled_as_the_correctio
         );
         // The label there is the correction: its last waypoint is closer to the touch-down
         // point than the robot is, by most of the offset.
-        let goal = first
-            .target
-            .actions
-            .last()
-            .unwrap()
-            .tcp_target
-            .translation
-            .vector;
+        let goal = first.target.end_position().unwrap();
         let left = (goal - entry).xy().norm();
         assert!(
             left < 0.4 * off,
