@@ -11,8 +11,8 @@
 //! A policy cannot aim better than the information its view carries: if the probe's error is
 //! near the constant predictor's, the pixels do not resolve the socket's ±3 mm.
 //!
-//! `SUPERSAMPLE=s IMAGE=px cargo run --release -p hire-sim --example aim_probe -- [episodes] [seed]`
-//! (defaults: 150 episodes, seed 0; rays per pixel side 1, 48 px).
+//! `IMAGE=px cargo run --release -p hire-sim --example aim_probe -- [episodes] [seed]`
+//! (defaults: 150 episodes, seed 0, 48 px).
 
 use hire_sim::dataset::generate;
 use hire_sim::expert::RecordConfig;
@@ -130,14 +130,10 @@ fn main() -> anyhow::Result<()> {
         },
         ..dataset_config(n, seed)
     };
-    cfg.sim.camera.supersample = env_usize("SUPERSAMPLE", 1)?;
     let px = env_usize("IMAGE", cfg.sim.camera.width)?;
     cfg.sim.camera.width = px;
     cfg.sim.camera.height = px;
-    println!(
-        "connector, {n} demos from seed {seed}, wrist view {px}×{px}, {}² rays per pixel",
-        cfg.sim.camera.supersample
-    );
+    println!("connector, {n} demos from seed {seed}, wrist view {px}×{px}");
     let eps = generate(TaskKind::Connector, &cfg, &parts)?;
     let nominal = {
         // The socket's nominal position: the mean over many scenes of its randomized pose.
