@@ -1,5 +1,7 @@
 //! How far a trained reasoner's action chunks land from the expert's on held-out demos: the
-//! position error of the last chunk waypoint (m), over free-space samples, by stage.
+//! position error of the last chunk waypoint (m), over free-space samples, by stage; and, when
+//! the reasoner has the next-contact head (`contact_weight > 0`), that head's error against
+//! where each held-out demo's next contact began.
 //!
 //! `cargo run --release -p hire-examples --example chunk_error -- <method> <task> <checkpoint> <demo-dir> [ablation]`
 
@@ -42,6 +44,52 @@ fn main() -> Result<()> {
         v.sort_by(f64::total_cmp);
         println!(
             "{k} | {} | {:.1} | {:.1}",
+            v.len(),
+            1e3 * v[v.len() / 2],
+            1e3 * v[v.len() * 9 / 10]
+        );
+    }
+    contact_head_error(std::path::Path::new(&a[2]), &data)
+}
+
+/// The next-contact head's position error on the free-space samples with a contact ahead, if
+/// the checkpoint's reasoner is an ISR with that head.
+fn contact_head_error(checkpoint: &std::path::Path, data: &hire_isr::IsrDataset) -> Result<()> {
+    let dev = candle_core::Device::Cpu;
+    let Ok((model, _)) = hire_isr::checkpoint::load(&checkpoint.join("isr"), None, &dev) else {
+        return Ok(());
+    };
+    let resampler = model.config().build_resampler()?;
+    let (mut err, mut lateral) = (vec![], vec![]);
+    for i in 0..data.len() {
+        let (Some((s, log)), Some((e, _))) = (data.sample(i), data.position(i)) else {
+            continue;
+        };
+        let Some(truth) = hire_isr::data::next_contact(&data.episodes()[e], s) else {
+            continue;
+        };
+        let (hist, inputs) = hire_isr::reasoner::decision_inputs(
+            resampler.as_ref(),
+            model.config(),
+            &s.obs,
+            log,
+            &dev,
+        )?;
+        let Some(p) = model.predict_contact(&hist, &inputs)? else {
+            return Ok(());
+        };
+        let p: Vec<f32> = p.flatten_all()?.to_vec1()?;
+        let d: Vec<f64> = (0..3).map(|k| p[k] as f64 - truth[k]).collect();
+        err.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
+        lateral.push((d[0] * d[0] + d[1] * d[1]).sqrt());
+    }
+    for (name, mut v) in [("3-D", err), ("lateral (x, y)", lateral)] {
+        if v.is_empty() {
+            continue;
+        }
+        v.sort_by(f64::total_cmp);
+        println!(
+            "next-contact head, {name}: n {} | median {:.1} mm | p90 {:.1} mm",
             v.len(),
             1e3 * v[v.len() / 2],
             1e3 * v[v.len() * 9 / 10]

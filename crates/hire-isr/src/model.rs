@@ -562,6 +562,23 @@ impl IsrModel {
         })
     }
 
+    /// The next-contact head's prediction `[B, 3]` (m, world, relative to the current TCP
+    /// position), if the head exists.
+    pub fn predict_contact(
+        &self,
+        history: &HistoryTensors,
+        inputs: &PrefixInputs,
+    ) -> Result<Option<Tensor>> {
+        let Some(head) = &self.contact else {
+            return Ok(None);
+        };
+        let (_, prefix) = self.encode(history, inputs, false).ctx("encode")?;
+        let pred = head.forward(&Self::cce(&prefix)?).ctx("contact head")?;
+        Ok(Some(
+            (pred * self.cfg.contact.scale_m).ctx("contact scale")?,
+        ))
+    }
+
     /// Decide: normalized actions `[B, H, 7]` from noise `eps [B, H, 7]`, and the CCE `[B, D]`.
     /// The prefix and its keys/values are computed once; only the expert runs per Euler step.
     pub fn act(
