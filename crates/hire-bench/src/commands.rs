@@ -76,7 +76,9 @@ pub(crate) fn train(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
 pub(crate) fn eval(g: &Global, exp: &Experiment, one: &One) -> Result<()> {
     let (cell, _, runner) = one_cell(g, exp, one)?;
     let out = out_dir(g, &load_profile(g, exp)?);
-    let r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
+    let mut r = hire_bench::cell::CellRunner::run(&runner, &cell)?;
+    // As the matrix stores a cell: without what JSON cannot hold (undefined metrics).
+    r.sanitize();
     let c = hire_bench::cell::CellRunner::conditions(&runner);
     // Beside the matrix's cells, not among them: an evaluation under other settings (another
     // configs dir, an overlay) must not pass for the matrix's own result of the cell.
