@@ -40,14 +40,10 @@ fn main() -> Result<()> {
         by_stage.entry(s.stage.clone()).or_default().push(e);
     }
     println!("stage | n | median (mm) | p90 (mm)");
-    for (k, mut v) in by_stage {
-        v.sort_by(f64::total_cmp);
-        println!(
-            "{k} | {} | {:.1} | {:.1}",
-            v.len(),
-            1e3 * v[v.len() / 2],
-            1e3 * v[v.len() * 9 / 10]
-        );
+    for (k, v) in by_stage {
+        let n = v.len();
+        let (median, p90) = median_p90_mm(v);
+        println!("{k} | {n} | {median:.1} | {p90:.1}");
     }
     contact_head_error(std::path::Path::new(&a[2]), &data)
 }
@@ -83,17 +79,19 @@ fn contact_head_error(checkpoint: &std::path::Path, data: &hire_isr::IsrDataset)
         err.push((d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt());
         lateral.push((d[0] * d[0] + d[1] * d[1]).sqrt());
     }
-    for (name, mut v) in [("3-D", err), ("lateral (x, y)", lateral)] {
+    for (name, v) in [("3-D", err), ("lateral (x, y)", lateral)] {
         if v.is_empty() {
             continue;
         }
-        v.sort_by(f64::total_cmp);
-        println!(
-            "next-contact head, {name}: n {} | median {:.1} mm | p90 {:.1} mm",
-            v.len(),
-            1e3 * v[v.len() / 2],
-            1e3 * v[v.len() * 9 / 10]
-        );
+        let n = v.len();
+        let (median, p90) = median_p90_mm(v);
+        println!("next-contact head, {name}: n {n} | median {median:.1} mm | p90 {p90:.1} mm");
     }
     Ok(())
+}
+
+/// Median and 90th percentile of errors in m, in mm (`v` non-empty).
+fn median_p90_mm(mut v: Vec<f64>) -> (f64, f64) {
+    v.sort_by(f64::total_cmp);
+    (1e3 * v[v.len() / 2], 1e3 * v[v.len() * 9 / 10])
 }
