@@ -1,4 +1,5 @@
-//! Connector expert: approach above the (noisily estimated) socket, descend into contact,
+//! Connector expert: approach above the (noisily estimated) socket, descend onto the true hole
+//! axis into contact,
 //! push down with 6 N while sliding laterally toward the true hole axis, seat past the click,
 //! pull out, return through the pre-insertion hover pose (aliased) to home. The perturbation
 //! aims the first attempt off the opening (failed acquisition), backs off and retries.
@@ -104,10 +105,14 @@ impl ConnectorExpert {
         );
         let mut above = from;
         above.translation.vector.z = from.translation.vector.z.max(SOCKET_TOP + HOVER_ABOVE);
-        let mut low = hover;
         // Free-space descent ends inside the detent zone: the click's resistance (or the
-        // chamfer) gives the contact onset, and the executor pushes through.
-        low.translation.vector.z = SOCKET_TOP - 0.0165;
+        // chamfer) gives the contact onset, and the executor pushes through. It ends on the
+        // true hole axis: the expert corrects its aim error on the way down, as the wrist view
+        // resolves the socket there (revision 5), except on the attempt that the perturbation
+        // sends off the opening.
+        let failing = self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition);
+        let [x, y] = if failing { self.aim } else { self.truth.socket_xy };
+        let low = tool_down(x, y, SOCKET_TOP - 0.0165, self.yaw_est);
         Path::start(t0, from, GRIP)
             .then_at(above, GRIP, 0.08, 0.05)
             .then_at(hover, GRIP, 0.08, 0.3)

@@ -50,7 +50,8 @@ pub enum Fault {
 }
 
 /// Revision of the scripted experts' behaviour, recorded in every dataset manifest: bump it
-/// whenever a change to an expert changes the episodes it records for the same settings, so
+/// whenever a change to an expert (or to what the sim records) changes the episodes it records
+/// for the same settings, so
 /// that caches recorded before are recognised as stale (hire-bench refuses them).
 /// 1: the latch expert waits 1 s (was 0.4 s) at the start hover on the way back.
 /// 2: hire-ime's `selection-hybrid` controller, which executes the experts' contact commands,
@@ -62,7 +63,11 @@ pub enum Fault {
 ///    60 on revision 2's (results/standard-sweep/README.md, session 12).
 /// 4: revision 2's connector expert again (the same episodes as revision 2 for the same
 ///    settings; the number moves on so that revision 3's caches are refused).
-pub const EXPERT_REVISION: u32 = 4;
+/// 5: the connector expert's free-space descent from the pre-insertion hover ends on the true
+///    hole axis (it corrects its ±1.2 mm aim error on the way down, where revision 4 descended
+///    straight and slid in contact), and the renderer intersects cylinders exactly (the latch
+///    hub and the transparent objects render differently at their rims and caps).
+pub const EXPERT_REVISION: u32 = 5;
 
 /// Expert behaviour settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
