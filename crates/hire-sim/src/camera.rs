@@ -128,14 +128,13 @@ fn first_hit(
     dir: &Vector3<f64>,
     max_toi: f32,
 ) -> Option<Hit> {
-    let ray = Ray::new(
-        crate::convert::v_to_g(origin),
-        crate::convert::v_to_g(dir),
-    );
-    let mut best = q.cast_ray_and_get_normal(&ray, max_toi, true).map(|(h, hit)| {
-        let ud = world.colliders.get(h).map(|c| c.user_data).unwrap_or(0);
-        (h, hit.time_of_impact, hit.normal, ud)
-    });
+    let ray = Ray::new(crate::convert::v_to_g(origin), crate::convert::v_to_g(dir));
+    let mut best = q
+        .cast_ray_and_get_normal(&ray, max_toi, true)
+        .map(|(h, hit)| {
+            let ud = world.colliders.get(h).map(|c| c.user_data).unwrap_or(0);
+            (h, hit.time_of_impact, hit.normal, ud)
+        });
     for c in cylinders {
         let o = c.pose.inverse_transform_point(&(*origin).into()).coords;
         let d = c.pose.inverse_transform_vector(dir);
@@ -190,12 +189,10 @@ pub fn render(
         .collect();
     let not_cylinder = |c: &Collider| c.shape().as_cylinder().is_none();
     let rest = |hnd: ColliderHandle, c: &Collider| visible(hnd, c) && not_cylinder(c);
-    let rest_opaque = |hnd: ColliderHandle, c: &Collider| {
-        rest(hnd, c) && !material::transparent(c.user_data)
-    };
+    let rest_opaque =
+        |hnd: ColliderHandle, c: &Collider| rest(hnd, c) && !material::transparent(c.user_data);
     let q_all = world.query_pipeline_with_filter(QueryFilter::default().predicate(&rest));
-    let q_opaque =
-        world.query_pipeline_with_filter(QueryFilter::default().predicate(&rest_opaque));
+    let q_opaque = world.query_pipeline_with_filter(QueryFilter::default().predicate(&rest_opaque));
     for v in 0..h {
         for u in 0..w {
             let dc = Vector3::new(
@@ -258,8 +255,7 @@ mod tests {
         let (t, n) = ray_cylinder(&Vector3::new(0.0, 0.0, -1.0), &Vector3::z(), r, h).unwrap();
         assert!((t - (1.0 - r)).abs() < 1e-12 && (n + Vector3::z()).norm() < 1e-12);
         // Straight down onto the top cap, off the axis.
-        let (t, n) =
-            ray_cylinder(&Vector3::new(0.005, 1.0, 0.0), &-Vector3::y(), r, h).unwrap();
+        let (t, n) = ray_cylinder(&Vector3::new(0.005, 1.0, 0.0), &-Vector3::y(), r, h).unwrap();
         assert!((t - (1.0 - h)).abs() < 1e-12 && (n - Vector3::y()).norm() < 1e-12);
         // Up through the bottom cap.
         let (t, n) = ray_cylinder(&Vector3::new(0.0, -1.0, 0.0), &Vector3::y(), r, h).unwrap();

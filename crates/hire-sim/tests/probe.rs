@@ -60,6 +60,16 @@ fn order_decisions_are_linearly_aliased_and_the_ordered_history_is_not() {
                 r.shuffled_history
             );
         }
+        // Every family, the presence-only ones included: the views and the robot state do not
+        // tell its classes apart (the latch's hub rendered by GJK did, 0.88; the connector's
+        // return at the exact hole axis did, 0.90: results/fig3-leak/).
+        for r in &rows {
+            assert!(
+                r.vision_state < 0.75,
+                "{task}: vision + state decodes {}: {r:?}",
+                r.family
+            );
+        }
         let fam = format!("{}.proceed-vs-tap-light-again", task.name());
         assert!(decision_name(task).starts_with(task.name()));
         let r = rows

@@ -1,5 +1,4 @@
-//! Connector expert: approach above the (noisily estimated) socket, descend onto the true hole
-//! axis into contact,
+//! Connector expert: approach above the (noisily estimated) socket, descend into contact,
 //! push down with 6 N while sliding laterally toward the true hole axis, seat past the click,
 //! pull out, return through the pre-insertion hover pose (aliased) to home. The perturbation
 //! aims the first attempt off the opening (failed acquisition), backs off and retries.
@@ -14,6 +13,11 @@ use rand_chacha::ChaCha8Rng;
 use std::collections::BTreeMap;
 
 const GRIP: f64 = 0.125;
+
+/// Half range of the expert's aim error per axis (m, uniform, scaled by
+/// [`ExpertConfig::noise`]): where its free-space descent lands relative to the hole axis, and
+/// so the lateral offsets from which its demonstrations slide to the axis in contact.
+const AIM_NOISE: f64 = 0.0012;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 enum Ph {
@@ -78,13 +82,21 @@ impl TaskExpert for ConnectorExpert {
 }
 
 impl ConnectorExpert {
-    fn new_aim(&mut self) {
+    /// A draw of the expert's estimate of the socket: its xy (m) and yaw (rad), off the truth by
+    /// the aim error ([`AIM_NOISE`], ±0.008 rad of yaw, both scaled by the noise setting).
+    fn estimate(&mut self) -> ([f64; 2], f64) {
         let t = &self.truth;
         let n = self.noise;
-        let mut aim = [
-            t.socket_xy[0] + n * self.rng.random_range(-0.0012..0.0012),
-            t.socket_xy[1] + n * self.rng.random_range(-0.0012..0.0012),
+        let xy = [
+            t.socket_xy[0] + n * self.rng.random_range(-AIM_NOISE..AIM_NOISE),
+            t.socket_xy[1] + n * self.rng.random_range(-AIM_NOISE..AIM_NOISE),
         ];
+        (xy, t.socket_yaw + n * self.rng.random_range(-0.008..0.008))
+    }
+
+    fn new_aim(&mut self) {
+        let (mut aim, yaw) = self.estimate();
+        let t = &self.truth;
         if self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition) {
             let a: f64 = self.rng.random_range(0.0..std::f64::consts::TAU);
             aim = [
@@ -93,7 +105,7 @@ impl ConnectorExpert {
             ];
         }
         self.aim = aim;
-        self.yaw_est = t.socket_yaw + n * self.rng.random_range(-0.008..0.008);
+        self.yaw_est = yaw;
     }
 
     fn approach_path(&self, t0: f64, from: Pose, first: bool) -> Path {
@@ -105,14 +117,10 @@ impl ConnectorExpert {
         );
         let mut above = from;
         above.translation.vector.z = from.translation.vector.z.max(SOCKET_TOP + HOVER_ABOVE);
+        let mut low = hover;
         // Free-space descent ends inside the detent zone: the click's resistance (or the
-        // chamfer) gives the contact onset, and the executor pushes through. It ends on the
-        // true hole axis: the expert corrects its aim error on the way down, as the wrist view
-        // resolves the socket there (revision 5), except on the attempt that the perturbation
-        // sends off the opening.
-        let failing = self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition);
-        let [x, y] = if failing { self.aim } else { self.truth.socket_xy };
-        let low = tool_down(x, y, SOCKET_TOP - 0.0165, self.yaw_est);
+        // chamfer) gives the contact onset, and the executor pushes through.
+        low.translation.vector.z = SOCKET_TOP - 0.0165;
         Path::start(t0, from, GRIP)
             .then_at(above, GRIP, 0.08, 0.05)
             .then_at(hover, GRIP, 0.08, 0.3)
@@ -197,12 +205,13 @@ impl Script for ConnectorExpert {
                     if auth == Authority::Executor {
                         out.request_release = true;
                     } else {
-                        let hover = tool_down(
-                            t.socket_xy[0],
-                            t.socket_xy[1],
-                            SOCKET_TOP + HOVER_ABOVE,
-                            t.socket_yaw,
-                        );
+                        // The return passes the hover above its own estimate of the socket,
+                        // drawn as the approach's aim is: the two aliased hover states then
+                        // share one distribution of poses relative to the socket (at the exact
+                        // axis, a linear probe on the wrist view told the return from the
+                        // approach in 96 % of the states: results/fig3-leak/).
+                        let (xy, yaw) = self.estimate();
+                        let hover = tool_down(xy[0], xy[1], SOCKET_TOP + HOVER_ABOVE, yaw);
                         self.path = Path::start(self.now, sim.tcp_pose(), GRIP)
                             .then_at(hover, GRIP, 0.04, 0.3)
                             .wait(0.4)

@@ -63,10 +63,11 @@ pub enum Fault {
 ///    60 on revision 2's (results/standard-sweep/README.md, session 12).
 /// 4: revision 2's connector expert again (the same episodes as revision 2 for the same
 ///    settings; the number moves on so that revision 3's caches are refused).
-/// 5: the connector expert's free-space descent from the pre-insertion hover ends on the true
-///    hole axis (it corrects its ±1.2 mm aim error on the way down, where revision 4 descended
-///    straight and slid in contact), and the renderer intersects cylinders exactly (the latch
-///    hub and the transparent objects render differently at their rims and caps).
+/// 5: the renderer intersects cylinders exactly (the latch hub and the transparent objects
+///    render differently at their rims and caps), and the connector expert's return passes the
+///    hover above its own estimate of the socket (drawn as the approach's aim), not above the
+///    exact hole axis. (Tried and not kept, results/standard-sweep/README.md, session 15: a
+///    descent that corrects the aim onto the true axis, and a ±2 mm aim.)
 pub const EXPERT_REVISION: u32 = 5;
 
 /// Expert behaviour settings.
