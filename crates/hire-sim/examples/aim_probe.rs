@@ -16,9 +16,10 @@
 
 use hire_sim::dataset::generate;
 use hire_sim::expert::RecordConfig;
+use hire_sim::ridge::cross_validated_ridge;
 use hire_sim::testing::{dataset_config, parts};
 use hire_sim::{Sim, TaskKind, Truth};
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 
 fn env_usize(key: &str, default: usize) -> anyhow::Result<usize> {
     match std::env::var(key) {
@@ -27,60 +28,6 @@ fn env_usize(key: &str, default: usize) -> anyhow::Result<usize> {
             .map_err(|e| anyhow::anyhow!("{key}={v}: not a whole number ({e})")),
         Err(_) => Ok(default),
     }
-}
-
-/// Kernel ridge (linear kernel on centred features) with `folds` episode-grouped folds: the
-/// RMS error (per target column) of the held-out predictions for each ridge strength `alpha`
-/// (relative to the mean diagonal of the training kernel).
-fn cv_rmse(x: &DMatrix<f64>, y: &DMatrix<f64>, groups: &[usize], alphas: &[f64]) -> Vec<Vec<f64>> {
-    let folds = 5;
-    let n = x.nrows();
-    let mut sq = vec![vec![0.0; y.ncols()]; alphas.len()];
-    for f in 0..folds {
-        let test: Vec<usize> = (0..n).filter(|&i| groups[i] % folds == f).collect();
-        let train: Vec<usize> = (0..n).filter(|&i| groups[i] % folds != f).collect();
-        if test.is_empty() || train.is_empty() {
-            continue;
-        }
-        let xt = x.select_rows(&train);
-        let mean = xt.row_mean();
-        let center = |m: DMatrix<f64>| {
-            let mut m = m;
-            for mut r in m.row_iter_mut() {
-                r -= &mean;
-            }
-            m
-        };
-        let xt = center(xt);
-        let xs = center(x.select_rows(&test));
-        let yt = y.select_rows(&train);
-        let ymean = yt.row_mean();
-        let mut ytc = yt.clone();
-        for mut r in ytc.row_iter_mut() {
-            r -= &ymean;
-        }
-        let k = &xt * xt.transpose();
-        let ks = &xs * xt.transpose();
-        let scale = k.trace() / train.len() as f64;
-        for (a, &alpha) in alphas.iter().enumerate() {
-            let mut reg = k.clone();
-            for i in 0..train.len() {
-                reg[(i, i)] += alpha * scale;
-            }
-            let Some(ch) = reg.cholesky() else { continue };
-            let coef = ch.solve(&ytc);
-            let pred = &ks * coef;
-            for (r, &i) in test.iter().enumerate() {
-                for c in 0..y.ncols() {
-                    let e = pred[(r, c)] + ymean[c] - y[(i, c)];
-                    sq[a][c] += e * e;
-                }
-            }
-        }
-    }
-    sq.into_iter()
-        .map(|s| s.into_iter().map(|v| (v / n as f64).sqrt()).collect())
-        .collect()
 }
 
 fn report(name: &str, rows: &[(Vec<f64>, [f64; 2], usize)]) {
@@ -93,30 +40,9 @@ fn report(name: &str, rows: &[(Vec<f64>, [f64; 2], usize)]) {
     let x = DMatrix::from_fn(n, p, |i, j| rows[i].0[j]);
     let y = DMatrix::from_fn(n, 2, |i, j| rows[i].1[j] * 1e3);
     let groups: Vec<usize> = rows.iter().map(|r| r.2).collect();
-    let spread: Vec<f64> = (0..2)
-        .map(|c| {
-            let col: DVector<f64> = y.column(c).into();
-            let m = col.mean();
-            (col.iter().map(|v| (v - m).powi(2)).sum::<f64>() / n as f64).sqrt()
-        })
-        .collect();
     let alphas = [1e-4, 1e-3, 1e-2, 1e-1, 1.0];
-    let rmse = cv_rmse(&x, &y, &groups, &alphas);
-    let best = rmse
-        .iter()
-        .enumerate()
-        .min_by(|a, b| (a.1[0] + a.1[1]).total_cmp(&(b.1[0] + b.1[1])))
-        .map(|(i, r)| (alphas[i], r.clone()));
-    println!(
-        "{name}: {n} frames; constant predictor x {:.2} y {:.2} mm",
-        spread[0], spread[1]
-    );
-    for (a, r) in alphas.iter().zip(&rmse) {
-        println!("  alpha {a:<7} x {:.2} y {:.2} mm", r[0], r[1]);
-    }
-    if let Some((a, r)) = best {
-        println!("  best alpha {a}: x {:.2} y {:.2} mm", r[0], r[1]);
-    }
+    let rep = cross_validated_ridge(&x, &y, &groups, 5, &alphas);
+    print!("{name} (x / y, mm): {rep}");
 }
 
 fn main() -> anyhow::Result<()> {

@@ -68,6 +68,7 @@ pub mod error;
 pub mod expert;
 pub mod overlay;
 pub mod probe;
+pub mod ridge;
 pub mod sensor;
 pub mod signatures;
 pub mod sim;

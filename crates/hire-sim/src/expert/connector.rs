@@ -82,20 +82,23 @@ impl TaskExpert for ConnectorExpert {
 }
 
 impl ConnectorExpert {
-    /// A draw of the expert's estimate of the socket: its xy (m) and yaw (rad), off the truth by
-    /// the aim error ([`AIM_NOISE`], ±0.008 rad of yaw, both scaled by the noise setting).
-    fn estimate(&mut self) -> ([f64; 2], f64) {
-        let t = &self.truth;
-        let n = self.noise;
-        let xy = [
+    /// A draw of the expert's estimate of the socket's xy (m): the truth off by the aim error
+    /// ([`AIM_NOISE`] per axis, scaled by the noise setting).
+    fn estimate_xy(&mut self) -> [f64; 2] {
+        let (t, n) = (&self.truth, self.noise);
+        [
             t.socket_xy[0] + n * self.rng.random_range(-AIM_NOISE..AIM_NOISE),
             t.socket_xy[1] + n * self.rng.random_range(-AIM_NOISE..AIM_NOISE),
-        ];
-        (xy, t.socket_yaw + n * self.rng.random_range(-0.008..0.008))
+        ]
+    }
+
+    /// A draw of the expert's estimate of the socket's yaw (rad): ±0.008 rad, scaled likewise.
+    fn estimate_yaw(&mut self) -> f64 {
+        self.truth.socket_yaw + self.noise * self.rng.random_range(-0.008..0.008)
     }
 
     fn new_aim(&mut self) {
-        let (mut aim, yaw) = self.estimate();
+        let mut aim = self.estimate_xy();
         let t = &self.truth;
         if self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition) {
             let a: f64 = self.rng.random_range(0.0..std::f64::consts::TAU);
@@ -105,7 +108,7 @@ impl ConnectorExpert {
             ];
         }
         self.aim = aim;
-        self.yaw_est = yaw;
+        self.yaw_est = self.estimate_yaw();
     }
 
     fn approach_path(&self, t0: f64, from: Pose, first: bool) -> Path {
@@ -210,7 +213,7 @@ impl Script for ConnectorExpert {
                         // share one distribution of poses relative to the socket (at the exact
                         // axis, a linear probe on the wrist view told the return from the
                         // approach in 96 % of the states: results/fig3-leak/).
-                        let (xy, yaw) = self.estimate();
+                        let (xy, yaw) = (self.estimate_xy(), self.estimate_yaw());
                         let hover = tool_down(xy[0], xy[1], SOCKET_TOP + HOVER_ABOVE, yaw);
                         self.path = Path::start(self.now, sim.tcp_pose(), GRIP)
                             .then_at(hover, GRIP, 0.04, 0.3)

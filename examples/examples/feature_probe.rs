@@ -1,0 +1,102 @@
+//! Whether a trained ISR's features locate the connector's socket as precisely as the raw
+//! wrist pixels do. The cross-validated ridge regression of `hire_sim::ridge` (folds by
+//! episode) maps each feature set to the socket's position relative to the TCP (world x, y,
+//! mm) over the free-space frames of demos before their first contact:
+//! - the raw wrist view (depth and intensity), what `hire-sim`'s `aim_probe` measures;
+//! - the CCE (the masked mean of the final prefix features, `D` values);
+//! - every final prefix token, concatenated (what the action expert attends to).
+//!
+//! If the pixels resolve the socket and the prefix does not, the backbone loses it; if the
+//! prefix resolves it too, the loss is between the prefix and the chunks.
+//!
+//! `cargo run --release -p hire-examples --example feature_probe -- <checkpoint> <demo-dir> [episodes]`
+//! (`<checkpoint>`: a cell's checkpoint dir, holding `isr/`; default 100 episodes).
+
+use anyhow::{Context, Result};
+use candle_core::Device;
+use hire_sim::ridge::cross_validated_ridge;
+use hire_sim::{Sim, TaskKind, Truth};
+use nalgebra::DMatrix;
+use std::path::Path;
+
+fn main() -> Result<()> {
+    let a: Vec<String> = std::env::args().collect();
+    anyhow::ensure!(
+        a.len() >= 3,
+        "usage: feature_probe <checkpoint> <demo-dir> [episodes]"
+    );
+    let episodes: usize = a.get(3).map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let dev = Device::Cpu;
+    let (model, _) = hire_isr::checkpoint::load(&Path::new(&a[1]).join("isr"), None, &dev)
+        .with_context(|| format!("ISR checkpoint in {}", a[1]))?;
+    let resampler = model.config().build_resampler()?;
+    let (manifest, eps) = hire_sim::dataset::read_dataset(Path::new(&a[2]))
+        .with_context(|| format!("demos {}", a[2]))?;
+    anyhow::ensure!(
+        manifest.task == "connector",
+        "{}: a {} dataset; the probe's target is the connector's socket",
+        a[2],
+        manifest.task
+    );
+    let (mut pixels, mut cce, mut tokens, mut target, mut groups) =
+        (vec![], vec![], vec![], vec![], vec![]);
+    for (e, ep) in eps.iter().take(episodes).enumerate() {
+        let sim = Sim::new(
+            TaskKind::Connector,
+            ep.meta.seed,
+            manifest.config.sim.clone(),
+        )?;
+        let Truth::Connector(t) = sim.truth() else {
+            anyhow::bail!("episode {e}: not a connector scene")
+        };
+        let log = ep.wrench_log();
+        for r in &ep.reasoner {
+            if r.in_contact {
+                break;
+            }
+            let Some(view) = r.obs.view("wrist") else {
+                continue;
+            };
+            let (hist, inputs) = hire_isr::reasoner::decision_inputs(
+                resampler.as_ref(),
+                model.config(),
+                &r.obs,
+                &log,
+                &dev,
+            )?;
+            let (_, prefix) = model.encode(&hist, &inputs, false)?;
+            let c: Vec<f32> = hire_isr::IsrModel::cce(&prefix)?.flatten_all()?.to_vec1()?;
+            let f: Vec<f32> = prefix.features.flatten_all()?.to_vec1()?;
+            pixels.push(view.data.iter().map(|&v| v as f64).collect::<Vec<_>>());
+            cce.push(c.iter().map(|&v| v as f64).collect::<Vec<_>>());
+            tokens.push(f.iter().map(|&v| v as f64).collect::<Vec<_>>());
+            let tcp = r.obs.tcp_pose.translation.vector;
+            target.push([
+                (t.socket_xy[0] - tcp.x) * 1e3,
+                (t.socket_xy[1] - tcp.y) * 1e3,
+            ]);
+            groups.push(e);
+        }
+    }
+    let n = target.len();
+    anyhow::ensure!(n >= 10, "{n} free-space frames: too few");
+    let y = DMatrix::from_fn(n, 2, |i, j| target[i][j]);
+    let alphas = [1e-4, 1e-3, 1e-2, 1e-1, 1.0];
+    println!(
+        "connector, {} demos of {}, ISR of {}: socket relative to the TCP (x / y, mm)",
+        episodes.min(eps.len()),
+        a[2],
+        a[1]
+    );
+    for (name, rows) in [
+        ("raw wrist view", &pixels),
+        ("CCE", &cce),
+        ("prefix tokens", &tokens),
+    ] {
+        let p = rows[0].len();
+        let x = DMatrix::from_fn(n, p, |i, j| rows[i][j]);
+        let rep = cross_validated_ridge(&x, &y, &groups, 5, &alphas);
+        print!("{name} ({p} features): {rep}");
+    }
+    Ok(())
+}
