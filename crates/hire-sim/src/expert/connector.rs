@@ -208,13 +208,12 @@ impl Script for ConnectorExpert {
                     if auth == Authority::Executor {
                         out.request_release = true;
                     } else {
-                        // The return passes the hover above its own estimate of the socket,
-                        // drawn as the approach's aim is: the two aliased hover states then
-                        // share one distribution of poses relative to the socket (at the exact
-                        // axis, a linear probe on the wrist view told the return from the
-                        // approach in 96 % of the states: results/fig3-leak/).
-                        let (xy, yaw) = (self.estimate_xy(), self.estimate_yaw());
-                        let hover = tool_down(xy[0], xy[1], SOCKET_TOP + HOVER_ABOVE, yaw);
+                        // The return passes the hover it came down from (its estimate of the
+                        // socket, not the exact axis): the two aliased hover states are then
+                        // one pose relative to the socket in each episode (at the exact axis,
+                        // a linear probe on the wrist view told the return from the approach
+                        // in 96 % of the states: results/fig3-leak/).
+                        let hover = self.pose_xy(self.aim, SOCKET_TOP + HOVER_ABOVE);
                         self.path = Path::start(self.now, sim.tcp_pose(), GRIP)
                             .then_at(hover, GRIP, 0.04, 0.3)
                             .wait(0.4)

@@ -65,8 +65,8 @@ pub enum Fault {
 ///    settings; the number moves on so that revision 3's caches are refused).
 /// 5: the renderer intersects cylinders exactly (the latch hub and the transparent objects
 ///    render differently at their rims and caps), and the connector expert's return passes the
-///    hover above its own estimate of the socket (drawn as the approach's aim), not above the
-///    exact hole axis. (Tried and not kept, results/standard-sweep/README.md, session 15: a
+///    hover it came down from (above its estimate of the socket), not the one above the exact
+///    hole axis. (Tried and not kept, results/standard-sweep/README.md, session 15: a
 ///    descent that corrects the aim onto the true axis, and a ±2 mm aim.)
 pub const EXPERT_REVISION: u32 = 5;
 
