@@ -1,8 +1,11 @@
-//! Whether a trained ISR's features locate the connector's socket as precisely as the raw
-//! wrist pixels do. The cross-validated ridge regression of `hire_sim::ridge` (folds by
-//! episode) maps each feature set to the socket's position relative to the TCP (world x, y,
-//! mm) over the free-space frames of demos before their first contact:
-//! - the raw wrist view (depth and intensity), what `hire-sim`'s `aim_probe` measures;
+//! Whether a trained ISR's features locate where the tool must first touch down as precisely
+//! as the raw pixels do. The cross-validated ridge regression of `hire_sim::ridge` (folds by
+//! episode) maps each feature set to that point relative to the TCP (world x, y, mm) over the
+//! free-space frames of demos before their first contact. The point, from the simulator's
+//! truth: the connector's hole axis, the latch finger's start position beside the arm (on the
+//! contact circle at `start_phi`), the transparent object's axis.
+//! - the raw views (every view the task records, depth and intensity), what `hire-sim`'s
+//!   `aim_probe` measures for the connector;
 //! - the CCE (the masked mean of the final prefix features, `D` values);
 //! - every final prefix token, concatenated (what the action expert attends to).
 //!
@@ -10,6 +13,7 @@
 //! prefix resolves it too, the loss is between the prefix and the chunks.
 //!
 //! `cargo run --release -p hire-examples --example feature_probe -- <checkpoint> <demo-dir> [episodes]`
+//! (`session-15/feature-probe-connector-s0.txt` in `results/standard-sweep/` is its output).
 //! (`<checkpoint>`: a cell's checkpoint dir, holding `isr/`; default 100 episodes).
 
 use anyhow::{Context, Result};
@@ -32,31 +36,20 @@ fn main() -> Result<()> {
     let resampler = model.config().build_resampler()?;
     let (manifest, eps) = hire_sim::dataset::read_dataset(Path::new(&a[2]))
         .with_context(|| format!("demos {}", a[2]))?;
-    anyhow::ensure!(
-        manifest.task == "connector",
-        "{}: a {} dataset; the probe's target is the connector's socket",
-        a[2],
-        manifest.task
-    );
+    let task: TaskKind = manifest.task.parse()?;
     let (mut pixels, mut cce, mut tokens, mut target, mut groups) =
         (vec![], vec![], vec![], vec![], vec![]);
     for (e, ep) in eps.iter().take(episodes).enumerate() {
-        let sim = Sim::new(
-            TaskKind::Connector,
-            ep.meta.seed,
-            manifest.config.sim.clone(),
-        )?;
-        let Truth::Connector(t) = sim.truth() else {
-            anyhow::bail!("episode {e}: not a connector scene")
-        };
+        let sim = Sim::new(task, ep.meta.seed, manifest.config.sim.clone())?;
+        let aim = touch_down_point(&sim.truth());
         let log = ep.wrench_log();
         for r in &ep.reasoner {
             if r.in_contact {
                 break;
             }
-            let Some(view) = r.obs.view("wrist") else {
+            if r.obs.views.is_empty() {
                 continue;
-            };
+            }
             let (hist, inputs) = hire_isr::reasoner::decision_inputs(
                 resampler.as_ref(),
                 model.config(),
@@ -67,14 +60,17 @@ fn main() -> Result<()> {
             let (_, prefix) = model.encode(&hist, &inputs, false)?;
             let c: Vec<f32> = hire_isr::IsrModel::cce(&prefix)?.flatten_all()?.to_vec1()?;
             let f: Vec<f32> = prefix.features.flatten_all()?.to_vec1()?;
-            pixels.push(view.data.iter().map(|&v| v as f64).collect::<Vec<_>>());
+            pixels.push(
+                r.obs
+                    .views
+                    .iter()
+                    .flat_map(|v| v.data.iter().map(|&x| x as f64))
+                    .collect::<Vec<_>>(),
+            );
             cce.push(c.iter().map(|&v| v as f64).collect::<Vec<_>>());
             tokens.push(f.iter().map(|&v| v as f64).collect::<Vec<_>>());
             let tcp = r.obs.tcp_pose.translation.vector;
-            target.push([
-                (t.socket_xy[0] - tcp.x) * 1e3,
-                (t.socket_xy[1] - tcp.y) * 1e3,
-            ]);
+            target.push([(aim[0] - tcp.x) * 1e3, (aim[1] - tcp.y) * 1e3]);
             groups.push(e);
         }
     }
@@ -83,13 +79,13 @@ fn main() -> Result<()> {
     let y = DMatrix::from_fn(n, 2, |i, j| target[i][j]);
     let alphas = [1e-4, 1e-3, 1e-2, 1e-1, 1.0];
     println!(
-        "connector, {} demos of {}, ISR of {}: socket relative to the TCP (x / y, mm)",
+        "{task}, {} demos of {}, ISR of {}: the touch-down point relative to the TCP (x / y, mm)",
         episodes.min(eps.len()),
         a[2],
         a[1]
     );
     for (name, rows) in [
-        ("raw wrist view", &pixels),
+        ("raw views", &pixels),
         ("CCE", &cce),
         ("prefix tokens", &tokens),
     ] {
@@ -99,4 +95,19 @@ fn main() -> Result<()> {
         print!("{name} ({p} features): {rep}");
     }
     Ok(())
+}
+
+/// Where the tool first touches down (world x, y; m).
+fn touch_down_point(truth: &Truth) -> [f64; 2] {
+    match truth {
+        Truth::Connector(t) => t.socket_xy,
+        Truth::Latch(t) => {
+            let r = t.polar_radius();
+            [
+                t.pivot[0] + r * t.start_phi.cos(),
+                t.pivot[1] + r * t.start_phi.sin(),
+            ]
+        }
+        Truth::Transparent(t) => [t.object.translation.x, t.object.translation.y],
+    }
 }
