@@ -19,7 +19,7 @@
 use anyhow::{Context, Result};
 use candle_core::Device;
 use hire_sim::ridge::cross_validated_ridge;
-use hire_sim::{Sim, TaskKind, Truth};
+use hire_sim::{Sim, TaskKind};
 use nalgebra::DMatrix;
 use std::path::Path;
 
@@ -41,7 +41,7 @@ fn main() -> Result<()> {
         (vec![], vec![], vec![], vec![], vec![]);
     for (e, ep) in eps.iter().take(episodes).enumerate() {
         let sim = Sim::new(task, ep.meta.seed, manifest.config.sim.clone())?;
-        let aim = touch_down_point(&sim.truth());
+        let aim = sim.truth().touch_down_xy();
         let log = ep.wrench_log();
         for r in &ep.reasoner {
             if r.in_contact {
@@ -95,19 +95,4 @@ fn main() -> Result<()> {
         print!("{name} ({p} features): {rep}");
     }
     Ok(())
-}
-
-/// Where the tool first touches down (world x, y; m).
-fn touch_down_point(truth: &Truth) -> [f64; 2] {
-    match truth {
-        Truth::Connector(t) => t.socket_xy,
-        Truth::Latch(t) => {
-            let r = t.polar_radius();
-            [
-                t.pivot[0] + r * t.start_phi.cos(),
-                t.pivot[1] + r * t.start_phi.sin(),
-            ]
-        }
-        Truth::Transparent(t) => [t.object.translation.x, t.object.translation.y],
-    }
 }

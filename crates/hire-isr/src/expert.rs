@@ -43,6 +43,13 @@ pub struct ExpertConfig {
     /// the samples move toward the conditional mode, 0 integrates from the noise's mean). An
     /// inference setting: a checkpoint loads under any value.
     pub noise_scale: f64,
+    /// Residual flow; 0 (the default) is the plain flow over the normalized actions. Above 0,
+    /// a deterministic head (a second expert of the same shape, run once from zero actions at
+    /// τ = 1) predicts the chunk by MSE, and the flow models the remainder divided by this
+    /// scale; a decision is the head's chunk plus the scaled sample. A part of the chunk that
+    /// is small against the whole action spread (a 1 mm aim inside 15 mm steps: 0.07 σ) is
+    /// then a signal of the flow's own size. A training setting, stored in the checkpoint.
+    pub residual_scale: f64,
 }
 
 impl Default for ExpertConfig {
@@ -58,6 +65,7 @@ impl Default for ExpertConfig {
             beta_beta: 1.0,
             time_freqs: 16,
             noise_scale: 1.0,
+            residual_scale: 0.0,
         }
     }
 }
@@ -123,6 +131,12 @@ impl ActionExpert {
             candle_core::bail!(
                 "expert: noise_scale = {} must be a finite number ≥ 0",
                 cfg.noise_scale
+            );
+        }
+        if !(cfg.residual_scale >= 0.0 && cfg.residual_scale.is_finite()) {
+            candle_core::bail!(
+                "expert: residual_scale = {} must be a finite number ≥ 0 (0: no residual flow)",
+                cfg.residual_scale
             );
         }
         let layers = (0..cfg.layers)

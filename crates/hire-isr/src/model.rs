@@ -2,7 +2,9 @@
 //! the future-wrench forecast head; [`IsrConfig`] names its parts and sizes.
 //!
 //! Loss: `L_ISR = L_flow + λ_F L_forecast + λ_C L_contact` with `L_flow` the MSE between the expert's
-//! velocity and `ε − A` (normalized actions) and
+//! velocity and `ε − A` (normalized actions; with residual flow, `expert.residual_scale = s >
+//! 0`, `A` is replaced by `(A − sg(M)) / s` and `L_mean = ‖M − A‖²` is added, `M` the chunk
+//! head's deterministic chunk) and
 //! `L_forecast = Σ m_h ‖ŵ_h − w_h‖² / (6 Σ m_h + ε)` over the next `H_F` normalized 25 Hz
 //! wrench samples ([`forecast_loss`]). With `λ_F = 0` (the `no-forecast` ablation) the head
 //! is not built. `L_contact` ([`ContactConfig`], off by default) is the MSE of a linear head
@@ -231,6 +233,13 @@ impl IsrConfig {
         if self.expert.chunk_dt_s.is_nan() || self.expert.chunk_dt_s <= 0.0 {
             return Err(Error::invalid("expert.chunk_dt_s", "must be positive (s)"));
         }
+        let r = self.expert.residual_scale;
+        if !(r >= 0.0 && r.is_finite()) {
+            return Err(Error::invalid(
+                "expert.residual_scale",
+                format!("{r}: must be a finite number ≥ 0 (0: no residual flow)"),
+            ));
+        }
         if !(self.forecast.lambda >= 0.0 && self.forecast.lambda.is_finite()) {
             return Err(Error::invalid("forecast.lambda", "must be ≥ 0"));
         }
@@ -348,6 +357,8 @@ pub struct Losses {
     pub forecast: f32,
     /// `L_contact` (0 when disabled).
     pub contact: f32,
+    /// `L_mean`, the chunk head's MSE (0 without residual flow).
+    pub mean: f32,
 }
 
 /// `Σ m_b ‖pred_b − target_b‖² / (3 Σ m_b + ε)`: `pred, target [B, 3]`, `mask [B]`, `ε = 1e-6`.
@@ -376,6 +387,7 @@ pub struct IsrModel {
     encoder: Box<dyn HistoryEncoder>,
     backbone: Box<dyn Backbone>,
     expert: ActionExpert,
+    mean: Option<ActionExpert>,
     forecast: Option<Mlp>,
     contact: Option<candle_nn::Linear>,
 }
@@ -430,6 +442,10 @@ impl IsrModel {
             ));
         }
         let expert = ActionExpert::new(&cfg.expert, width, vb.pp("expert")).ctx("build expert")?;
+        let mean = (cfg.expert.residual_scale > 0.0)
+            .then(|| ActionExpert::new(&cfg.expert, width, vb.pp("mean")))
+            .transpose()
+            .ctx("build chunk head")?;
         let k = encoder.num_tokens();
         let forecast = if cfg.forecast.lambda > 0.0 && k > 0 {
             Some(
@@ -456,6 +472,7 @@ impl IsrModel {
             encoder,
             backbone,
             expert,
+            mean,
             forecast,
             contact,
         })
@@ -525,6 +542,26 @@ impl IsrModel {
         ))?))
     }
 
+    /// The deterministic chunk `[B, H, 7]` (normalized) of residual flow, if
+    /// `expert.residual_scale > 0`: the chunk head run once from zero actions at τ = 1.
+    pub fn chunk_head(&self, prefix: &Prefix) -> candle_core::Result<Option<Tensor>> {
+        let Some(head) = &self.mean else {
+            return Ok(None);
+        };
+        let b = prefix.features.dim(0)?;
+        let zeros = Tensor::zeros(
+            (b, self.cfg.expert.horizon, ACTION_DIM),
+            DType::F32,
+            &self.device,
+        )?;
+        let tau = Tensor::ones(b, DType::F32, &self.device)?;
+        Ok(Some(head.velocity(
+            &zeros,
+            &tau,
+            &head.prefix_kv(prefix)?,
+        )?))
+    }
+
     /// The ISR training loss of a batch.
     pub fn loss(&self, batch: &Batch, noise: &FlowNoise) -> Result<Losses> {
         let (tokens, prefix) = self
@@ -535,12 +572,26 @@ impl IsrModel {
             .tau
             .reshape((noise.tau.dim(0).ctx("tau")?, 1, 1))
             .ctx("tau")?;
-        let x = (noise.eps.broadcast_mul(&tau3)? + batch.actions.broadcast_mul(&(1.0 - &tau3)?)?)
+        // Residual flow: the head learns the chunk by MSE, the flow the scaled remainder.
+        let (target, mean) = match self.chunk_head(&prefix).ctx("chunk head")? {
+            Some(m) => {
+                let l = (&m - &batch.actions)?.sqr()?.mean_all()?;
+                let r = ((&batch.actions - m.detach())? / self.cfg.expert.residual_scale)?;
+                (r, Some(l))
+            }
+            None => (batch.actions.clone(), None),
+        };
+        let x = (noise.eps.broadcast_mul(&tau3)? + target.broadcast_mul(&(1.0 - &tau3)?)?)
             .ctx("x_tau")?;
-        let u = (&noise.eps - &batch.actions).ctx("u")?;
+        let u = (&noise.eps - &target).ctx("u")?;
         let v = self.expert.velocity(&x, &noise.tau, &kv).ctx("velocity")?;
         let flow = (v - u).ctx("flow")?.sqr()?.mean_all()?;
         let mut total = flow.clone();
+        let mut ml = 0.0;
+        if let Some(l) = mean {
+            ml = l.to_scalar::<f32>()?;
+            total = (total + l)?;
+        }
         let mut fc = 0.0;
         if let Some(pred) = self.forecast(&tokens).ctx("forecast")? {
             let l = forecast_loss(&pred, &batch.future, &batch.future_mask).ctx("forecast loss")?;
@@ -558,6 +609,7 @@ impl IsrModel {
             flow: flow.to_scalar::<f32>()?,
             forecast: fc,
             contact: ct,
+            mean: ml,
             total,
         })
     }
@@ -589,7 +641,10 @@ impl IsrModel {
     ) -> Result<(Tensor, Tensor)> {
         let (_, prefix) = self.encode(history, inputs, false).ctx("encode")?;
         let kv: PrefixKv = self.expert.prefix_kv(&prefix).ctx("prefix kv")?;
-        let a = self.expert.sample(eps, &kv).ctx("flow sampling")?;
+        let mut a = self.expert.sample(eps, &kv).ctx("flow sampling")?;
+        if let Some(m) = self.chunk_head(&prefix).ctx("chunk head")? {
+            a = (m + (a * self.cfg.expert.residual_scale)?).ctx("residual flow")?;
+        }
         Ok((a, Self::cce(&prefix).ctx("cce")?))
     }
 }

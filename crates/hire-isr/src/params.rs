@@ -100,8 +100,8 @@ fn default_noise_scale() -> f64 {
     1.0
 }
 
-/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head and the
-/// next-contact head.
+/// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head, the
+/// next-contact head and residual flow.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForecastParams {
@@ -118,6 +118,10 @@ pub struct ForecastParams {
     /// disables it.
     #[serde(default)]
     pub contact_weight: f64,
+    /// Residual flow's scale ([`crate::expert::ExpertConfig::residual_scale`]); 0 (the
+    /// default) is the plain flow.
+    #[serde(default)]
+    pub residual_scale: f64,
 }
 
 fn default_forecast_horizon() -> usize {
@@ -220,6 +224,7 @@ pub fn isr_config(
     cfg.forecast.hidden = p.forecast_hidden;
     cfg.forecast.lambda = p.forecast_weight;
     cfg.contact.lambda = p.contact_weight;
+    cfg.expert.residual_scale = p.residual_scale;
     cfg.validate()
         .map_err(|e| reasoner.error(format!("gives an invalid ISR: {e}")))?;
     Ok(cfg)

@@ -100,6 +100,8 @@ pub struct StepLog {
     pub forecast: f32,
     /// Next-contact loss (0 without the head).
     pub contact: f32,
+    /// The chunk head's loss (0 without residual flow).
+    pub mean: f32,
     /// Gradient norm before clipping.
     pub grad_norm: f64,
     /// Factor the gradients were multiplied by (1 = not clipped).
@@ -239,6 +241,7 @@ impl Trainer {
             flow: losses.flow,
             forecast: losses.forecast,
             contact: losses.contact,
+            mean: losses.mean,
             grad_norm: s.grad_norm,
             clip_scale: s.clip_scale,
             lr: s.lr,
@@ -262,8 +265,8 @@ impl Trainer {
             let e = ema.map_or(l.loss, |e| 0.95 * e + 0.05 * l.loss);
             ema = Some(e);
             bar.set_message(format!(
-                "loss {e:.4} (flow {:.4}, forecast {:.4}, contact {:.4})",
-                l.flow, l.forecast, l.contact
+                "loss {e:.4} (flow {:.4}, forecast {:.4}, contact {:.4}, chunk head {:.4})",
+                l.flow, l.forecast, l.contact, l.mean
             ));
             bar.inc(1);
             logs.push(l);

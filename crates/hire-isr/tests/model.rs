@@ -58,11 +58,12 @@ fn one_backward_reaches_every_parameter() {
     for keypoints in [0, 2] {
         let mut cfg = IsrConfig::tiny();
         cfg.obs.keypoints = keypoints;
-        backward_reaches_every_parameter(&cfg);
+        backward_reaches_every_parameter(&cfg, &[]);
     }
 }
 
-fn backward_reaches_every_parameter(cfg: &IsrConfig) {
+/// Every parameter but those named in `unused` gets a non-zero gradient from one backward.
+fn backward_reaches_every_parameter(cfg: &IsrConfig, unused: &[&str]) {
     let ds = data(6, 0);
     let model = IsrModel::new(cfg, &ds.stats(cfg), &Device::Cpu).unwrap();
     assert!(model.has_forecast());
@@ -98,7 +99,7 @@ fn backward_reaches_every_parameter(cfg: &IsrConfig) {
                     > 0.0
             })
             .unwrap_or(false);
-        if !nz {
+        if !nz && !unused.contains(&name.as_str()) {
             missing.push(name.clone());
         }
     }
@@ -372,4 +373,67 @@ fn noise_scale_is_an_inference_setting_and_zero_makes_decisions_seed_free() {
         .unwrap()
         .to_string();
     assert!(err.contains("noise_scale"), "{err}");
+}
+
+#[test]
+fn residual_flow_decides_the_chunk_head_plus_the_scaled_flow_sample() {
+    let ds = data(4, 8);
+    let mut cfg = IsrConfig::tiny();
+    cfg.expert.residual_scale = 0.25;
+    // The chunk head is built and trained (its gradient comes from its own MSE alone); its
+    // input projection sees only zeros (the head runs from zero actions), so only its bias
+    // learns.
+    backward_reaches_every_parameter(&cfg, &["mean.in_proj.w"]);
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    assert!(hire_isr::nn::named_vars(model.varmap())
+        .iter()
+        .any(|(n, _)| n.starts_with("mean.")));
+    let r = model.config().build_resampler().unwrap();
+    let (s, log) = ds.sample(2).unwrap();
+    let (hist, inputs) =
+        hire_isr::reasoner::decision_inputs(r.as_ref(), &cfg, &s.obs, log, &Device::Cpu).unwrap();
+    let eps = Tensor::randn(0f32, 1.0, (1, cfg.expert.horizon, 7), &Device::Cpu).unwrap();
+    let (a, _) = model.act(&hist, &inputs, &eps).unwrap();
+    let (_, prefix) = model.encode(&hist, &inputs, false).unwrap();
+    let head = model.chunk_head(&prefix).unwrap().unwrap();
+    let flow = model
+        .expert()
+        .sample(&eps, &model.expert().prefix_kv(&prefix).unwrap())
+        .unwrap();
+    let expect = (head + (flow * 0.25).unwrap()).unwrap();
+    let err = (a - expect)
+        .unwrap()
+        .abs()
+        .unwrap()
+        .max_all()
+        .unwrap()
+        .to_scalar::<f32>()
+        .unwrap();
+    assert!(err < 1e-5, "decision off the head + 0.25 × sample by {err}");
+    // Without residual flow there is no head.
+    let plain = IsrModel::new(&IsrConfig::tiny(), &ds.stats(&cfg), &Device::Cpu).unwrap();
+    assert!(plain.chunk_head(&prefix).unwrap().is_none());
+    // Training lowers the head's loss; a negative scale is refused with the key's name.
+    let mut t = Trainer::new(
+        model,
+        TrainConfig {
+            batch_size: 8,
+            ..tiny_train(80)
+        },
+    )
+    .unwrap();
+    let logs = t.train(&ds, None).unwrap();
+    let first: f32 = logs[..5].iter().map(|l| l.mean).sum::<f32>() / 5.0;
+    let last: f32 = logs[75..].iter().map(|l| l.mean).sum::<f32>() / 5.0;
+    assert!(
+        first > 0.0 && last < 0.7 * first,
+        "chunk head loss {first} → {last}"
+    );
+    let mut bad = cfg.clone();
+    bad.expert.residual_scale = f64::NAN;
+    let err = IsrModel::new(&bad, &ds.stats(&cfg), &Device::Cpu)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(err.contains("residual_scale"), "{err}");
 }

@@ -143,6 +143,25 @@ pub enum Truth {
     Latch(latch::LatchTruth),
 }
 
+impl Truth {
+    /// Where the tool first touches down (world x, y; m): the connector's hole axis, the latch
+    /// finger's start point beside the arm (on the contact circle at `start_phi`), the
+    /// transparent object's axis.
+    pub fn touch_down_xy(&self) -> [f64; 2] {
+        match self {
+            Truth::Connector(t) => t.socket_xy,
+            Truth::Latch(t) => {
+                let r = t.polar_radius();
+                [
+                    t.pivot[0] + r * t.start_phi.cos(),
+                    t.pivot[1] + r * t.start_phi.sin(),
+                ]
+            }
+            Truth::Transparent(t) => [t.object.translation.x, t.object.translation.y],
+        }
+    }
+}
+
 /// One task's ground truth, as a [`Truth`] carries it.
 pub trait TaskTruth: Sized {
     /// The task's name.
