@@ -27,6 +27,7 @@ fn main() -> Result<()> {
         max_episode_s: 15.0,
         seeds: vec![0],
         order_decision: Default::default(),
+        decision_episodes: None,
     };
     let configs = concat!(env!("CARGO_MANIFEST_DIR"), "/../configs");
     let experiment = Experiment::new(configs);

@@ -12,9 +12,11 @@
 //! If the pixels resolve the socket and the prefix does not, the backbone loses it; if the
 //! prefix resolves it too, the loss is between the prefix and the chunks.
 //!
-//! `cargo run --release -p hire-examples --example feature_probe -- <checkpoint> <demo-dir> [episodes]`
+//! `cargo run --release -p hire-examples --example feature_probe -- <checkpoint> <demo-dir> [episodes] [min-s-before-contact]`
 //! (`session-15/feature-probe-connector-s0.txt` in `results/standard-sweep/` is its output).
-//! (`<checkpoint>`: a cell's checkpoint dir, holding `isr/`; default 100 episodes).
+//! (`<checkpoint>`: a cell's checkpoint dir, holding `isr/`; default 100 episodes; with
+//! `min-s-before-contact`, only the frames at least that long before the first contact, e.g. 3
+//! for the approach from home, where the expert's aim is set).
 
 use anyhow::{Context, Result};
 use candle_core::Device;
@@ -27,9 +29,10 @@ fn main() -> Result<()> {
     let a: Vec<String> = std::env::args().collect();
     anyhow::ensure!(
         a.len() >= 3,
-        "usage: feature_probe <checkpoint> <demo-dir> [episodes]"
+        "usage: feature_probe <checkpoint> <demo-dir> [episodes] [min-s-before-contact]"
     );
     let episodes: usize = a.get(3).map(|s| s.parse()).transpose()?.unwrap_or(100);
+    let min_before: f64 = a.get(4).map(|s| s.parse()).transpose()?.unwrap_or(0.0);
     let dev = Device::Cpu;
     let (model, _) = hire_isr::checkpoint::load(&Path::new(&a[1]).join("isr"), None, &dev)
         .with_context(|| format!("ISR checkpoint in {}", a[1]))?;
@@ -43,11 +46,13 @@ fn main() -> Result<()> {
         let sim = Sim::new(task, ep.meta.seed, manifest.config.sim.clone())?;
         let aim = sim.truth().touch_down_xy();
         let log = ep.wrench_log();
+        let onset = ep.reasoner.iter().find(|r| r.in_contact).map(|r| r.obs.t);
         for r in &ep.reasoner {
             if r.in_contact {
                 break;
             }
-            if r.obs.views.is_empty() {
+            let before = onset.map_or(f64::INFINITY, |t| r.obs.t.secs_until(t));
+            if r.obs.views.is_empty() || before < min_before {
                 continue;
             }
             let (hist, inputs) = hire_isr::reasoner::decision_inputs(

@@ -280,6 +280,21 @@ pub struct Profile {
         skip_serializing_if = "hire_sim::expert::OrderDecision::is_off"
     )]
     pub order_decision: hire_sim::expert::OrderDecision,
+    /// Held-out expert episodes whose aliased decision states Fig. 3 scores (default, and
+    /// not written out: `rollouts_per_task`). A Fig. 3 profile sets it above the policy
+    /// rollouts, which it does not need many of.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub decision_episodes: Option<usize>,
+}
+
+impl Profile {
+    /// How many held-out expert episodes Fig. 3 scores: `decision_episodes`, or
+    /// `rollouts_per_task` without it (at least 1).
+    pub fn decision_episode_count(&self) -> usize {
+        self.decision_episodes
+            .unwrap_or(self.rollouts_per_task)
+            .max(1)
+    }
 }
 
 /// `[matrix]`: which cells a profile runs by default.
@@ -324,6 +339,12 @@ impl ProfileConfig {
             return Err(bad(
                 "profile",
                 "demos_per_task and rollouts_per_task must be ≥ 1".into(),
+            ));
+        }
+        if profile.decision_episodes == Some(0) {
+            return Err(bad(
+                "profile.decision_episodes",
+                "must be ≥ 1 (leave it out to use rollouts_per_task)".into(),
             ));
         }
         if profile.max_episode_s.is_nan() || profile.max_episode_s <= 0.0 {

@@ -153,6 +153,7 @@ mod tests {
             max_episode_s: 1.0,
             seeds: vec![0],
             order_decision: Default::default(),
+            decision_episodes: None,
         };
         let p: Protocol = toml::from_str(
             "kind = \"dagger\"\nrounds = 2\nrollouts_per_round = 2\nsteps_per_round = 1\n",

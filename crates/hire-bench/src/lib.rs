@@ -23,6 +23,7 @@
 //!     name: "doc".into(), demos_per_task: 1, rollouts_per_task: 2, unseen_objects: 0,
 //!     unseen_rollouts_per_object: 0, train_steps: 1, max_episode_s: 1.0, seeds: vec![0],
 //!     order_decision: Default::default(),
+//!     decision_episodes: None,
 //! };
 //! let plan = Plan::new("doc", &["hire".into()], &[], &["latch".into()], &[0, 1]);
 //! let runner = SyntheticRunner::new(profile);

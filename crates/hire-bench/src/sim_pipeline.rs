@@ -346,7 +346,7 @@ impl Evaluator for SimEvaluator {
         let held = simdata::generate(
             kind,
             &DatasetConfig {
-                episodes: profile.rollouts_per_task.max(1),
+                episodes: profile.decision_episode_count(),
                 seed: cell.seed + EVAL_SEED_OFFSET,
                 progress: self.progress,
                 sim: SimConfig {

@@ -284,6 +284,7 @@ pub fn eval_profile(rollouts: usize) -> Profile {
         max_episode_s: 40.0,
         seeds: vec![],
         order_decision: Default::default(),
+        decision_episodes: None,
     }
 }
 

@@ -266,6 +266,31 @@ fn errors_name_the_file_and_the_key() {
         e.contains("p.toml") && e.contains("matrix.tasks") && e.contains("kitchen"),
         "{e}"
     );
+    let p = "[profile]\nname = \"p\"\ndemos_per_task = 1\nrollouts_per_task = 2\nunseen_objects = 0\nunseen_rollouts_per_object = 0\ntrain_steps = 1\nmax_episode_s = 1.0\nseeds = [0]\n[matrix]\nmethods = []\ntasks = []\n";
+    std::fs::write(
+        d.join("profiles/p.toml"),
+        p.replace("seeds", "decision_episodes = 0\nseeds"),
+    )
+    .unwrap();
+    let e = exp.profile("p").unwrap_err().to_string();
+    assert!(
+        e.contains("p.toml") && e.contains("profile.decision_episodes"),
+        "{e}"
+    );
+    std::fs::write(
+        d.join("profiles/p.toml"),
+        p.replace("seeds", "decision_episodes = 7\nseeds"),
+    )
+    .unwrap();
+    assert_eq!(
+        exp.profile("p").unwrap().profile.decision_episode_count(),
+        7
+    );
+    std::fs::write(d.join("profiles/p.toml"), p).unwrap();
+    assert_eq!(
+        exp.profile("p").unwrap().profile.decision_episode_count(),
+        2
+    );
     let e = exp.method("nope", None).unwrap_err().to_string();
     assert!(e.contains("nope.toml") && e.contains("hire"), "{e}");
     let e = exp.method("rdp", Some("no-cce")).unwrap_err().to_string();

@@ -5,7 +5,8 @@
 //!    view (`h × w × c`, default 48 × 48 × 2) → `(h/p)·(w/p)` flattened `p × p × c` patches
 //!    (default 16 of 12 × 12); the instruction → up to `max_words` hashed word ids (FNV-1a of
 //!    the lower-cased word, modulo `vocab`); the robot state → one vector (TCP position (m),
-//!    rotation as axis-angle (rad), gripper (0..1), twist (m/s, rad/s), world frame).
+//!    rotation as axis-angle (rad), gripper (0..1), twist (m/s, rad/s; unless `state_twist =
+//!    false`), world frame).
 //! 2. The backbone embeds patches (linear + position), words (table + position) and the state
 //!    (linear), with `keypoints > 0` one spatial-softmax keypoint token per view
 //!    ([`crate::keypoints`]), appends the `K` force-event tokens (+ a type embedding), and runs pre-LN
@@ -44,6 +45,10 @@ pub struct ObsConfig {
     /// Append the current wrench to the state vector (forces × 0.1 N⁻¹, moments × 1 (N·m)⁻¹),
     /// for the `naive-force` baseline.
     pub state_wrench: bool,
+    /// Include the measured TCP twist in the state vector (default). Without it the state is
+    /// the pose and the gripper only, so the reasoner cannot continue the current motion from
+    /// the measured velocity and must read where to go from the views.
+    pub state_twist: bool,
     /// Spatial-softmax keypoints per view (0 = none): one more token per view, the expected
     /// image positions of `keypoints` learned feature maps ([`crate::keypoints`]).
     pub keypoints: usize,
@@ -59,6 +64,7 @@ impl Default for ObsConfig {
             max_words: 8,
             vocab: 1024,
             state_wrench: false,
+            state_twist: true,
             keypoints: 0,
         }
     }
@@ -76,7 +82,7 @@ impl ObsConfig {
     }
     /// Length of the state vector.
     pub fn state_dim(&self) -> usize {
-        13 + if self.state_wrench { 6 } else { 0 }
+        7 + if self.state_twist { 6 } else { 0 } + if self.state_wrench { 6 } else { 0 }
     }
     /// Check sizes.
     pub fn validate(&self) -> Result<()> {
@@ -182,9 +188,10 @@ impl ObsEncoding {
         let p = obs.tcp_pose.translation.vector;
         let r = obs.tcp_pose.rotation.scaled_axis();
         let tw = obs.tcp_twist.as_vector();
+        let twist: &[f64] = if cfg.state_twist { tw.as_slice() } else { &[] };
         let mut state: Vec<f32> = [p.x, p.y, p.z, r.x, r.y, r.z, obs.gripper]
             .iter()
-            .chain(tw.iter())
+            .chain(twist.iter())
             .map(|x| if x.is_finite() { *x as f32 } else { 0.0 })
             .collect();
         if cfg.state_wrench {

@@ -164,6 +164,7 @@ impl IsrConfig {
                 max_words: 4,
                 vocab: 64,
                 state_wrench: false,
+                state_twist: true,
                 keypoints: 0,
             },
             expert: ExpertConfig {

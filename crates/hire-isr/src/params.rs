@@ -101,7 +101,7 @@ fn default_noise_scale() -> f64 {
 }
 
 /// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head, the
-/// next-contact head and residual flow.
+/// next-contact head, residual flow and the state's twist.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForecastParams {
@@ -122,6 +122,14 @@ pub struct ForecastParams {
     /// default) is the plain flow.
     #[serde(default)]
     pub residual_scale: f64,
+    /// Whether the state token includes the measured TCP twist
+    /// ([`crate::backbone::ObsConfig::state_twist`]; default true).
+    #[serde(default = "yes")]
+    pub state_twist: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 fn default_forecast_horizon() -> usize {
@@ -225,6 +233,7 @@ pub fn isr_config(
     cfg.forecast.lambda = p.forecast_weight;
     cfg.contact.lambda = p.contact_weight;
     cfg.expert.residual_scale = p.residual_scale;
+    cfg.obs.state_twist = p.state_twist;
     cfg.validate()
         .map_err(|e| reasoner.error(format!("gives an invalid ISR: {e}")))?;
     Ok(cfg)

@@ -437,3 +437,26 @@ fn residual_flow_decides_the_chunk_head_plus_the_scaled_flow_sample() {
         .to_string();
     assert!(err.contains("residual_scale"), "{err}");
 }
+
+#[test]
+fn without_the_twist_in_the_state_decisions_do_not_depend_on_the_measured_velocity() {
+    let ds = data(3, 9);
+    let (s, log) = ds.sample(1).unwrap();
+    let mut moving = s.obs.clone();
+    moving.tcp_twist = hire_core::Twist::new(
+        hire_core::Frame::World,
+        nalgebra::Vector3::new(0.1, -0.05, 0.02),
+        nalgebra::Vector3::new(0.3, 0.0, -0.2),
+    );
+    for twist in [true, false] {
+        let mut cfg = IsrConfig::tiny();
+        cfg.obs.state_twist = twist;
+        assert_eq!(cfg.obs.state_dim(), if twist { 13 } else { 7 });
+        let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+        let mut r = IsrReasoner::new(model, 3).unwrap();
+        let a = r.reason(&s.obs, log).unwrap().chunk;
+        r.reset();
+        let b = r.reason(&moving, log).unwrap().chunk;
+        assert_eq!(a == b, !twist, "state_twist = {twist}");
+    }
+}

@@ -38,6 +38,7 @@ fn main() -> Result<()> {
         max_episode_s: 3.0,
         seeds: vec![0],
         order_decision: Default::default(),
+        decision_episodes: None,
     };
     let out = std::env::temp_dir().join("hire-user-plugins-example");
     let _ = std::fs::remove_dir_all(&out);

@@ -23,6 +23,7 @@ pub fn tiny_profile() -> Profile {
         max_episode_s: 10.0,
         seeds: vec![0, 1],
         order_decision: Default::default(),
+        decision_episodes: None,
     }
 }
 
