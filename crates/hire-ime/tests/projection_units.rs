@@ -386,3 +386,40 @@ fn manifold_projector_begins_both_projectors_and_counts_the_qp_failures() {
     assert_eq!(out.command.rho, 0.002);
     assert_eq!(p.failures(), 0);
 }
+
+#[test]
+fn the_qp_projector_counts_solves_iterations_and_fallbacks_and_keeps_the_last_safe_command() {
+    let m = surface();
+    // Infeasible in δ⊥ (the 1 mm disc of `limits`) and in the wrench: every tick projects.
+    let raw = cmd(0.02, &[0.1, -0.2], [4.0, 1.0, 5.0, 0.1, 0.0, 0.0], ALL);
+    let mut p = QpProjector::new(QpConfig::default());
+    p.begin(&cmd(0.0, &[0.0, 0.0], [0.0; 6], [false; 6]));
+    assert!(p.last_safe().is_some(), "begin sets the last safe command");
+    let mut last = None;
+    for _ in 0..3 {
+        let out = p.project(&raw, &m, &limits(), None, 0.02);
+        assert!(!out.fell_back);
+        last = Some(out.command);
+    }
+    assert_eq!(p.solves(), 3);
+    assert_eq!(p.fallbacks(), 0);
+    // An interior-point solve takes several iterations; one each would be a miscount.
+    assert!(p.iterations() >= 6, "{} iterations", p.iterations());
+    assert_eq!(p.last_safe(), last.as_ref());
+    // The solver's answer is checked against the exact projection: they agree closely, but
+    // not bit for bit (an interior-point solution), so the recorded gap is above 0.
+    let st = p.stats();
+    assert!(st.max_gap > 0.0 && st.max_gap < 1e-3, "{st:?}");
+    let dbg = format!("{p:?}");
+    assert!(
+        dbg.contains("QpProjector") && dbg.contains("cached_structures"),
+        "{dbg}"
+    );
+    // Every tick of a solver stopped at its iteration limit falls back, and is counted.
+    let mut f = QpProjector::new(failing());
+    f.begin(&cmd(0.0, &[0.0, 0.0], [0.0; 6], [false; 6]));
+    for _ in 0..2 {
+        assert!(f.project(&raw, &m, &limits(), None, 0.02).fell_back);
+    }
+    assert_eq!((f.solves(), f.fallbacks(), f.stats().fallbacks), (2, 2, 2));
+}

@@ -44,11 +44,10 @@ pub struct ExpertConfig {
     /// inference setting: a checkpoint loads under any value.
     pub noise_scale: f64,
     /// Residual flow; 0 (the default) is the plain flow over the normalized actions. Above 0,
-    /// a deterministic head (a second expert of the same shape, run once from zero actions at
-    /// τ = 1) predicts the chunk by MSE, and the flow models the remainder divided by this
-    /// scale; a decision is the head's chunk plus the scaled sample. A part of the chunk that
-    /// is small against the whole action spread (a 1 mm aim inside 15 mm steps: 0.07 σ) is
-    /// then a signal of the flow's own size. A training setting, stored in the checkpoint.
+    /// a deterministic chunk head (a linear map of the prefix's patch tokens, one weight set
+    /// per patch position: `IsrModel::chunk_head`) predicts the chunk by MSE, and the flow
+    /// models the remainder divided by this scale; a decision is the head's chunk plus the
+    /// scaled sample. A training setting, stored in the checkpoint.
     pub residual_scale: f64,
 }
 

@@ -388,7 +388,7 @@ pub struct IsrModel {
     encoder: Box<dyn HistoryEncoder>,
     backbone: Box<dyn Backbone>,
     expert: ActionExpert,
-    mean: Option<ActionExpert>,
+    mean: Option<crate::nn::Linear>,
     forecast: Option<Mlp>,
     contact: Option<candle_nn::Linear>,
 }
@@ -444,7 +444,13 @@ impl IsrModel {
         }
         let expert = ActionExpert::new(&cfg.expert, width, vb.pp("expert")).ctx("build expert")?;
         let mean = (cfg.expert.residual_scale > 0.0)
-            .then(|| ActionExpert::new(&cfg.expert, width, vb.pp("mean")))
+            .then(|| {
+                crate::nn::linear(
+                    cfg.obs.views.len() * cfg.obs.patches_per_view() * width,
+                    cfg.expert.horizon * ACTION_DIM,
+                    vb.pp("mean"),
+                )
+            })
             .transpose()
             .ctx("build chunk head")?;
         let k = encoder.num_tokens();
@@ -544,23 +550,24 @@ impl IsrModel {
     }
 
     /// The deterministic chunk `[B, H, 7]` (normalized) of residual flow, if
-    /// `expert.residual_scale > 0`: the chunk head run once from zero actions at τ = 1.
+    /// `expert.residual_scale > 0`: a linear map of the final features of the prefix's patch
+    /// tokens (its first `views × patches` tokens, masked views zeroed), concatenated, so that
+    /// each patch position has its own weights, as a ridge read-out of the tokens has (an
+    /// attention pool mixes positions and loses a sub-patch offset).
     pub fn chunk_head(&self, prefix: &Prefix) -> candle_core::Result<Option<Tensor>> {
         let Some(head) = &self.mean else {
             return Ok(None);
         };
+        let n = self.cfg.obs.views.len() * self.cfg.obs.patches_per_view();
         let b = prefix.features.dim(0)?;
-        let zeros = Tensor::zeros(
-            (b, self.cfg.expert.horizon, ACTION_DIM),
-            DType::F32,
-            &self.device,
-        )?;
-        let tau = Tensor::ones(b, DType::F32, &self.device)?;
-        Ok(Some(head.velocity(
-            &zeros,
-            &tau,
-            &head.prefix_kv(prefix)?,
-        )?))
+        let feats = prefix
+            .features
+            .narrow(1, 0, n)?
+            .broadcast_mul(&prefix.mask.narrow(1, 0, n)?.unsqueeze(2)?)?
+            .flatten_from(1)?;
+        head.forward(&feats)?
+            .reshape((b, self.cfg.expert.horizon, ACTION_DIM))
+            .map(Some)
     }
 
     /// The ISR training loss of a batch.

@@ -368,11 +368,16 @@ fn noise_scale_is_an_inference_setting_and_zero_makes_decisions_seed_free() {
     // A negative scale is refused with the key's name.
     let mut bad = cfg.clone();
     bad.expert.noise_scale = -1.0;
-    let err = IsrModel::new(&bad, &ds.stats(&bad), &Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = build_error(&bad, &ds);
     assert!(err.contains("noise_scale"), "{err}");
+}
+
+/// The error of building a model of `cfg` (which must be refused).
+fn build_error(cfg: &IsrConfig, ds: &IsrDataset) -> String {
+    IsrModel::new(cfg, &ds.stats(cfg), &Device::Cpu)
+        .err()
+        .expect("the config is refused")
+        .to_string()
 }
 
 #[test]
@@ -380,10 +385,8 @@ fn residual_flow_decides_the_chunk_head_plus_the_scaled_flow_sample() {
     let ds = data(4, 8);
     let mut cfg = IsrConfig::tiny();
     cfg.expert.residual_scale = 0.25;
-    // The chunk head is built and trained (its gradient comes from its own MSE alone); its
-    // input projection sees only zeros (the head runs from zero actions), so only its bias
-    // learns.
-    backward_reaches_every_parameter(&cfg, &["mean.in_proj.w"]);
+    // The chunk head is built and trained (its gradient comes from its own MSE alone).
+    backward_reaches_every_parameter(&cfg, &[]);
     let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
     assert!(hire_isr::nn::named_vars(model.varmap())
         .iter()
@@ -431,10 +434,7 @@ fn residual_flow_decides_the_chunk_head_plus_the_scaled_flow_sample() {
     );
     let mut bad = cfg.clone();
     bad.expert.residual_scale = f64::NAN;
-    let err = IsrModel::new(&bad, &ds.stats(&cfg), &Device::Cpu)
-        .err()
-        .unwrap()
-        .to_string();
+    let err = build_error(&bad, &ds);
     assert!(err.contains("residual_scale"), "{err}");
 }
 

@@ -535,3 +535,28 @@ pub(crate) fn fallback(
     let b = TickBounds::new(c, limits, prev.rho, None, &both, dt);
     exact_projection(prev, &b, c, false)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{DVector, Vector6};
+
+    #[test]
+    fn normalization_centres_rho_and_divides_each_block_by_its_scale() {
+        // ρ, two δ⊥ entries, six wrench axes; values chosen so that `%`, `*` or a sign
+        // change in any block gives another number.
+        let nz = Normalization {
+            rho_center: 0.5,
+            scale: vec![2.0, 4.0, 8.0, 0.5, 2.0, 4.0, 5.0, 8.0, 10.0],
+        };
+        let x = ImeCommand {
+            rho: 1.5,
+            delta_perp: DVector::from_vec(vec![1.0, -2.0]),
+            w_ref: Vector6::new(1.0, 3.0, -2.0, 1.0, 4.0, -5.0),
+            s: [true; 6],
+        };
+        let mut out = vec![7.0];
+        nz.apply(&x, &mut out);
+        assert_eq!(out, vec![0.5, 0.25, -0.25, 2.0, 1.5, -0.5, 0.2, 0.5, -0.5]);
+    }
+}
