@@ -375,8 +375,7 @@ fn noise_scale_is_an_inference_setting_and_zero_makes_decisions_seed_free() {
 /// The error of building a model of `cfg` (which must be refused).
 fn build_error(cfg: &IsrConfig, ds: &IsrDataset) -> String {
     IsrModel::new(cfg, &ds.stats(cfg), &Device::Cpu)
-        .err()
-        .expect("the config is refused")
+        .expect_err("the config is refused")
         .to_string()
 }
 
