@@ -296,3 +296,42 @@ pub fn exact_projection(
     }
     y
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cone(a: usize, b: usize, n: usize) -> FrictionCone {
+        FrictionCone {
+            mu: 0.5,
+            normal_axis: n,
+            tangential_axes: [a, b],
+        }
+    }
+
+    #[test]
+    fn friction_axes_are_three_distinct_force_axes() {
+        assert_eq!(friction_axes(&cone(0, 1, 2)), Some((0, 1, 2)));
+        assert_eq!(friction_axes(&cone(2, 0, 1)), Some((2, 0, 1)));
+        // Each axis alone at 3 (a moment axis), and each pair equal.
+        for (a, b, n) in [
+            (3, 1, 2),
+            (0, 3, 2),
+            (0, 1, 3),
+            (0, 0, 2),
+            (0, 1, 0),
+            (0, 1, 1),
+        ] {
+            assert_eq!(friction_axes(&cone(a, b, n)), None, "({a}, {b}, {n})");
+        }
+    }
+
+    #[test]
+    fn effective_mu_maps_nan_and_non_positive_to_zero_and_caps_infinity() {
+        assert_eq!(effective_mu(f64::NAN), 0.0);
+        assert_eq!(effective_mu(-0.5), 0.0);
+        assert_eq!(effective_mu(0.0), 0.0);
+        assert_eq!(effective_mu(0.7), 0.7);
+        assert_eq!(effective_mu(f64::INFINITY), f64::MAX);
+    }
+}
