@@ -197,21 +197,35 @@ fn resume_continues_exactly_like_an_uninterrupted_run() {
     }
 }
 
+/// Train `model` for `steps` at batch 8; the logs and the mean of `loss` over the first and
+/// the last `n` steps.
+fn train_and_compare(
+    model: IsrModel,
+    ds: &IsrDataset,
+    steps: usize,
+    n: usize,
+    loss: impl Fn(&hire_isr::train::StepLog) -> f32,
+) -> (Vec<hire_isr::train::StepLog>, f32, f32) {
+    let mut t = Trainer::new(
+        model,
+        TrainConfig {
+            batch_size: 8,
+            ..tiny_train(steps)
+        },
+    )
+    .unwrap();
+    let logs = t.train(ds, None).unwrap();
+    let mean = |l: &[hire_isr::train::StepLog]| l.iter().map(&loss).sum::<f32>() / n as f32;
+    let (first, last) = (mean(&logs[..n]), mean(&logs[steps - n..]));
+    (logs, first, last)
+}
+
 #[test]
 fn training_reduces_the_loss() {
     let ds = data(12, 3);
     let cfg = IsrConfig::tiny();
-    let mut t = Trainer::new(
-        IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap(),
-        TrainConfig {
-            batch_size: 8,
-            ..tiny_train(60)
-        },
-    )
-    .unwrap();
-    let logs = t.train(&ds, None).unwrap();
-    let first: f32 = logs[..10].iter().map(|l| l.flow).sum::<f32>() / 10.0;
-    let last: f32 = logs[50..].iter().map(|l| l.flow).sum::<f32>() / 10.0;
+    let model = IsrModel::new(&cfg, &ds.stats(&cfg), &Device::Cpu).unwrap();
+    let (logs, first, last) = train_and_compare(model, &ds, 60, 10, |l| l.flow);
     assert!(last < 0.7 * first, "flow loss {first} → {last}");
     assert!(logs.iter().all(|l| l.lr > 0.0 && l.grad_norm.is_finite()));
 }
@@ -416,17 +430,7 @@ fn residual_flow_decides_the_chunk_head_plus_the_scaled_flow_sample() {
     let plain = IsrModel::new(&IsrConfig::tiny(), &ds.stats(&cfg), &Device::Cpu).unwrap();
     assert!(plain.chunk_head(&prefix).unwrap().is_none());
     // Training lowers the head's loss; a negative scale is refused with the key's name.
-    let mut t = Trainer::new(
-        model,
-        TrainConfig {
-            batch_size: 8,
-            ..tiny_train(80)
-        },
-    )
-    .unwrap();
-    let logs = t.train(&ds, None).unwrap();
-    let first: f32 = logs[..5].iter().map(|l| l.mean).sum::<f32>() / 5.0;
-    let last: f32 = logs[75..].iter().map(|l| l.mean).sum::<f32>() / 5.0;
+    let (_, first, last) = train_and_compare(model, &ds, 80, 5, |l| l.mean);
     assert!(
         first > 0.0 && last < 0.7 * first,
         "chunk head loss {first} → {last}"
