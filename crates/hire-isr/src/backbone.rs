@@ -76,6 +76,10 @@ impl ObsConfig {
         let n = self.image_size / self.patch.max(1);
         n * n
     }
+    /// Patch tokens of all views (the prefix's first tokens).
+    pub fn num_patches(&self) -> usize {
+        self.views.len() * self.patches_per_view()
+    }
     /// Values per patch.
     pub fn patch_dim(&self) -> usize {
         self.patch * self.patch * self.channels
@@ -144,7 +148,7 @@ impl ObsEncoding {
     pub fn from_observation(obs: &Observation, cfg: &ObsConfig) -> Result<Self> {
         let ppv = cfg.patches_per_view();
         let pd = cfg.patch_dim();
-        let np = cfg.views.len() * ppv;
+        let np = cfg.num_patches();
         let mut patches = vec![0f32; np * pd];
         let mut patch_mask = vec![0f32; np];
         let per_row = cfg.image_size / cfg.patch;
@@ -375,7 +379,7 @@ impl SmallTransformer {
             );
         }
         let d = p.width;
-        let np = obs.views.len() * obs.patches_per_view();
+        let np = obs.num_patches();
         let init = candle_nn::Init::Randn {
             mean: 0.0,
             stdev: 0.02,

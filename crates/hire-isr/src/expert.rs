@@ -132,12 +132,6 @@ impl ActionExpert {
                 cfg.noise_scale
             );
         }
-        if !(cfg.residual_scale >= 0.0 && cfg.residual_scale.is_finite()) {
-            candle_core::bail!(
-                "expert: residual_scale = {} must be a finite number ≥ 0 (0: no residual flow)",
-                cfg.residual_scale
-            );
-        }
         let layers = (0..cfg.layers)
             .map(|i| {
                 let v = vb.pp(format!("layer{i}"));

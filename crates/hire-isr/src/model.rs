@@ -446,7 +446,7 @@ impl IsrModel {
         let mean = (cfg.expert.residual_scale > 0.0)
             .then(|| {
                 crate::nn::linear(
-                    cfg.obs.views.len() * cfg.obs.patches_per_view() * width,
+                    cfg.obs.num_patches() * width,
                     cfg.expert.horizon * ACTION_DIM,
                     vb.pp("mean"),
                 )
@@ -558,7 +558,7 @@ impl IsrModel {
         let Some(head) = &self.mean else {
             return Ok(None);
         };
-        let n = self.cfg.obs.views.len() * self.cfg.obs.patches_per_view();
+        let n = self.cfg.obs.num_patches();
         let b = prefix.features.dim(0)?;
         let feats = prefix
             .features
