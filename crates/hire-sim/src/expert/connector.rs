@@ -1,5 +1,4 @@
-//! Connector expert: approach above the socket's hole axis, descend toward its noisy estimate
-//! of the socket into contact,
+//! Connector expert: approach above the (noisily estimated) socket, descend into contact,
 //! push down with 6 N while sliding laterally toward the true hole axis, seat past the click,
 //! pull out, return through the pre-insertion hover pose (aliased) to home. The perturbation
 //! aims the first attempt off the opening (failed acquisition), backs off and retries.
@@ -112,25 +111,16 @@ impl ConnectorExpert {
         self.yaw_est = self.estimate_yaw();
     }
 
-    /// Where the expert hovers before a descent and on its way back: above the exact hole axis
-    /// (so the two aliased hover states are one pose), except on the attempt that the
-    /// missed-acquisition perturbation aims off the opening, which hovers above its aim.
-    fn hover_xy(&self) -> [f64; 2] {
-        let failing = self.attempts == 0 && self.pert == Some(Fault::ConnectorMissedAcquisition);
-        if failing {
-            self.aim
-        } else {
-            self.truth.socket_xy
-        }
-    }
-
     fn approach_path(&self, t0: f64, from: Pose, first: bool) -> Path {
-        let hover = self.pose_xy(self.hover_xy(), SOCKET_TOP + HOVER_ABOVE);
+        let hover = tool_down(
+            self.aim[0],
+            self.aim[1],
+            SOCKET_TOP + HOVER_ABOVE,
+            self.yaw_est,
+        );
         let mut above = from;
         above.translation.vector.z = from.translation.vector.z.max(SOCKET_TOP + HOVER_ABOVE);
-        // The descent drifts from the hover to the estimate: it touches down off the axis by
-        // the aim error and slides to the axis in contact.
-        let mut low = self.pose_xy(self.aim, SOCKET_TOP + HOVER_ABOVE);
+        let mut low = hover;
         // Free-space descent ends inside the detent zone: the click's resistance (or the
         // chamfer) gives the contact onset, and the executor pushes through.
         low.translation.vector.z = SOCKET_TOP - 0.0165;
@@ -218,12 +208,12 @@ impl Script for ConnectorExpert {
                     if auth == Authority::Executor {
                         out.request_release = true;
                     } else {
-                        // The return passes the hover it came down from (above the exact
-                        // axis): the two aliased hover states are one pose relative to the
-                        // socket in each episode (revision 4 hovered above the estimate on
-                        // the way down and above the axis on the way back, and a linear probe
-                        // on the wrist view told the two apart: results/fig3-leak/).
-                        let hover = self.pose_xy(self.hover_xy(), SOCKET_TOP + HOVER_ABOVE);
+                        // The return passes the hover it came down from (its estimate of the
+                        // socket, not the exact axis): the two aliased hover states are then
+                        // one pose relative to the socket in each episode (at the exact axis,
+                        // a linear probe on the wrist view told the return from the approach
+                        // in 96 % of the states: results/fig3-leak/).
+                        let hover = self.pose_xy(self.aim, SOCKET_TOP + HOVER_ABOVE);
                         self.path = Path::start(self.now, sim.tcp_pose(), GRIP)
                             .then_at(hover, GRIP, 0.04, 0.3)
                             .wait(0.4)

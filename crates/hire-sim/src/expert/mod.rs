@@ -68,11 +68,7 @@ pub enum Fault {
 ///    hover it came down from (above its estimate of the socket), not the one above the exact
 ///    hole axis. (Tried and not kept, results/standard-sweep/README.md, session 15: a
 ///    descent that corrects the aim onto the true axis, and a ±2 mm aim.)
-/// 6: the connector expert hovers above the exact hole axis on the way down and on the way
-///    back (one pose, as revision 5 wanted), and its free-space descent drifts to its noisy
-///    estimate, so it still touches down off the axis and slides; revision 5's approach had
-///    hovered above the estimate (results/standard-sweep/README.md, session 16).
-pub const EXPERT_REVISION: u32 = 6;
+pub const EXPERT_REVISION: u32 = 5;
 
 /// Expert behaviour settings.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
