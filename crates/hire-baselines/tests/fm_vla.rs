@@ -67,7 +67,11 @@ fn vae_reconstruction_loss_decreases_on_a_fixed_set() {
 #[test]
 fn gradients_reach_the_vae_in_pretraining_and_the_policy_after() {
     let eps = synthetic::episodes(6, 1);
-    let (m, data) = model(&eps);
+    // With residual flow (the shipped configs' backbone key): the chunk head trains too.
+    let mut cfg = FmVlaConfig::tiny();
+    cfg.isr.expert.residual_scale = 0.5;
+    let data = FmVlaData::new(&eps).unwrap();
+    let m = FmVlaModel::new(&cfg, &data.isr().stats(&cfg.isr), &Device::Cpu).unwrap();
     let cfg = m.config().clone();
     let r = cfg.isr.build_resampler().unwrap();
     let idx: Vec<usize> = (0..data.isr().len()).collect();
@@ -98,6 +102,11 @@ fn gradients_reach_the_vae_in_pretraining_and_the_policy_after() {
         .collect();
     assert!(missing.is_empty(), "{missing:?}");
     assert!(pol.iter().any(|(n, _)| n.starts_with("mem_proj")));
+    assert!(
+        pol.iter().any(|(n, _)| n.starts_with("mean.")),
+        "no chunk head"
+    );
+    assert!(l.mean > 0.0, "{}", l.mean);
     assert!(vae.iter().all(|(_, v)| g.get(v.as_tensor()).is_none()));
     assert_eq!(
         pol.len() + vae.len() + 1,

@@ -141,7 +141,9 @@ fn load_balance_loss_is_one_when_balanced_and_e_when_collapsed() {
 #[test]
 fn every_parameter_gets_a_gradient() {
     let data = IsrDataset::new(synthetic::episodes(6, 0));
-    let cfg = ForceVlaConfig::tiny();
+    // With residual flow (the shipped configs' backbone key): the chunk head trains too.
+    let mut cfg = ForceVlaConfig::tiny();
+    cfg.isr.expert.residual_scale = 0.5;
     let model = ForceVlaModel::new(&cfg, &data.stats(&cfg.isr), &Device::Cpu).unwrap();
     let (mut b, noise) = batch(&model, &data, 12);
     // Distinct images per sample, so the top-1 router sends tokens to every expert.
@@ -158,6 +160,11 @@ fn every_parameter_gets_a_gradient() {
         hire_isr::nn::named_vars(model.varmap()).len()
     );
     assert!(vars.iter().any(|(n, _)| n.contains("fusion.moe.expert3")));
+    assert!(
+        vars.iter().any(|(n, _)| n.starts_with("mean.")),
+        "no chunk head"
+    );
+    assert!(l.mean > 0.0, "{}", l.mean);
     let missing = hire_core::train::without_grad(&grads, &vars).unwrap();
     assert!(
         missing.is_empty(),

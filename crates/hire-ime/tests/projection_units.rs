@@ -423,3 +423,95 @@ fn the_qp_projector_counts_solves_iterations_and_fallbacks_and_keeps_the_last_sa
     }
     assert_eq!((f.solves(), f.fallbacks(), f.stats().fallbacks), (2, 2, 2));
 }
+
+/// A surface whose friction cone names invalid axes (the shipped manifolds refuse such axes at
+/// construction, so only a user's manifold can hand them to the projection).
+struct BadAxes(Surface, [usize; 2]);
+
+impl InteractionManifold for BadAxes {
+    fn name(&self) -> &str {
+        "bad-axes"
+    }
+    fn transverse_dim(&self) -> usize {
+        self.0.transverse_dim()
+    }
+    fn chart(&self, pose: &hire_core::Pose) -> (f64, DVector<f64>) {
+        self.0.chart(pose)
+    }
+    fn embed(&self, rho: f64, delta_perp: &DVector<f64>) -> hire_core::Pose {
+        self.0.embed(rho, delta_perp)
+    }
+    fn task_frame(&self, rho: f64) -> Isometry3<f64> {
+        self.0.task_frame(rho)
+    }
+    fn constraints(&self) -> ManifoldConstraints {
+        let mut c = self.0.constraints();
+        let f = c
+            .friction
+            .as_mut()
+            .expect("the surface has a friction cone");
+        f.tangential_axes = self.1;
+        c
+    }
+}
+
+#[test]
+fn one_qp_projector_serves_manifolds_of_other_transverse_dimensions_without_falling_back() {
+    // Cartesian (δ⊥ of 2) and rotation (δ⊥ of 1) have the same QP structure (no friction
+    // cone, no zero wrench axis), so only the manifold's signature tells their solvers apart.
+    let cart = cartesian();
+    let (rot, rot_limits) = monotone_rotation();
+    let mut p = QpProjector::new(QpConfig::default());
+    let mut ticks = 0;
+    for round in 0..2 {
+        p.begin(&cmd(0.0, &[0.0, 0.0], [0.0; 6], [false; 6]));
+        let raw = cmd(0.002, &[0.1, -0.2], [4.0, 1.0, 5.0, 0.1, 0.0, 0.0], ALL);
+        for _ in 0..2 {
+            let out = p.project(&raw, &cart, &limits(), None, 0.02);
+            assert!(!out.fell_back, "cartesian, round {round}");
+            assert_eq!(out.command.delta_perp.len(), 2);
+            ticks += 1;
+        }
+        p.begin(&cmd(0.0, &[0.0], [0.0; 6], [false; 6]));
+        let raw = cmd(0.002, &[0.3], [40.0, 1.0, 5.0, 0.1, 0.0, 0.0], ALL);
+        for _ in 0..2 {
+            let out = p.project(&raw, &rot, &rot_limits, None, 0.02);
+            assert!(!out.fell_back, "rotation, round {round}");
+            assert_eq!(out.command.delta_perp.len(), 1);
+            assert!(out.command.delta_perp[0].abs() <= rot_limits.max_delta_perp + 1e-9);
+            ticks += 1;
+        }
+    }
+    assert_eq!((p.solves(), p.fallbacks()), (ticks, 0));
+    assert!(p.stats().max_gap < 1e-3, "{:?}", p.stats());
+}
+
+#[test]
+fn a_friction_cone_with_invalid_axes_allows_no_force_and_the_qp_agrees_with_the_exact_projection() {
+    // A repeated axis and an axis that is not a force axis: no cone can be built, so no force
+    // is allowed at all (as the exact projection does), and the QP's answer must not be
+    // rejected against it.
+    for axes in [[2, 1], [0, 4]] {
+        let m = BadAxes(surface(), axes);
+        let mut p = QpProjector::new(QpConfig::default());
+        p.begin(&cmd(0.0, &[0.0, 0.0], [0.0; 6], [false; 6]));
+        let raw = cmd(0.002, &[0.0005, 0.0], [0.5, -0.4, 3.0, 0.1, 0.0, 0.0], ALL);
+        for _ in 0..2 {
+            let out = p.project(&raw, &m, &limits(), None, 0.02);
+            assert!(!out.fell_back, "axes {axes:?}");
+            for i in 0..3 {
+                assert!(
+                    out.command.w_ref[i].abs() < 1e-6,
+                    "axes {axes:?}: {:?}",
+                    out.command
+                );
+            }
+            assert!(
+                (out.command.w_ref[3] - 0.1).abs() < 1e-4,
+                "{:?}",
+                out.command
+            );
+        }
+        assert_eq!(p.fallbacks(), 0);
+    }
+}

@@ -43,11 +43,11 @@ pub struct ExpertConfig {
     /// the samples move toward the conditional mode, 0 integrates from the noise's mean). An
     /// inference setting: a checkpoint loads under any value.
     pub noise_scale: f64,
-    /// Residual flow; 0 (the default) is the plain flow over the normalized actions. Above 0,
-    /// a deterministic chunk head (a linear map of the prefix's patch tokens, one weight set
-    /// per patch position: `IsrModel::chunk_head`) predicts the chunk by MSE, and the flow
-    /// models the remainder divided by this scale; a decision is the head's chunk plus the
-    /// scaled sample. A training setting, stored in the checkpoint.
+    /// Residual flow ([`crate::residual`]); 0 (the default) is the plain flow over the
+    /// normalized actions. Above 0, a deterministic chunk head (a linear map of the prefix's
+    /// patch tokens, one weight set per patch position) predicts the chunk by MSE, and the
+    /// flow models the remainder divided by this scale; a decision is the head's chunk plus
+    /// the scaled sample. A training setting, stored in the checkpoint.
     pub residual_scale: f64,
 }
 

@@ -62,6 +62,7 @@ pub mod params;
 pub mod perf;
 pub mod reasoner;
 pub mod resample;
+pub mod residual;
 pub mod synthetic;
 pub mod train;
 

@@ -16,6 +16,7 @@ use crate::backbone::{build_backbone, Backbone, ObsConfig, Prefix, PrefixInputs}
 use crate::error::TensorContext;
 use crate::expert::{ActionExpert, ExpertConfig, PrefixKv, ACTION_DIM};
 use crate::nn::{masked_mean, Mlp};
+use crate::residual::{decided, flow_target, ResidualFlow};
 use crate::{Error, Result};
 use candle_core::{DType, Device, Module, Tensor, D};
 use candle_nn::{VarBuilder, VarMap};
@@ -388,7 +389,7 @@ pub struct IsrModel {
     encoder: Box<dyn HistoryEncoder>,
     backbone: Box<dyn Backbone>,
     expert: ActionExpert,
-    mean: Option<crate::nn::Linear>,
+    residual: Option<ResidualFlow>,
     forecast: Option<Mlp>,
     contact: Option<candle_nn::Linear>,
 }
@@ -443,16 +444,8 @@ impl IsrModel {
             ));
         }
         let expert = ActionExpert::new(&cfg.expert, width, vb.pp("expert")).ctx("build expert")?;
-        let mean = (cfg.expert.residual_scale > 0.0)
-            .then(|| {
-                crate::nn::linear(
-                    cfg.obs.num_patches() * width,
-                    cfg.expert.horizon * ACTION_DIM,
-                    vb.pp("mean"),
-                )
-            })
-            .transpose()
-            .ctx("build chunk head")?;
+        let residual =
+            ResidualFlow::new(&cfg.expert, &cfg.obs, width, vb.clone()).ctx("build chunk head")?;
         let k = encoder.num_tokens();
         let forecast = if cfg.forecast.lambda > 0.0 && k > 0 {
             Some(
@@ -479,7 +472,7 @@ impl IsrModel {
             encoder,
             backbone,
             expert,
-            mean,
+            residual,
             forecast,
             contact,
         })
@@ -549,25 +542,10 @@ impl IsrModel {
         ))?))
     }
 
-    /// The deterministic chunk `[B, H, 7]` (normalized) of residual flow, if
-    /// `expert.residual_scale > 0`: a linear map of the final features of the prefix's patch
-    /// tokens (its first `views × patches` tokens, masked views zeroed), concatenated, so that
-    /// each patch position has its own weights, as a ridge read-out of the tokens has (an
-    /// attention pool mixes positions and loses a sub-patch offset).
+    /// The deterministic chunk `[B, H, 7]` (normalized) of residual flow
+    /// ([`ResidualFlow::mean`]), if `expert.residual_scale > 0`.
     pub fn chunk_head(&self, prefix: &Prefix) -> candle_core::Result<Option<Tensor>> {
-        let Some(head) = &self.mean else {
-            return Ok(None);
-        };
-        let n = self.cfg.obs.num_patches();
-        let b = prefix.features.dim(0)?;
-        let feats = prefix
-            .features
-            .narrow(1, 0, n)?
-            .broadcast_mul(&prefix.mask.narrow(1, 0, n)?.unsqueeze(2)?)?
-            .flatten_from(1)?;
-        head.forward(&feats)?
-            .reshape((b, self.cfg.expert.horizon, ACTION_DIM))
-            .map(Some)
+        self.residual.as_ref().map(|r| r.mean(prefix)).transpose()
     }
 
     /// The ISR training loss of a batch.
@@ -581,14 +559,8 @@ impl IsrModel {
             .reshape((noise.tau.dim(0).ctx("tau")?, 1, 1))
             .ctx("tau")?;
         // Residual flow: the head learns the chunk by MSE, the flow the scaled remainder.
-        let (target, mean) = match self.chunk_head(&prefix).ctx("chunk head")? {
-            Some(m) => {
-                let l = (&m - &batch.actions)?.sqr()?.mean_all()?;
-                let r = ((&batch.actions - m.detach())? / self.cfg.expert.residual_scale)?;
-                (r, Some(l))
-            }
-            None => (batch.actions.clone(), None),
-        };
+        let (target, mean) =
+            flow_target(self.residual.as_ref(), &prefix, &batch.actions).ctx("chunk head")?;
         let x = (noise.eps.broadcast_mul(&tau3)? + target.broadcast_mul(&(1.0 - &tau3)?)?)
             .ctx("x_tau")?;
         let u = (&noise.eps - &target).ctx("u")?;
@@ -649,10 +621,8 @@ impl IsrModel {
     ) -> Result<(Tensor, Tensor)> {
         let (_, prefix) = self.encode(history, inputs, false).ctx("encode")?;
         let kv: PrefixKv = self.expert.prefix_kv(&prefix).ctx("prefix kv")?;
-        let mut a = self.expert.sample(eps, &kv).ctx("flow sampling")?;
-        if let Some(m) = self.chunk_head(&prefix).ctx("chunk head")? {
-            a = (m + (a * self.cfg.expert.residual_scale)?).ctx("residual flow")?;
-        }
+        let sample = self.expert.sample(eps, &kv).ctx("flow sampling")?;
+        let a = decided(self.residual.as_ref(), &prefix, sample).ctx("residual flow")?;
         Ok((a, Self::cce(&prefix).ctx("cce")?))
     }
 }

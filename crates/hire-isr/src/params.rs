@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 
 /// Keys of `[policy.reasoner]` that size the shared backbone and action expert (`window_s`
 /// first: [`BACKBONE_SIZE_KEYS`] are the rest).
-pub const BACKBONE_KEYS: [&str; 13] = [
+pub const BACKBONE_KEYS: [&str; 14] = [
     "window_s",
     "width",
     "layers",
@@ -46,6 +46,7 @@ pub const BACKBONE_KEYS: [&str; 13] = [
     "expert_layers",
     "keypoints",
     "noise_scale",
+    "residual_scale",
 ];
 
 /// [`BACKBONE_KEYS`] without `window_s`: the sizes of the methods whose backbone reads no
@@ -94,6 +95,11 @@ pub struct BackboneParams {
     /// default 1).
     #[serde(default = "default_noise_scale")]
     pub noise_scale: f64,
+    /// Residual flow's scale ([`crate::residual`], [`crate::expert::ExpertConfig::residual_scale`];
+    /// 0, the default, is the plain flow): shared, so that every method on the backbone has
+    /// the same action head.
+    #[serde(default)]
+    pub residual_scale: f64,
 }
 
 fn default_noise_scale() -> f64 {
@@ -101,7 +107,7 @@ fn default_noise_scale() -> f64 {
 }
 
 /// HIRE's own `[policy.reasoner]` keys beside the backbone sizes: the forecast head, the
-/// next-contact head, residual flow and the state's twist.
+/// next-contact head and the state's twist.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ForecastParams {
@@ -118,10 +124,6 @@ pub struct ForecastParams {
     /// disables it.
     #[serde(default)]
     pub contact_weight: f64,
-    /// Residual flow's scale ([`crate::expert::ExpertConfig::residual_scale`]); 0 (the
-    /// default) is the plain flow.
-    #[serde(default)]
-    pub residual_scale: f64,
     /// Whether the state token includes the measured TCP twist
     /// ([`crate::backbone::ObsConfig::state_twist`]; default true).
     #[serde(default = "yes")]
@@ -207,6 +209,7 @@ pub fn base_isr_config(p: &BackboneParams, seed: u64) -> IsrConfig {
     cfg.expert.horizon = p.chunk;
     cfg.expert.flow_steps = p.flow_steps;
     cfg.expert.noise_scale = p.noise_scale;
+    cfg.expert.residual_scale = p.residual_scale;
     cfg.expert.layers = p.expert_layers;
     cfg
 }
@@ -232,7 +235,6 @@ pub fn isr_config(
     cfg.forecast.hidden = p.forecast_hidden;
     cfg.forecast.lambda = p.forecast_weight;
     cfg.contact.lambda = p.contact_weight;
-    cfg.expert.residual_scale = p.residual_scale;
     cfg.obs.state_twist = p.state_twist;
     cfg.validate()
         .map_err(|e| reasoner.error(format!("gives an invalid ISR: {e}")))?;

@@ -14,7 +14,9 @@ use hire_isr::NormStats;
 pub use hire_isr::train::flow_noise;
 
 /// `L_flow = mean ‖v(x_τ, τ) − (ε − A)‖²` with `x_τ = τ ε + (1 − τ) A`, the expert attending
-/// to `kv` and adding the late-fusion term `late` (if any) before its output projection.
+/// to `kv` and adding the late-fusion term `late` (if any) before its output projection. `A`
+/// (`actions`) is the flow's target: the normalized chunk, or under residual flow the
+/// remainder after the chunk head ([`hire_isr::residual::flow_target`]).
 pub fn flow_loss(
     expert: &ActionExpert,
     kv: &PrefixKv,

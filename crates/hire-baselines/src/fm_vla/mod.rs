@@ -44,6 +44,7 @@ use hire_isr::backbone::{Backbone, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, LayerNorm, Linear};
+use hire_isr::residual::{decided, flow_target, ResidualFlow};
 use hire_isr::{IsrConfig, IsrDataset, NormStats};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;

@@ -101,10 +101,12 @@ impl ForceVae {
 
 /// The losses of one policy batch.
 pub struct FmVlaLosses {
-    /// `L_flow` (differentiable).
+    /// `L_flow + L_mean` (differentiable).
     pub total: Tensor,
     /// `L_flow`.
     pub flow: f32,
+    /// `L_mean`, the chunk head's MSE of residual flow (0 without it).
+    pub mean: f32,
 }
 
 /// The FM-VLA network with its parameters (`vae.*` pretrained, the rest trained after).
@@ -121,6 +123,7 @@ pub struct FmVlaModel {
     pub(super) state_pos: Tensor,
     pub(super) cond_ln: LayerNorm,
     pub(super) expert: ActionExpert,
+    pub(super) residual: Option<ResidualFlow>,
 }
 
 /// Name prefix of the VAE's parameters.
@@ -159,6 +162,8 @@ impl FmVlaModel {
                 .ctx("state positions")?,
             cond_ln: LayerNorm::new(d, vb.pp("cond_ln")).ctx("conditioning norm")?,
             expert: ActionExpert::new(&cfg.isr.expert, d, vb.pp("expert")).ctx("expert")?,
+            residual: ResidualFlow::new(&cfg.isr.expert, &cfg.isr.obs, d, vb.clone())
+                .ctx("chunk head")?,
             backbone,
             cfg: cfg.clone(),
             norm: norm.clone(),
@@ -229,14 +234,21 @@ impl FmVlaModel {
 
     /// The policy loss of a batch with state histories `states [B, K, 13]`.
     pub fn loss(&self, batch: &Batch, states: &Tensor, noise: &FlowNoise) -> Result<FmVlaLosses> {
-        let (_, memory) = self
+        let (prefix, memory) = self
             .context(&batch.history, &batch.inputs, states, true)
             .ctx("context")?;
         let kv = self.expert.prefix_kv(&memory).ctx("expert kv")?;
-        let flow = flow_loss(&self.expert, &kv, None, &batch.actions, noise).ctx("flow loss")?;
+        let (target, mean) =
+            flow_target(self.residual.as_ref(), &prefix, &batch.actions).ctx("chunk head")?;
+        let flow = flow_loss(&self.expert, &kv, None, &target, noise).ctx("flow loss")?;
+        let (total, mean) = match mean {
+            Some(m) => ((&flow + &m)?, m.to_scalar::<f32>()?),
+            None => (flow.clone(), 0.0),
+        };
         Ok(FmVlaLosses {
             flow: flow.to_scalar::<f32>()?,
-            total: flow,
+            mean,
+            total,
         })
     }
 
@@ -252,7 +264,8 @@ impl FmVlaModel {
             .context(history, inputs, states, false)
             .ctx("context")?;
         let kv = self.expert.prefix_kv(&memory).ctx("expert kv")?;
-        let a = self.expert.sample(eps, &kv).ctx("flow sampling")?;
+        let sample = self.expert.sample(eps, &kv).ctx("flow sampling")?;
+        let a = decided(self.residual.as_ref(), &prefix, sample).ctx("residual flow")?;
         let cce = masked_mean(&prefix.features, &prefix.mask).ctx("cce")?;
         Ok((a, cce))
     }

@@ -37,6 +37,7 @@ use hire_isr::backbone::{Backbone, Prefix, PrefixInputs};
 use hire_isr::expert::ActionExpert;
 use hire_isr::model::{Batch, FlowNoise};
 use hire_isr::nn::{linear, masked_mean, softmax, KeyMask, LayerNorm, Linear, Mlp, SelfAttention};
+use hire_isr::residual::{decided, flow_target, ResidualFlow};
 use hire_isr::{IsrConfig, NormStats};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;

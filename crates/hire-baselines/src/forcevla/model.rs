@@ -122,10 +122,12 @@ pub struct FusedContext {
 
 /// The losses of one batch.
 pub struct ForceVlaLosses {
-    /// `L_flow + α L_balance` (differentiable).
+    /// `L_flow + L_mean + α L_balance` (differentiable).
     pub total: Tensor,
     /// `L_flow`.
     pub flow: f32,
+    /// `L_mean`, the chunk head's MSE of residual flow (0 without it).
+    pub mean: f32,
     /// `L_balance`.
     pub balance: f32,
 }
@@ -141,6 +143,7 @@ pub struct ForceVlaModel {
     pub(super) fusion: FusionBlock,
     pub(super) late_proj: Linear,
     pub(super) expert: ActionExpert,
+    pub(super) residual: Option<ResidualFlow>,
 }
 
 impl ForceVlaModel {
@@ -174,6 +177,8 @@ impl ForceVlaModel {
             .ctx("fusion block")?,
             late_proj: linear(d, d, vb.pp("late_proj")).ctx("late projection")?,
             expert: ActionExpert::new(&cfg.isr.expert, d, vb.pp("expert")).ctx("expert")?,
+            residual: ResidualFlow::new(&cfg.isr.expert, &cfg.isr.obs, d, vb.clone())
+                .ctx("chunk head")?,
             backbone,
             cfg: cfg.clone(),
             norm: norm.clone(),
@@ -242,12 +247,19 @@ impl ForceVlaModel {
             .context(&batch.history, &batch.inputs, true)
             .ctx("fusion")?;
         let kv = self.expert.prefix_kv(&c.prefix).ctx("prefix kv")?;
-        let flow =
-            flow_loss(&self.expert, &kv, Some(&c.late), &batch.actions, noise).ctx("flow loss")?;
+        let (target, mean) =
+            flow_target(self.residual.as_ref(), &c.prefix, &batch.actions).ctx("chunk head")?;
+        let flow = flow_loss(&self.expert, &kv, Some(&c.late), &target, noise).ctx("flow loss")?;
         let bal = load_balance_loss(&c.routing, &c.mask).ctx("balance loss")?;
-        let total = (&flow + (&bal * self.cfg.balance_weight)?)?;
+        let mut total = (&flow + (&bal * self.cfg.balance_weight)?)?;
+        let mut ml = 0.0;
+        if let Some(m) = mean {
+            ml = m.to_scalar::<f32>()?;
+            total = (total + m)?;
+        }
         Ok(ForceVlaLosses {
             flow: flow.to_scalar::<f32>()?,
+            mean: ml,
             balance: bal.to_scalar::<f32>()?,
             total,
         })
@@ -262,10 +274,11 @@ impl ForceVlaModel {
     ) -> Result<(Tensor, Tensor)> {
         let c = self.context(history, inputs, false).ctx("fusion")?;
         let kv = self.expert.prefix_kv(&c.prefix).ctx("prefix kv")?;
-        let a = self
+        let sample = self
             .expert
             .sample_late(eps, &kv, Some(&c.late))
             .ctx("flow sampling")?;
+        let a = decided(self.residual.as_ref(), &c.prefix, sample).ctx("residual flow")?;
         let cce = masked_mean(&c.prefix.features, &c.prefix.mask).ctx("cce")?;
         Ok((a, cce))
     }

@@ -128,6 +128,7 @@ pub fn configs(
             horizon: l.latent_tokens,
             flow_steps: s.flow_steps,
             chunk_dt_s: CHUNK_DT_S,
+            residual_scale: s.residual_scale,
             ..ExpertConfig::default()
         },
         latent_dim: l.latent_dim,

@@ -13,10 +13,11 @@ use crate::common::nets::GruCell;
 use crate::common::{flow_loss, force_free_prefix};
 use candle_core::{Module, Result, Tensor};
 use candle_nn::VarBuilder;
-use hire_isr::backbone::{build_backbone, Backbone, ObsConfig, PrefixInputs};
+use hire_isr::backbone::{build_backbone, Backbone, ObsConfig, Prefix, PrefixInputs};
 use hire_isr::expert::{ActionExpert, ExpertConfig, PrefixKv};
 use hire_isr::model::FlowNoise;
 use hire_isr::nn::{linear, Linear, Mlp};
+use hire_isr::residual::{decided, flow_target, ResidualFlow};
 use serde::{Deserialize, Serialize};
 
 /// Values per action (Δposition 3, Δrotation 3, gripper 1), as the ISR.
@@ -199,6 +200,7 @@ pub struct LatentPolicy {
     cfg: LatentPolicyConfig,
     backbone: Box<dyn Backbone>,
     expert: ActionExpert,
+    residual: Option<ResidualFlow>,
 }
 
 impl LatentPolicy {
@@ -226,6 +228,7 @@ impl LatentPolicy {
         Ok(LatentPolicy {
             backbone,
             expert: ActionExpert::with_token_dim(e, w, cfg.latent_dim, vb.pp("expert"))?,
+            residual: ResidualFlow::with_token_dim(e, &cfg.obs, w, cfg.latent_dim, vb.clone())?,
             cfg: cfg.clone(),
         })
     }
@@ -235,15 +238,17 @@ impl LatentPolicy {
         &self.cfg
     }
 
-    /// The expert's prefix keys/values and the pooled prefix `[B, W]`.
-    fn prefix(&self, inputs: &PrefixInputs, train: bool) -> Result<(PrefixKv, Tensor)> {
+    /// The prefix, the expert's prefix keys/values and the pooled prefix `[B, W]`.
+    fn prefix(&self, inputs: &PrefixInputs, train: bool) -> Result<(Prefix, PrefixKv, Tensor)> {
         let p = force_free_prefix(self.backbone.as_ref(), inputs, train)?;
         let pooled = hire_isr::nn::masked_mean(&p.features, &p.mask)?;
-        Ok((self.expert.prefix_kv(&p)?, pooled))
+        let kv = self.expert.prefix_kv(&p)?;
+        Ok((p, kv, pooled))
     }
 
     /// Flow-matching loss on normalized latents `z [B, L, D]` with noise `eps [B, L, D]` and
-    /// flow times `tau [B]`: `MSE(v(τ ε + (1 − τ) z), ε − z)`.
+    /// flow times `tau [B]`: `MSE(v(τ ε + (1 − τ) z), ε − z)` (with residual flow, `z` is the
+    /// remainder after the chunk head's latents and the head's MSE is added).
     pub fn loss(
         &self,
         inputs: &PrefixInputs,
@@ -251,19 +256,25 @@ impl LatentPolicy {
         eps: &Tensor,
         tau: &Tensor,
     ) -> Result<Tensor> {
-        let (kv, _) = self.prefix(inputs, true)?;
+        let (p, kv, _) = self.prefix(inputs, true)?;
         let noise = FlowNoise {
             eps: eps.clone(),
             tau: tau.clone(),
         };
-        flow_loss(&self.expert, &kv, None, z, &noise)
+        let (target, mean) = flow_target(self.residual.as_ref(), &p, z)?;
+        let flow = flow_loss(&self.expert, &kv, None, &target, &noise)?;
+        match mean {
+            Some(m) => flow + m,
+            None => Ok(flow),
+        }
     }
 
     /// Sample normalized latents `[B, L, D]` from noise `eps` (τ = 1 → 0, `flow_steps` Euler
     /// steps; the prefix and its keys/values are computed once), and the pooled prefix `[B, W]`.
     pub fn sample(&self, inputs: &PrefixInputs, eps: &Tensor) -> Result<(Tensor, Tensor)> {
-        let (kv, pooled) = self.prefix(inputs, false)?;
-        Ok((self.expert.sample(eps, &kv)?, pooled))
+        let (p, kv, pooled) = self.prefix(inputs, false)?;
+        let z = decided(self.residual.as_ref(), &p, self.expert.sample(eps, &kv)?)?;
+        Ok((z, pooled))
     }
 }
 

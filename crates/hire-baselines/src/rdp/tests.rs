@@ -50,7 +50,13 @@ fn tokenizer_shapes_and_every_parameter_gets_a_gradient() {
 
 #[test]
 fn latent_policy_shapes_and_every_trained_parameter_gets_a_gradient() {
-    let (_, scfg) = configs(&tiny_parts(), 3).unwrap();
+    // With residual flow (the shipped configs' backbone key): its latent chunk head trains too.
+    let mut parts = tiny_parts();
+    let r = parts.get_mut("reasoner").unwrap();
+    r.params
+        .insert("residual_scale".into(), toml::Value::Float(0.5));
+    let (_, scfg) = configs(&parts, 3).unwrap();
+    assert_eq!(scfg.expert.residual_scale, 0.5);
     let (eps, _, items) = tiny_data();
     let (vm, slow) = build_slow(&scfg, &Device::Cpu).unwrap();
     let encs: Vec<ObsEncoding> = items[..3]
@@ -67,6 +73,10 @@ fn latent_policy_shapes_and_every_trained_parameter_gets_a_gradient() {
     assert_eq!(pooled.dims(), &[3, 16]);
     let loss = slow.loss(&inputs, &z, &eps_t, &tau).unwrap();
     let vars = slow_vars(&vm);
+    assert!(
+        vars.iter().any(|(n, _)| n.starts_with("slow.mean.")),
+        "no chunk head"
+    );
     // Only the force-token type embedding (no force tokens here) is left out of training.
     assert_eq!(hire_isr::nn::named_vars(&vm).len(), vars.len() + 1);
     let missing = crate::common::train::vars_without_grad(&loss, &vars).unwrap();
