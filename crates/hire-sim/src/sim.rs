@@ -489,9 +489,13 @@ impl Sim {
             .unwrap_or_else(|| "done".into())
     }
 
-    /// Task metrics so far (e.g. the latch precision metrics), SI units or % as named.
+    /// Task metrics so far (e.g. the latch precision metrics), SI units or % as named. A
+    /// metric the episode has not defined (a task holds it as NaN: the transparent object's
+    /// release height before any release) is absent, so every value is finite and an
+    /// episode's JSON reads back (serde writes NaN as `null`, which does not read as a number).
     pub fn metrics(&self) -> BTreeMap<String, f64> {
         let mut m = self.scene.metrics();
+        m.retain(|_, v| v.is_finite());
         m.insert("nonfinite_commands".into(), self.nonfinite_cmds as f64);
         m
     }

@@ -66,6 +66,32 @@ fn expert_handles_the_four_unseen_objects() {
     }
 }
 
+/// A demo that never releases the object (session 17: seed 1's episode 100 overloaded after
+/// its pick) has no release height; its metrics are finite and its JSON reads back.
+#[test]
+fn an_episode_without_a_release_has_no_release_height_and_reads_back() {
+    let mut sim = Sim::new(TaskKind::Transparent, 5, SimConfig::default()).unwrap();
+    let hold = sim.limits().hold(&sim.tcp_pose(), 1.0);
+    for _ in 0..50 {
+        sim.step(&hold);
+    }
+    let m = sim.metrics();
+    assert!(!m.contains_key("transparent.release_height_mm"), "{m:?}");
+    assert!(m.contains_key("transparent.object_height_mm"), "{m:?}");
+    assert!(m.values().all(|v| v.is_finite()), "{m:?}");
+    let meta = hire_core::dataset::EpisodeMeta {
+        task: "transparent".into(),
+        seed: 5,
+        instruction: sim.instruction(),
+        stages: sim.stage_outcomes(),
+        metrics: m,
+        duration_s: sim.time().as_secs_f64(),
+    };
+    let text = serde_json::to_string(&meta).unwrap();
+    let back: hire_core::dataset::EpisodeMeta = serde_json::from_str(&text).unwrap();
+    assert_eq!(back, meta);
+}
+
 #[test]
 fn transparent_object_is_invisible_to_depth_but_visible_in_silhouette() {
     let sim = Sim::new(TaskKind::Transparent, 3, SimConfig::default()).unwrap();
