@@ -43,7 +43,8 @@ pub struct ResidualTarget {
 
 impl ResidualFlow {
     /// The head under `vb.pp(PREFIX)` for a backbone of `width`, or `None` when
-    /// `expert.residual_scale` is 0 (the plain flow; no weights).
+    /// `expert.residual_scale` is 0 (the plain flow; no weights); an error when the scale is
+    /// negative or not finite.
     pub fn new(
         expert: &ExpertConfig,
         obs: &ObsConfig,
@@ -62,7 +63,13 @@ impl ResidualFlow {
         token_dim: usize,
         vb: VarBuilder,
     ) -> candle_core::Result<Option<Self>> {
-        if expert.residual_scale <= 0.0 {
+        let scale = expert.residual_scale;
+        if !scale.is_finite() || scale < 0.0 {
+            candle_core::bail!(
+                "expert.residual_scale = {scale}: must be a finite number ≥ 0 (0: no residual flow)"
+            );
+        }
+        if scale == 0.0 {
             return Ok(None);
         }
         let patches = obs.num_patches();
@@ -72,7 +79,7 @@ impl ResidualFlow {
             patches,
             horizon: expert.horizon,
             token_dim,
-            scale: expert.residual_scale,
+            scale,
         }))
     }
 
@@ -231,6 +238,22 @@ mod tests {
             mask: prefix.mask.clone(),
         };
         assert!(max_diff(&r.mean(&seen).unwrap(), &m) > 1e-4);
+    }
+
+    #[test]
+    fn a_negative_or_non_finite_scale_is_an_error_naming_the_key() {
+        for bad in [-0.5, f64::NAN, f64::INFINITY] {
+            let expert = ExpertConfig {
+                residual_scale: bad,
+                ..ExpertConfig::default()
+            };
+            let vm = VarMap::new();
+            let vb = VarBuilder::from_varmap(&vm, DType::F32, &Device::Cpu);
+            let Err(err) = ResidualFlow::new(&expert, &ObsConfig::default(), 8, vb) else {
+                panic!("residual_scale = {bad} was accepted");
+            };
+            assert!(err.to_string().contains("residual_scale"), "{err}");
+        }
     }
 
     #[test]

@@ -117,6 +117,14 @@ pub fn configs(
     if s.flow_steps == 0 {
         return Err(rp.error("flow_steps must be ≥ 1").into());
     }
+    if !s.residual_scale.is_finite() || s.residual_scale < 0.0 {
+        return Err(rp
+            .error(format!(
+                "residual_scale = {} must be a finite number ≥ 0 (0: no residual flow)",
+                s.residual_scale
+            ))
+            .into());
+    }
     let slow = LatentPolicyConfig {
         obs,
         width: s.width,

@@ -84,6 +84,21 @@ fn latent_policy_shapes_and_every_trained_parameter_gets_a_gradient() {
 }
 
 #[test]
+fn a_negative_or_non_finite_residual_scale_is_refused_naming_the_key() {
+    for bad in [-1.0, f64::NAN] {
+        let mut parts = tiny_parts();
+        let r = parts.get_mut("reasoner").unwrap();
+        r.params
+            .insert("residual_scale".into(), toml::Value::Float(bad));
+        let Err(err) = configs(&parts, 3) else {
+            panic!("residual_scale = {bad} was accepted");
+        };
+        let err = err.to_string();
+        assert!(err.contains("residual_scale"), "{err}");
+    }
+}
+
+#[test]
 fn autoencoder_reconstruction_improves_on_a_tiny_set() {
     let (tcfg, _) = configs(&tiny_parts(), 5).unwrap();
     let (eps, logs, items) = tiny_data();
