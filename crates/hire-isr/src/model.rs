@@ -235,12 +235,8 @@ impl IsrConfig {
         if self.expert.chunk_dt_s.is_nan() || self.expert.chunk_dt_s <= 0.0 {
             return Err(Error::invalid("expert.chunk_dt_s", "must be positive (s)"));
         }
-        let r = self.expert.residual_scale;
-        if !(r >= 0.0 && r.is_finite()) {
-            return Err(Error::invalid(
-                "expert.residual_scale",
-                format!("{r}: must be a finite number ≥ 0 (0: no residual flow)"),
-            ));
+        if let Some(why) = crate::residual::scale_error(self.expert.residual_scale) {
+            return Err(Error::invalid("expert.residual_scale", why));
         }
         if !(self.forecast.lambda >= 0.0 && self.forecast.lambda.is_finite()) {
             return Err(Error::invalid("forecast.lambda", "must be ≥ 0"));

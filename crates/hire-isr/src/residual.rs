@@ -22,6 +22,13 @@ use candle_nn::VarBuilder;
 /// Variable prefix of the chunk head's weights inside a model's var map.
 pub const PREFIX: &str = "mean";
 
+/// Why `scale` is not a residual-flow scale (negative or not finite), or `None` when it is one
+/// (0 is the plain flow). The one check every config that sets the scale applies.
+pub fn scale_error(scale: f64) -> Option<String> {
+    (!scale.is_finite() || scale < 0.0)
+        .then(|| format!("{scale}: must be a finite number ≥ 0 (0: no residual flow)"))
+}
+
 /// The chunk head of residual flow and its scale.
 #[derive(Debug, Clone)]
 pub struct ResidualFlow {
@@ -64,10 +71,8 @@ impl ResidualFlow {
         vb: VarBuilder,
     ) -> candle_core::Result<Option<Self>> {
         let scale = expert.residual_scale;
-        if !scale.is_finite() || scale < 0.0 {
-            candle_core::bail!(
-                "expert.residual_scale = {scale}: must be a finite number ≥ 0 (0: no residual flow)"
-            );
+        if let Some(why) = scale_error(scale) {
+            candle_core::bail!("expert.residual_scale = {why}");
         }
         if scale == 0.0 {
             return Ok(None);

@@ -117,13 +117,8 @@ pub fn configs(
     if s.flow_steps == 0 {
         return Err(rp.error("flow_steps must be ≥ 1").into());
     }
-    if !s.residual_scale.is_finite() || s.residual_scale < 0.0 {
-        return Err(rp
-            .error(format!(
-                "residual_scale = {} must be a finite number ≥ 0 (0: no residual flow)",
-                s.residual_scale
-            ))
-            .into());
+    if let Some(why) = hire_isr::residual::scale_error(s.residual_scale) {
+        return Err(rp.error(format!("residual_scale = {why}")).into());
     }
     let slow = LatentPolicyConfig {
         obs,
